@@ -1,0 +1,10 @@
+//! quadpulley: model predictive control of a quadrotor carrying a load on a winch-driven cable,
+//! after Oh, Byun and Lee, "Real-Time Trajectory Generation of a Quadrotor UAV with Load Suspended
+//! from a Pulley", with an independent audit of the clearance it achieves.
+//!
+//! The data flows through one module per stage:
+//! [`world`] (scenario files) -> [`model`] (eqs. 1-6, RK4) -> [`ocp`] (multiple-shooting cost and
+//! constraints) -> [`solver`] (Gauss-Newton SQP, QP backends) -> [`sim`] (plant, closed loop,
+//! clearance) -> [`report`] (report.json, CSV, plots).
+
+pub mod model;

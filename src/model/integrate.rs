@@ -1,0 +1,169 @@
+//! Time integration: the RK4 step `F(x, u)` of the OCP (eq. 9), its exact sensitivities by
+//! forward-mode automatic differentiation, and the fine-step integrator of the analytic plant.
+
+use super::{dynamics, idx, Input, ModelError, Params, Real, State, NU, NX};
+use nalgebra::{Const, SMatrix, U1};
+use num_dual::DualSVec64;
+
+/// Number of seeded directions: all states and inputs.
+const NZ: usize = NX + NU;
+
+#[inline]
+fn axpy<T: Real>(x: &State<T>, h: f64, k: &State<T>) -> State<T> {
+    std::array::from_fn(|i| x[i] + k[i] * h)
+}
+
+/// One plain RK4 step of length `h` with the input held (eq. 9, no projection).
+pub fn rk4<T: Real>(prm: &Params, x: &State<T>, u: &Input<T>, h: f64) -> Result<State<T>, ModelError> {
+    let k1 = dynamics(prm, x, u)?;
+    let k2 = dynamics(prm, &axpy(x, 0.5 * h, &k1), u)?;
+    let k3 = dynamics(prm, &axpy(x, 0.5 * h, &k2), u)?;
+    let k4 = dynamics(prm, &axpy(x, h, &k3), u)?;
+    Ok(std::array::from_fn(|i| x[i] + (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * (h / 6.0)))
+}
+
+/// `F(x, u)` and its Jacobians `A = dF/dx`, `B = dF/du`.
+#[derive(Clone, Debug)]
+pub struct Sensitivities {
+    /// `F(x, u)`.
+    pub x_next: State,
+    /// `dF/dx` (20 x 20).
+    pub a: SMatrix<f64, NX, NX>,
+    /// `dF/du` (20 x 5).
+    pub b: SMatrix<f64, NX, NU>,
+}
+
+impl Default for Sensitivities {
+    fn default() -> Self {
+        Self { x_next: [0.0; NX], a: SMatrix::zeros(), b: SMatrix::zeros() }
+    }
+}
+
+/// Exact RK4 sensitivities: one forward pass with 25-direction dual numbers (stack only).
+pub fn rk4_sensitivities(
+    prm: &Params,
+    x: &State,
+    u: &Input,
+    h: f64,
+    out: &mut Sensitivities,
+) -> Result<(), ModelError> {
+    let xd: State<DualSVec64<NZ>> =
+        std::array::from_fn(|i| DualSVec64::<NZ>::from_re(x[i]).derivative(i));
+    let ud: Input<DualSVec64<NZ>> =
+        std::array::from_fn(|j| DualSVec64::<NZ>::from_re(u[j]).derivative(NX + j));
+    let next = rk4(prm, &xd, &ud, h)?;
+    for (i, v) in next.iter().enumerate() {
+        out.x_next[i] = v.re;
+        let d = v.eps.unwrap_generic(Const::<NZ>, U1);
+        for j in 0..NX {
+            out.a[(i, j)] = d[j];
+        }
+        for j in 0..NU {
+            out.b[(i, j)] = d[NX + j];
+        }
+    }
+    Ok(())
+}
+
+/// Puts a state back on the constraint manifold: `|p| = 1` and `p . omega = 0`.
+///
+/// Used after every fine integration step of the plant; the OCP's RK4 map `F` is not projected.
+pub fn project(x: &mut State) {
+    let n = (x[idx::P].powi(2) + x[idx::P + 1].powi(2) + x[idx::P + 2].powi(2)).sqrt();
+    for i in 0..3 {
+        x[idx::P + i] /= n;
+    }
+    let pw: f64 = (0..3).map(|i| x[idx::P + i] * x[idx::OMEGA + i]).sum();
+    for i in 0..3 {
+        x[idx::OMEGA + i] -= pw * x[idx::P + i];
+    }
+}
+
+/// Integrates `duration` seconds with RK4 steps of at most `h`, projecting after each step.
+pub fn simulate_fine(
+    prm: &Params,
+    x: &mut State,
+    u: &Input,
+    duration: f64,
+    h: f64,
+) -> Result<(), ModelError> {
+    let steps = (duration / h).round().max(1.0) as usize;
+    let hs = duration / steps as f64;
+    for _ in 0..steps {
+        *x = rk4(prm, x, u, hs)?;
+        project(x);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::hanging_state;
+
+    fn test_state() -> State {
+        let mut x = hanging_state([0.3, -0.2, 1.1], 0.8);
+        let p = [0.2, -0.1, -0.97];
+        let n = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]) as f64;
+        let n = n.sqrt();
+        for i in 0..3 {
+            x[idx::P + i] = p[i] / n;
+        }
+        let vals = [0.1, -0.2, 0.05, 0.3, 0.2, -0.1, 0.4, -0.3, 0.2, 0.1, -0.05, 0.02];
+        x[6..18].copy_from_slice(&vals);
+        x[idx::L_DOT] = -0.15;
+        project(&mut x);
+        x
+    }
+
+    #[test]
+    fn sensitivities_match_finite_differences() {
+        let prm = Params::paper();
+        let x = test_state();
+        let u = [21.0, 0.01, -0.02, 0.005, -0.03];
+        let h = 0.04;
+        let mut s = Sensitivities::default();
+        rk4_sensitivities(&prm, &x, &u, h, &mut s).unwrap();
+        let f0 = rk4(&prm, &x, &u, h).unwrap();
+        for i in 0..NX {
+            assert!((f0[i] - s.x_next[i]).abs() < 1e-14);
+        }
+        let eps = 1e-6;
+        for j in 0..NX + NU {
+            let (mut xp, mut xm, mut up, mut um) = (x, x, u, u);
+            if j < NX {
+                xp[j] += eps;
+                xm[j] -= eps;
+            } else {
+                up[j - NX] += eps;
+                um[j - NX] -= eps;
+            }
+            let fp = rk4(&prm, &xp, &up, h).unwrap();
+            let fm = rk4(&prm, &xm, &um, h).unwrap();
+            for i in 0..NX {
+                let fd = (fp[i] - fm[i]) / (2.0 * eps);
+                let ad = if j < NX { s.a[(i, j)] } else { s.b[(i, j - NX)] };
+                assert!((fd - ad).abs() < 1e-6 * (1.0 + ad.abs()), "d{i}/d{j}: fd {fd} ad {ad}");
+            }
+        }
+    }
+
+    #[test]
+    fn fine_integration_keeps_constraints() {
+        let prm = Params::paper();
+        let mut x = test_state();
+        let u = [21.5, 0.0, 0.01, 0.0, -0.01];
+        simulate_fine(&prm, &mut x, &u, 1.0, 1e-3).unwrap();
+        let pn: f64 = (0..3).map(|i| x[idx::P + i].powi(2)).sum::<f64>().sqrt();
+        let pw: f64 = (0..3).map(|i| x[idx::P + i] * x[idx::OMEGA + i]).sum();
+        assert!((pn - 1.0).abs() < 1e-14, "|p| = {pn}");
+        assert!(pw.abs() < 1e-14, "p.omega = {pw}");
+        // plain RK4 without projection drifts measurably over the same time
+        let mut y = test_state();
+        for _ in 0..1000 {
+            y = rk4(&prm, &y, &u, 1e-3).unwrap();
+        }
+        let yn: f64 = (0..3).map(|i| y[idx::P + i].powi(2)).sum::<f64>().sqrt();
+        assert!((yn - 1.0).abs() > (pn - 1.0).abs());
+    }
+}

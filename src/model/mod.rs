@@ -1,0 +1,343 @@
+//! The analytic quadrotor-pulley model (paper eqs. 1-6), written once and generic over the scalar.
+//!
+//! # Frames and state
+//! Inertial frame I with z up and gravity `-g e3`. `R = Rz(yaw) Ry(pitch) Rx(roll)` maps body vectors
+//! to I (ZYX, aerospace Euler angles). The state, in this order (see [`idx`]):
+//!
+//! | index | symbol | meaning |
+//! |---|---|---|
+//! | 0..3 | `x_L` | load position (I) |
+//! | 3..6 | `p` | unit vector quadrotor -> load (I); hanging: `[0, 0, -1]` |
+//! | 6..9 | `Phi` | roll, pitch, yaw |
+//! | 9..12 | `v_L` | load velocity (I) |
+//! | 12..15 | `omega` | cable angular velocity (I), perpendicular to `p` |
+//! | 15..18 | `Omega` | quadrotor body rates (B) |
+//! | 18 | `L` | cable length |
+//! | 19 | `Ldot` | cable length rate |
+//!
+//! and the input `u = [f, M_x, M_y, M_z, tau]` (thrust along body z, body moments, pulley torque).
+//! The quadrotor sits at `x_Q = x_L - L p`.
+//!
+//! # Equations of motion
+//! ```text
+//! x_L' = v_L                      p' = omega x p              Phi' = W(Phi)^-1 Omega
+//! m_Q L omega' = -p x (f R e3) - 2 m_Q Ldot omega
+//! I_Q Omega'   = M - tau e_p - Omega x (I_Q Omega)             e_p = [1, 0, 0] (body)
+//! D [v_L' + g e3; L''] + H = [(p . f R e3) p; tau]
+//! D = [[(m_Q + m_L) I3, -m_Q p], [m_L r p^T, I_p / r]],  H = [m_Q L |p'|^2 p; 0]
+//! ```
+//! The 4x4 system is solved in closed form by block elimination (so it stays generic over the
+//! scalar): with `b = (p . f R e3) p - m_Q L |p'|^2 p` and `M_t = m_Q + m_L`,
+//! `L'' = (tau - m_L r (p . b) / M_t) / (m_L r m_Q |p|^2 / M_t + I_p / r)` and
+//! `v_L' = (b + m_Q p L'') / M_t - g e3`.
+//!
+//! The model is singular at pitch = ±90° (Euler rates) and at `L <= 0` (eq. 4); both are
+//! reported as a [`ModelError`], never as a NaN.
+
+mod integrate;
+
+pub use integrate::{project, rk4, rk4_sensitivities, simulate_fine, Sensitivities};
+
+use num_dual::DualNum;
+use serde::Serialize;
+
+/// Number of states.
+pub const NX: usize = 20;
+/// Number of inputs.
+pub const NU: usize = 5;
+
+/// A state vector (see the module docs for the order).
+pub type State<T = f64> = [T; NX];
+/// An input vector `[f, M_x, M_y, M_z, tau]`.
+pub type Input<T = f64> = [T; NU];
+
+/// Indices into the state vector.
+pub mod idx {
+    /// Load position (3).
+    pub const X_L: usize = 0;
+    /// Cable direction (3).
+    pub const P: usize = 3;
+    /// Euler angles roll, pitch, yaw (3).
+    pub const PHI: usize = 6;
+    /// Load velocity (3).
+    pub const V_L: usize = 9;
+    /// Cable angular velocity (3).
+    pub const OMEGA: usize = 12;
+    /// Quadrotor body rates (3).
+    pub const BODY_RATES: usize = 15;
+    /// Cable length.
+    pub const L: usize = 18;
+    /// Cable length rate.
+    pub const L_DOT: usize = 19;
+    /// Human-readable names of the 20 states, in order (also the CSV column names).
+    pub const NAMES: [&str; super::NX] = [
+        "xL", "yL", "zL", "px", "py", "pz", "roll", "pitch", "yaw", "vxL", "vyL", "vzL", "wx",
+        "wy", "wz", "Wx", "Wy", "Wz", "L", "Ldot",
+    ];
+    /// Names of the 5 inputs, in order.
+    pub const INPUT_NAMES: [&str; super::NU] = ["f", "Mx", "My", "Mz", "tau"];
+}
+
+/// The scalar the model is generic over: `f64`, or a forward-mode dual number of `num-dual`
+/// (so that exact Jacobians come from the same code).
+pub trait Real: DualNum<Primitive = f64> + Copy {}
+impl<T: DualNum<Primitive = f64> + Copy> Real for T {}
+
+/// Below this `|cos(pitch)|` the Euler-rate map is treated as singular.
+pub const PITCH_SINGULAR_COS: f64 = 1e-6;
+/// Below this cable length eq. 4 is treated as singular.
+pub const MIN_CABLE_LENGTH: f64 = 1e-6;
+
+/// Why the model cannot be evaluated at a state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelError {
+    /// `|cos(pitch)|` too small: the Euler-rate map `W^-1` is singular.
+    #[error("Euler-angle singularity: pitch is at +-90 degrees")]
+    PitchSingular,
+    /// `L <= 0`: eq. 4 divides by the cable length.
+    #[error("cable length is not positive")]
+    CableLengthNonPositive,
+    /// A non-finite number appeared in the state or input.
+    #[error("non-finite state or input")]
+    NonFinite,
+}
+
+/// Physical parameters of the quadrotor-pulley system (paper Table 2 names).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Params {
+    /// Quadrotor mass `m_Q` (kg).
+    pub m_q: f64,
+    /// Load mass `m_L` (kg).
+    pub m_l: f64,
+    /// Quadrotor principal inertia `diag(I_Q)` (kg m^2).
+    pub inertia: [f64; 3],
+    /// Pulley moment of inertia `I_p` (kg m^2).
+    pub i_p: f64,
+    /// Pulley radius `r` (m).
+    pub r: f64,
+    /// Gravity (m/s^2).
+    pub g: f64,
+}
+
+impl Params {
+    /// The paper's Table 2 values.
+    pub fn paper() -> Self {
+        Self { m_q: 2.0, m_l: 0.1, inertia: [0.01, 0.01, 0.02], i_p: 0.0003, r: 0.03, g: 9.81 }
+    }
+
+    /// The true hover equilibrium `[(m_Q + m_L) g, tau_h, 0, 0, tau_h]`, `tau_h = -m_L r g`:
+    /// the body must hold the pulley's reaction torque `-tau e_p` (eq. 5).
+    pub fn hover_input(&self) -> Input {
+        let tau_h = -self.m_l * self.r * self.g;
+        [(self.m_q + self.m_l) * self.g, tau_h, 0.0, 0.0, tau_h]
+    }
+
+    /// The paper's `u_des = [(m_Q + m_L) g, 0, 0, 0, -m_L r g]` (not an equilibrium: `M_x = 0`).
+    pub fn paper_u_des(&self) -> Input {
+        [(self.m_q + self.m_l) * self.g, 0.0, 0.0, 0.0, -self.m_l * self.r * self.g]
+    }
+}
+
+#[inline]
+fn v3<T: Real>(x: &[T], i: usize) -> [T; 3] {
+    [x[i], x[i + 1], x[i + 2]]
+}
+#[inline]
+pub(crate) fn cross<T: Real>(a: &[T; 3], b: &[T; 3]) -> [T; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+#[inline]
+pub(crate) fn dot<T: Real>(a: &[T; 3], b: &[T; 3]) -> T {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// Third column of `R = Rz(yaw) Ry(pitch) Rx(roll)`: the body z axis in I.
+#[inline]
+pub fn body_z<T: Real>(phi: &[T; 3]) -> [T; 3] {
+    let (sr, cr) = phi[0].sin_cos();
+    let (sp, cp) = phi[1].sin_cos();
+    let (sy, cy) = phi[2].sin_cos();
+    [cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr]
+}
+
+/// Rotation matrix `R = Rz(yaw) Ry(pitch) Rx(roll)` (rows), body -> inertial.
+pub fn rotation(phi: &[f64; 3]) -> [[f64; 3]; 3] {
+    let (sr, cr) = phi[0].sin_cos();
+    let (sp, cp) = phi[1].sin_cos();
+    let (sy, cy) = phi[2].sin_cos();
+    [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]
+}
+
+/// Quadrotor position `x_Q = x_L - L p`.
+pub fn quadrotor_position(x: &State) -> [f64; 3] {
+    let l = x[idx::L];
+    [x[0] - l * x[3], x[1] - l * x[4], x[2] - l * x[5]]
+}
+
+/// Continuous-time dynamics `xdot = f(x, u)` (eqs. 1-6).
+pub fn dynamics<T: Real>(prm: &Params, x: &State<T>, u: &Input<T>) -> Result<State<T>, ModelError> {
+    let p = v3(x, idx::P);
+    let phi = v3(x, idx::PHI);
+    let v_l = v3(x, idx::V_L);
+    let w = v3(x, idx::OMEGA);
+    let om = v3(x, idx::BODY_RATES);
+    let l = x[idx::L];
+    let l_dot = x[idx::L_DOT];
+    let (f, tau) = (u[0], u[4]);
+
+    if !x.iter().chain(u.iter()).all(|v| v.re().is_finite()) {
+        return Err(ModelError::NonFinite);
+    }
+    if l.re() < MIN_CABLE_LENGTH {
+        return Err(ModelError::CableLengthNonPositive);
+    }
+    let (sr, cr) = phi[0].sin_cos();
+    let (sp, cp) = phi[1].sin_cos();
+    if cp.re().abs() < PITCH_SINGULAR_COS {
+        return Err(ModelError::PitchSingular);
+    }
+    let tp = sp / cp;
+
+    let zb = body_z(&phi);
+    let thrust = [zb[0] * f, zb[1] * f, zb[2] * f];
+    let p_dot = cross(&w, &p);
+
+    // eq. 4
+    let pxf = cross(&p, &thrust);
+    let den_w = l * prm.m_q;
+    let w_dot = [
+        (-pxf[0] - w[0] * l_dot * (2.0 * prm.m_q)) / den_w,
+        (-pxf[1] - w[1] * l_dot * (2.0 * prm.m_q)) / den_w,
+        (-pxf[2] - w[2] * l_dot * (2.0 * prm.m_q)) / den_w,
+    ];
+
+    // eq. 5, diagonal I_Q
+    let [ix, iy, iz] = prm.inertia;
+    let iom = [om[0] * ix, om[1] * iy, om[2] * iz];
+    let gyro = cross(&om, &iom);
+    let om_dot = [
+        (u[1] - tau - gyro[0]) / ix,
+        (u[2] - gyro[1]) / iy,
+        (u[3] - gyro[2]) / iz,
+    ];
+
+    // eq. 6 by block elimination
+    let m_t = prm.m_q + prm.m_l;
+    let s = dot(&p, &thrust) - l * dot(&p_dot, &p_dot) * prm.m_q;
+    let b = [p[0] * s, p[1] * s, p[2] * s];
+    let pp = dot(&p, &p);
+    let mlr = prm.m_l * prm.r;
+    let l_ddot = (tau - dot(&p, &b) * (mlr / m_t)) / (pp * (mlr * prm.m_q / m_t) + prm.i_p / prm.r);
+    let a = [
+        (b[0] + p[0] * l_ddot * prm.m_q) / m_t,
+        (b[1] + p[1] * l_ddot * prm.m_q) / m_t,
+        (b[2] + p[2] * l_ddot * prm.m_q) / m_t - prm.g,
+    ];
+
+    // Euler rates, Phi' = W^-1 Omega
+    let phi_dot = [
+        om[0] + (om[1] * sr + om[2] * cr) * tp,
+        om[1] * cr - om[2] * sr,
+        (om[1] * sr + om[2] * cr) / cp,
+    ];
+
+    Ok([
+        v_l[0], v_l[1], v_l[2], p_dot[0], p_dot[1], p_dot[2], phi_dot[0], phi_dot[1], phi_dot[2],
+        a[0], a[1], a[2], w_dot[0], w_dot[1], w_dot[2], om_dot[0], om_dot[1], om_dot[2], l_dot,
+        l_ddot,
+    ])
+}
+
+/// Total mechanical energy of the model: kinetic energy of load, quadrotor (translation and
+/// rotation) and pulley (`I_p / r^2 Ldot^2 / 2`), plus potential energy.
+pub fn energy(prm: &Params, x: &State) -> f64 {
+    let p = v3(x, idx::P);
+    let v_l = v3(x, idx::V_L);
+    let w = v3(x, idx::OMEGA);
+    let om = v3(x, idx::BODY_RATES);
+    let (l, l_dot) = (x[idx::L], x[idx::L_DOT]);
+    let p_dot = cross(&w, &p);
+    let v_q: [f64; 3] = std::array::from_fn(|i| v_l[i] - l_dot * p[i] - l * p_dot[i]);
+    let x_q = quadrotor_position(x);
+    let [ix, iy, iz] = prm.inertia;
+    0.5 * prm.m_l * dot(&v_l, &v_l)
+        + 0.5 * prm.m_q * dot(&v_q, &v_q)
+        + 0.5 * (ix * om[0] * om[0] + iy * om[1] * om[1] + iz * om[2] * om[2])
+        + 0.5 * prm.i_p / (prm.r * prm.r) * l_dot * l_dot
+        + prm.g * (prm.m_l * x[2] + prm.m_q * x_q[2])
+}
+
+/// Power the inputs put into the system: thrust on the quadrotor, body moments less the
+/// pulley's reaction torque, and the pulley torque on the reel (`tau Ldot / r`).
+pub fn input_power(prm: &Params, x: &State, u: &Input) -> f64 {
+    let p = v3(x, idx::P);
+    let v_l = v3(x, idx::V_L);
+    let w = v3(x, idx::OMEGA);
+    let om = v3(x, idx::BODY_RATES);
+    let (l, l_dot) = (x[idx::L], x[idx::L_DOT]);
+    let p_dot = cross(&w, &p);
+    let v_q: [f64; 3] = std::array::from_fn(|i| v_l[i] - l_dot * p[i] - l * p_dot[i]);
+    let zb = body_z(&v3(x, idx::PHI));
+    u[0] * dot(&zb, &v_q) + (u[1] - u[4]) * om[0] + u[2] * om[1] + u[3] * om[2]
+        + u[4] * l_dot / prm.r
+}
+
+/// A hanging-at-rest state with the load at `x_l` and cable length `l`.
+pub fn hanging_state(x_l: [f64; 3], l: f64) -> State {
+    let mut x = [0.0; NX];
+    x[..3].copy_from_slice(&x_l);
+    x[idx::P + 2] = -1.0;
+    x[idx::L] = l;
+    x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hover_is_equilibrium() {
+        let prm = Params::paper();
+        let x = hanging_state([0.0, 0.0, 1.0], 1.0);
+        let xd = dynamics(&prm, &x, &prm.hover_input()).unwrap();
+        assert!(xd.iter().all(|v| v.abs() < 1e-12), "{xd:?}");
+    }
+
+    #[test]
+    fn paper_u_des_is_not_equilibrium() {
+        let prm = Params::paper();
+        let x = hanging_state([0.0, 0.0, 1.0], 1.0);
+        let xd = dynamics(&prm, &x, &prm.paper_u_des()).unwrap();
+        // conventions.md: Omegadot_x = 2.943 rad/s^2
+        assert!((xd[idx::BODY_RATES] - 2.943).abs() < 1e-9, "{}", xd[idx::BODY_RATES]);
+    }
+
+    #[test]
+    fn singularities_are_errors() {
+        let prm = Params::paper();
+        let mut x = hanging_state([0.0, 0.0, 1.0], 1.0);
+        x[idx::PHI + 1] = std::f64::consts::FRAC_PI_2;
+        assert_eq!(dynamics(&prm, &x, &prm.hover_input()), Err(ModelError::PitchSingular));
+        let mut x = hanging_state([0.0, 0.0, 1.0], 0.0);
+        x[idx::L] = 0.0;
+        assert_eq!(dynamics(&prm, &x, &prm.hover_input()), Err(ModelError::CableLengthNonPositive));
+        let mut x = hanging_state([0.0, 0.0, 1.0], 1.0);
+        x[0] = f64::NAN;
+        assert_eq!(dynamics(&prm, &x, &prm.hover_input()), Err(ModelError::NonFinite));
+    }
+
+    #[test]
+    fn rotation_matches_body_z() {
+        let phi = [0.3, -0.2, 1.1];
+        let r = rotation(&phi);
+        let z = body_z(&phi);
+        for i in 0..3 {
+            assert!((r[i][2] - z[i]).abs() < 1e-15);
+        }
+    }
+}

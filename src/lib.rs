@@ -8,3 +8,4 @@
 //! clearance) -> [`report`] (report.json, CSV, plots).
 
 pub mod model;
+pub mod world;

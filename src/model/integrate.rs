@@ -1,7 +1,7 @@
 //! Time integration: the RK4 step `F(x, u)` of the OCP (eq. 9), its exact sensitivities by
 //! forward-mode automatic differentiation, and the fine-step integrator of the analytic plant.
 
-use super::{dynamics, idx, Input, ModelError, Params, Real, State, NU, NX};
+use super::{Input, ModelError, NU, NX, Params, Real, State, dynamics, idx};
 use nalgebra::{Const, SMatrix, U1};
 use num_dual::DualSVec64;
 
@@ -14,12 +14,19 @@ fn axpy<T: Real>(x: &State<T>, h: f64, k: &State<T>) -> State<T> {
 }
 
 /// One plain RK4 step of length `h` with the input held (eq. 9, no projection).
-pub fn rk4<T: Real>(prm: &Params, x: &State<T>, u: &Input<T>, h: f64) -> Result<State<T>, ModelError> {
+pub fn rk4<T: Real>(
+    prm: &Params,
+    x: &State<T>,
+    u: &Input<T>,
+    h: f64,
+) -> Result<State<T>, ModelError> {
     let k1 = dynamics(prm, x, u)?;
     let k2 = dynamics(prm, &axpy(x, 0.5 * h, &k1), u)?;
     let k3 = dynamics(prm, &axpy(x, 0.5 * h, &k2), u)?;
     let k4 = dynamics(prm, &axpy(x, h, &k3), u)?;
-    Ok(std::array::from_fn(|i| x[i] + (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * (h / 6.0)))
+    Ok(std::array::from_fn(|i| {
+        x[i] + (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * (h / 6.0)
+    }))
 }
 
 /// `F(x, u)` and its Jacobians `A = dF/dx`, `B = dF/du`.
@@ -35,7 +42,11 @@ pub struct Sensitivities {
 
 impl Default for Sensitivities {
     fn default() -> Self {
-        Self { x_next: [0.0; NX], a: SMatrix::zeros(), b: SMatrix::zeros() }
+        Self {
+            x_next: [0.0; NX],
+            a: SMatrix::zeros(),
+            b: SMatrix::zeros(),
+        }
     }
 }
 
@@ -109,7 +120,9 @@ mod tests {
         for i in 0..3 {
             x[idx::P + i] = p[i] / n;
         }
-        let vals = [0.1, -0.2, 0.05, 0.3, 0.2, -0.1, 0.4, -0.3, 0.2, 0.1, -0.05, 0.02];
+        let vals = [
+            0.1, -0.2, 0.05, 0.3, 0.2, -0.1, 0.4, -0.3, 0.2, 0.1, -0.05, 0.02,
+        ];
         x[6..18].copy_from_slice(&vals);
         x[idx::L_DOT] = -0.15;
         project(&mut x);
@@ -142,8 +155,15 @@ mod tests {
             let fm = rk4(&prm, &xm, &um, h).unwrap();
             for i in 0..NX {
                 let fd = (fp[i] - fm[i]) / (2.0 * eps);
-                let ad = if j < NX { s.a[(i, j)] } else { s.b[(i, j - NX)] };
-                assert!((fd - ad).abs() < 1e-6 * (1.0 + ad.abs()), "d{i}/d{j}: fd {fd} ad {ad}");
+                let ad = if j < NX {
+                    s.a[(i, j)]
+                } else {
+                    s.b[(i, j - NX)]
+                };
+                assert!(
+                    (fd - ad).abs() < 1e-6 * (1.0 + ad.abs()),
+                    "d{i}/d{j}: fd {fd} ad {ad}"
+                );
             }
         }
     }

@@ -36,7 +36,7 @@
 
 mod integrate;
 
-pub use integrate::{project, rk4, rk4_sensitivities, simulate_fine, Sensitivities};
+pub use integrate::{Sensitivities, project, rk4, rk4_sensitivities, simulate_fine};
 
 use num_dual::DualNum;
 use serde::Serialize;
@@ -123,7 +123,14 @@ pub struct Params {
 impl Params {
     /// The paper's Table 2 values.
     pub fn paper() -> Self {
-        Self { m_q: 2.0, m_l: 0.1, inertia: [0.01, 0.01, 0.02], i_p: 0.0003, r: 0.03, g: 9.81 }
+        Self {
+            m_q: 2.0,
+            m_l: 0.1,
+            inertia: [0.01, 0.01, 0.02],
+            i_p: 0.0003,
+            r: 0.03,
+            g: 9.81,
+        }
     }
 
     /// The true hover equilibrium `[(m_Q + m_L) g, tau_h, 0, 0, tau_h]`, `tau_h = -m_L r g`:
@@ -135,7 +142,13 @@ impl Params {
 
     /// The paper's `u_des = [(m_Q + m_L) g, 0, 0, 0, -m_L r g]` (not an equilibrium: `M_x = 0`).
     pub fn paper_u_des(&self) -> Input {
-        [(self.m_q + self.m_l) * self.g, 0.0, 0.0, 0.0, -self.m_l * self.r * self.g]
+        [
+            (self.m_q + self.m_l) * self.g,
+            0.0,
+            0.0,
+            0.0,
+            -self.m_l * self.r * self.g,
+        ]
     }
 }
 
@@ -145,7 +158,11 @@ fn v3<T: Real>(x: &[T], i: usize) -> [T; 3] {
 }
 #[inline]
 pub(crate) fn cross<T: Real>(a: &[T; 3], b: &[T; 3]) -> [T; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 #[inline]
 pub(crate) fn dot<T: Real>(a: &[T; 3], b: &[T; 3]) -> T {
@@ -283,7 +300,10 @@ pub fn input_power(prm: &Params, x: &State, u: &Input) -> f64 {
     let p_dot = cross(&w, &p);
     let v_q: [f64; 3] = std::array::from_fn(|i| v_l[i] - l_dot * p[i] - l * p_dot[i]);
     let zb = body_z(&v3(x, idx::PHI));
-    u[0] * dot(&zb, &v_q) + (u[1] - u[4]) * om[0] + u[2] * om[1] + u[3] * om[2]
+    u[0] * dot(&zb, &v_q)
+        + (u[1] - u[4]) * om[0]
+        + u[2] * om[1]
+        + u[3] * om[2]
         + u[4] * l_dot / prm.r
 }
 
@@ -314,7 +334,11 @@ mod tests {
         let x = hanging_state([0.0, 0.0, 1.0], 1.0);
         let xd = dynamics(&prm, &x, &prm.paper_u_des()).unwrap();
         // conventions.md: Omegadot_x = 2.943 rad/s^2
-        assert!((xd[idx::BODY_RATES] - 2.943).abs() < 1e-9, "{}", xd[idx::BODY_RATES]);
+        assert!(
+            (xd[idx::BODY_RATES] - 2.943).abs() < 1e-9,
+            "{}",
+            xd[idx::BODY_RATES]
+        );
     }
 
     #[test]
@@ -322,13 +346,22 @@ mod tests {
         let prm = Params::paper();
         let mut x = hanging_state([0.0, 0.0, 1.0], 1.0);
         x[idx::PHI + 1] = std::f64::consts::FRAC_PI_2;
-        assert_eq!(dynamics(&prm, &x, &prm.hover_input()), Err(ModelError::PitchSingular));
+        assert_eq!(
+            dynamics(&prm, &x, &prm.hover_input()),
+            Err(ModelError::PitchSingular)
+        );
         let mut x = hanging_state([0.0, 0.0, 1.0], 0.0);
         x[idx::L] = 0.0;
-        assert_eq!(dynamics(&prm, &x, &prm.hover_input()), Err(ModelError::CableLengthNonPositive));
+        assert_eq!(
+            dynamics(&prm, &x, &prm.hover_input()),
+            Err(ModelError::CableLengthNonPositive)
+        );
         let mut x = hanging_state([0.0, 0.0, 1.0], 1.0);
         x[0] = f64::NAN;
-        assert_eq!(dynamics(&prm, &x, &prm.hover_input()), Err(ModelError::NonFinite));
+        assert_eq!(
+            dynamics(&prm, &x, &prm.hover_input()),
+            Err(ModelError::NonFinite)
+        );
     }
 
     #[test]

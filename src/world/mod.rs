@@ -1,0 +1,1054 @@
+//! World files: one scenario each (vehicle, cable, MPC settings, start and goal, obstacles,
+//! simulation and gate thresholds), in TOML.
+//!
+//! Every field has a default, the paper's value (Table 2 with the errata of
+//! `conventions.md`), except `name`. Unknown fields are errors. Every error names the file, the line
+//! and column, and the dotted path of the field, and says why. The parsed [`WorldFile`] with its
+//! defaults filled in is the *resolved* world recorded in every output.
+//!
+//! The paper's Fig. 2 scenario is built in ([`DEFAULT_WORLD`], also `worlds/paper-fig2.toml`).
+
+mod obstacle;
+
+pub use obstacle::{Axis, Plate};
+
+use crate::model::{self, Input, NU, NX, Params, State, idx};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The built-in default world: the paper's Fig. 2 tunnel.
+pub const DEFAULT_WORLD: &str = include_str!("../../worlds/paper-fig2.toml");
+/// Name shown for the built-in world in error messages.
+pub const DEFAULT_WORLD_NAME: &str = "<built-in paper-fig2>";
+
+/// A world-file error: where, which field, and why.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{file}:{}: field `{field}`: {message}", location(*.line, *.column))]
+pub struct WorldError {
+    /// File name (or `<built-in ...>`).
+    pub file: String,
+    /// 1-based line, when the field is in the file.
+    pub line: Option<usize>,
+    /// 1-based column, when the field is in the file.
+    pub column: Option<usize>,
+    /// Dotted path of the field (`mpc.horizon`, `obstacles.plates[1].at`), or `<file>`.
+    pub field: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+fn location(line: Option<usize>, column: Option<usize>) -> String {
+    match (line, column) {
+        (Some(l), Some(c)) => format!("{l}:{c}"),
+        (Some(l), None) => format!("{l}"),
+        _ => "-".to_string(),
+    }
+}
+
+/// Planner's vehicle parameters (paper Table 2).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VehicleSpec {
+    /// Quadrotor mass (kg).
+    pub mass_quadrotor: f64,
+    /// Load mass (kg).
+    pub mass_load: f64,
+    /// Quadrotor principal inertia diag (kg m^2).
+    pub inertia: [f64; 3],
+    /// Pulley moment of inertia (kg m^2).
+    pub pulley_inertia: f64,
+    /// Pulley radius (m).
+    pub pulley_radius: f64,
+    /// Gravity (m/s^2).
+    pub gravity: f64,
+    /// Quadrotor collision box size (m), used by the true-geometry audit.
+    pub body_size: [f64; 3],
+    /// Load ball radius (m), used by the true-geometry audit.
+    pub load_radius: f64,
+}
+
+impl Default for VehicleSpec {
+    fn default() -> Self {
+        let p = Params::paper();
+        Self {
+            mass_quadrotor: p.m_q,
+            mass_load: p.m_l,
+            inertia: p.inertia,
+            pulley_inertia: p.i_p,
+            pulley_radius: p.r,
+            gravity: p.g,
+            body_size: [0.4, 0.4, 0.1],
+            load_radius: 0.05,
+        }
+    }
+}
+
+impl VehicleSpec {
+    /// The model parameters.
+    pub fn params(&self) -> Params {
+        Params {
+            m_q: self.mass_quadrotor,
+            m_l: self.mass_load,
+            inertia: self.inertia,
+            i_p: self.pulley_inertia,
+            r: self.pulley_radius,
+            g: self.gravity,
+        }
+    }
+}
+
+/// Cable-length bounds (eq. 16).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CableSpec {
+    /// Lower bound (m).
+    pub length_min: f64,
+    /// Upper bound (m).
+    pub length_max: f64,
+}
+
+impl Default for CableSpec {
+    fn default() -> Self {
+        Self {
+            length_min: 0.0,
+            length_max: 1.0,
+        }
+    }
+}
+
+/// How each control step solves the NLP.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SolverMode {
+    /// Real-time iteration: one QP per control step, full step (the paper's).
+    Rti,
+    /// SQP iterated to convergence each step, with a line search (the paper's "without RTI").
+    Converged,
+}
+
+/// Which QP backend solves the multiple-shooting QP.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum QpBackend {
+    /// Clarabel's sparse interior-point method.
+    Clarabel,
+}
+
+/// The reference input `u_des` of eq. 12.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum UDesSpec {
+    /// `"hover"` (the true equilibrium, default) or `"paper"` (the paper's, `M_x = 0`).
+    Named(UDesName),
+    /// Explicit `[f, M_x, M_y, M_z, tau]`.
+    Values([f64; NU]),
+}
+
+/// Named choices of `u_des`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum UDesName {
+    /// `[(m_Q + m_L) g, -m_L r g, 0, 0, -m_L r g]`.
+    Hover,
+    /// `[(m_Q + m_L) g, 0, 0, 0, -m_L r g]`.
+    Paper,
+}
+
+/// Optional input bounds `[lo, hi]` (the paper has none).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct InputBoundsSpec {
+    /// Thrust (N).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub thrust: Option<[f64; 2]>,
+    /// Roll moment (N m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub moment_x: Option<[f64; 2]>,
+    /// Pitch moment (N m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub moment_y: Option<[f64; 2]>,
+    /// Yaw moment (N m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub moment_z: Option<[f64; 2]>,
+    /// Pulley torque (N m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pulley_torque: Option<[f64; 2]>,
+}
+
+impl InputBoundsSpec {
+    /// Bounds as `(lo, hi)` arrays, infinite where unset.
+    pub fn arrays(&self) -> (Input, Input) {
+        let all = [
+            self.thrust,
+            self.moment_x,
+            self.moment_y,
+            self.moment_z,
+            self.pulley_torque,
+        ];
+        let lo = std::array::from_fn(|i| all[i].map_or(f64::NEG_INFINITY, |b| b[0]));
+        let hi = std::array::from_fn(|i| all[i].map_or(f64::INFINITY, |b| b[1]));
+        (lo, hi)
+    }
+}
+
+/// Settings of the converged-SQP mode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ConvergedSpec {
+    /// Maximum SQP iterations per control step.
+    pub max_iterations: usize,
+    /// Stop when the step's infinity norm and the shooting gaps fall below this.
+    pub tolerance: f64,
+}
+
+impl Default for ConvergedSpec {
+    fn default() -> Self {
+        Self {
+            max_iterations: 50,
+            tolerance: 1e-5,
+        }
+    }
+}
+
+/// MPC settings (paper sec. 3 and Table 2).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MpcSpec {
+    /// Number of shooting intervals `N`.
+    pub horizon: usize,
+    /// Shooting interval and control period (s).
+    pub dt: f64,
+    /// `"rti"` (default) or `"converged"`.
+    pub mode: SolverMode,
+    /// QP backend.
+    pub qp: QpBackend,
+    /// Reference input.
+    pub u_des: UDesSpec,
+    /// `diag(Q1)`: 20 state weights then 5 input weights.
+    pub stage_weights: Vec<f64>,
+    /// Terminal weight `diag(L)` (20).
+    pub terminal_weights: Vec<f64>,
+    /// `Q2 = obstacle_weight * I`.
+    pub obstacle_weight: f64,
+    /// Number of cable points in the potential (paper: 11).
+    pub cable_points: usize,
+    /// Footprint sharpness `alpha` of eq. 13 (>= 2).
+    pub alpha: f64,
+    /// Footprint scale `beta` of eq. 13.
+    pub beta: f64,
+    /// Normal decay `gamma` of eq. 13 (1/m^2).
+    pub gamma: f64,
+    /// Optional input bounds.
+    pub bounds: InputBoundsSpec,
+    /// Converged-mode settings.
+    pub converged: ConvergedSpec,
+}
+
+impl Default for MpcSpec {
+    fn default() -> Self {
+        Self {
+            horizon: 60,
+            dt: 0.04,
+            mode: SolverMode::Rti,
+            qp: QpBackend::Clarabel,
+            u_des: UDesSpec::Named(UDesName::Hover),
+            stage_weights: vec![
+                8.0, 8.0, 8.0, 1.0, 1.0, 1.0, 20.0, 20.0, 20.0, 7.0, 7.0, 0.0, 20.0, 20.0, 20.0,
+                0.0, 0.0, 0.0, 0.8, 8.0, 0.6, 1.0, 1.0, 1.0, 100.0,
+            ],
+            terminal_weights: vec![
+                500.0, 500.0, 500.0, 1.0, 1.0, 1.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 1.0, 1.0,
+                1.0, 10.0, 10.0, 10.0, 1.0, 1.0,
+            ],
+            obstacle_weight: 1.8,
+            cable_points: 11,
+            alpha: 8.0,
+            beta: 1.6,
+            gamma: 50.0,
+            bounds: InputBoundsSpec::default(),
+            converged: ConvergedSpec::default(),
+        }
+    }
+}
+
+/// A state given by its named parts.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StateSpec {
+    /// Load position (m).
+    pub load_position: [f64; 3],
+    /// Unit vector quadrotor -> load.
+    pub cable_direction: [f64; 3],
+    /// Roll, pitch, yaw (rad).
+    pub attitude: [f64; 3],
+    /// Load velocity (m/s).
+    pub load_velocity: [f64; 3],
+    /// Cable angular velocity (rad/s), perpendicular to the cable.
+    pub cable_angular_velocity: [f64; 3],
+    /// Body rates (rad/s).
+    pub body_rates: [f64; 3],
+    /// Cable length (m).
+    pub cable_length: f64,
+    /// Cable length rate (m/s).
+    pub cable_length_rate: f64,
+}
+
+impl Default for StateSpec {
+    fn default() -> Self {
+        Self {
+            load_position: [0.0, 0.0, 1.0],
+            cable_direction: [0.0, 0.0, -1.0],
+            attitude: [0.0; 3],
+            load_velocity: [0.0; 3],
+            cable_angular_velocity: [0.0; 3],
+            body_rates: [0.0; 3],
+            cable_length: 1.0,
+            cable_length_rate: 0.0,
+        }
+    }
+}
+
+impl StateSpec {
+    /// The 20-entry state vector.
+    pub fn state(&self) -> State {
+        let mut x = [0.0; NX];
+        x[idx::X_L..idx::X_L + 3].copy_from_slice(&self.load_position);
+        x[idx::P..idx::P + 3].copy_from_slice(&self.cable_direction);
+        x[idx::PHI..idx::PHI + 3].copy_from_slice(&self.attitude);
+        x[idx::V_L..idx::V_L + 3].copy_from_slice(&self.load_velocity);
+        x[idx::OMEGA..idx::OMEGA + 3].copy_from_slice(&self.cable_angular_velocity);
+        x[idx::BODY_RATES..idx::BODY_RATES + 3].copy_from_slice(&self.body_rates);
+        x[idx::L] = self.cable_length;
+        x[idx::L_DOT] = self.cable_length_rate;
+        x
+    }
+
+    fn goal_default() -> Self {
+        Self {
+            load_position: [6.0, 0.0, 1.0],
+            ..Self::default()
+        }
+    }
+}
+
+fn goal_default() -> StateSpec {
+    StateSpec::goal_default()
+}
+
+/// One plate as written in a world file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlateSpec {
+    /// Name used in reports.
+    pub name: String,
+    /// Axis normal to the plate: `"x"`, `"y"` or `"z"`.
+    pub normal: Axis,
+    /// Position along the normal (m).
+    pub at: f64,
+    /// Range along x `[lo, hi]` (absent when `normal = "x"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub x: Option<[f64; 2]>,
+    /// Range along y.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub y: Option<[f64; 2]>,
+    /// Range along z.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub z: Option<[f64; 2]>,
+    /// Thickness for the true-geometry audit (m).
+    #[serde(default = "default_thickness")]
+    pub thickness: f64,
+    /// Constant velocity (m/s), known to the planner.
+    #[serde(default)]
+    pub velocity: [f64; 3],
+}
+
+fn default_thickness() -> f64 {
+    0.01
+}
+
+/// Obstacles.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObstaclesSpec {
+    /// Rectangular plates.
+    pub plates: Vec<PlateSpec>,
+}
+
+/// Which plant the closed loop runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PlantKind {
+    /// The analytic model integrated with RK4 at `step`, projected.
+    Model,
+}
+
+/// Closed-loop simulation settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimulationSpec {
+    /// Final time (s).
+    pub t_final: f64,
+    /// Plant integration step (s).
+    pub step: f64,
+    /// Plant.
+    pub plant: PlantKind,
+}
+
+impl Default for SimulationSpec {
+    fn default() -> Self {
+        Self {
+            t_final: 8.0,
+            step: 0.001,
+            plant: PlantKind::Model,
+        }
+    }
+}
+
+/// Pass/fail thresholds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GateSpec {
+    /// Smallest admissible clearance (m).
+    pub min_clearance_m: f64,
+    /// Largest admissible final load-position error (m).
+    pub goal_tolerance_m: f64,
+    /// Largest admissible number of failed QPs.
+    pub max_qp_failures: usize,
+}
+
+impl Default for GateSpec {
+    fn default() -> Self {
+        Self {
+            min_clearance_m: 0.0,
+            goal_tolerance_m: 0.1,
+            max_qp_failures: 5,
+        }
+    }
+}
+
+/// A world file, with every default filled in once parsed (the resolved world).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldFile {
+    /// Scenario name (also the default output folder).
+    pub name: String,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+    /// Planner's vehicle parameters.
+    #[serde(default)]
+    pub vehicle: VehicleSpec,
+    /// Cable-length bounds.
+    #[serde(default)]
+    pub cable: CableSpec,
+    /// MPC settings.
+    #[serde(default)]
+    pub mpc: MpcSpec,
+    /// Initial state.
+    #[serde(default)]
+    pub initial: StateSpec,
+    /// Desired state `x_des`.
+    #[serde(default = "goal_default")]
+    pub goal: StateSpec,
+    /// Obstacles.
+    #[serde(default)]
+    pub obstacles: ObstaclesSpec,
+    /// Closed-loop simulation.
+    #[serde(default)]
+    pub simulation: SimulationSpec,
+    /// Pass/fail thresholds.
+    #[serde(default)]
+    pub gate: GateSpec,
+}
+
+/// A validated world, ready to run.
+#[derive(Clone, Debug)]
+pub struct World {
+    /// The resolved file contents.
+    pub spec: WorldFile,
+    /// Where it came from.
+    pub source: String,
+    /// Resolved plates.
+    pub plates: Vec<Plate>,
+}
+
+impl World {
+    /// The built-in paper world.
+    pub fn default_world() -> Self {
+        Self::from_str(DEFAULT_WORLD, DEFAULT_WORLD_NAME).expect("the built-in world is valid")
+    }
+
+    /// Reads and validates a world file.
+    pub fn from_path(path: &Path) -> Result<Self, WorldError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| WorldError {
+            file: file.clone(),
+            line: None,
+            column: None,
+            field: "<file>".into(),
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::from_str(&text, &file)
+    }
+
+    /// Parses and validates world-file text; `file` names it in errors.
+    pub fn from_str(text: &str, file: &str) -> Result<Self, WorldError> {
+        let spec: WorldFile = toml::from_str(text).map_err(|e| {
+            let (line, column) = e.span().map_or((None, None), |s| {
+                let (l, c) = line_col(text, s.start);
+                (Some(l), Some(c))
+            });
+            let field = e
+                .span()
+                .and_then(|s| path_at(text, s.start))
+                .or_else(|| backticked(e.message()))
+                .unwrap_or_else(|| "<file>".into());
+            WorldError {
+                file: file.into(),
+                line,
+                column,
+                field,
+                message: e.message().to_string(),
+            }
+        })?;
+        Self::from_spec(spec, text, file)
+    }
+
+    /// Validates an already-parsed spec; `text` is used to locate fields in errors.
+    pub fn from_spec(spec: WorldFile, text: &str, file: &str) -> Result<Self, WorldError> {
+        let err = |field: &str, message: String| {
+            let (line, column) =
+                locate(text, field).map_or((None, None), |(l, c)| (Some(l), Some(c)));
+            WorldError {
+                file: file.into(),
+                line,
+                column,
+                field: field.into(),
+                message,
+            }
+        };
+        validate(&spec).map_err(|(f, m)| err(&f, m))?;
+        let plates = resolve_plates(&spec).map_err(|(f, m)| err(&f, m))?;
+        let world = World {
+            spec,
+            source: file.into(),
+            plates,
+        };
+        check_start_clear(&world).map_err(|(f, m)| err(&f, m))?;
+        Ok(world)
+    }
+
+    /// Planner parameters.
+    pub fn params(&self) -> Params {
+        self.spec.vehicle.params()
+    }
+
+    /// Reference input `u_des`.
+    pub fn u_des(&self) -> Input {
+        let p = self.params();
+        match &self.spec.mpc.u_des {
+            UDesSpec::Named(UDesName::Hover) => p.hover_input(),
+            UDesSpec::Named(UDesName::Paper) => p.paper_u_des(),
+            UDesSpec::Values(v) => *v,
+        }
+    }
+
+    /// The resolved world as TOML.
+    pub fn resolved_toml(&self) -> String {
+        toml::to_string(&self.spec).expect("a world serializes")
+    }
+}
+
+type Invalid = (String, String);
+
+fn positive(field: &str, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err((field.into(), format!("must be a positive number, got {v}")))
+    }
+}
+
+fn finite(field: &str, v: &[f64]) -> Result<(), Invalid> {
+    match v.iter().find(|x| !x.is_finite()) {
+        Some(x) => Err((field.into(), format!("must be finite, got {x}"))),
+        None => Ok(()),
+    }
+}
+
+fn range(field: &str, r: [f64; 2]) -> Result<(), Invalid> {
+    finite(field, &r)?;
+    if r[1] > r[0] {
+        Ok(())
+    } else {
+        Err((
+            field.into(),
+            format!("must be [lo, hi] with hi > lo, got {r:?}"),
+        ))
+    }
+}
+
+fn validate(w: &WorldFile) -> Result<(), Invalid> {
+    if w.name.trim().is_empty() {
+        return Err(("name".into(), "must not be empty".into()));
+    }
+    if !w
+        .name
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+    {
+        return Err((
+            "name".into(),
+            "may hold only letters, digits, '-', '_' and '.' (it names the output folder)".into(),
+        ));
+    }
+    let v = &w.vehicle;
+    positive("vehicle.mass_quadrotor", v.mass_quadrotor)?;
+    positive("vehicle.mass_load", v.mass_load)?;
+    for (i, x) in v.inertia.iter().enumerate() {
+        positive(&format!("vehicle.inertia[{i}]"), *x)?;
+    }
+    positive("vehicle.pulley_inertia", v.pulley_inertia)?;
+    positive("vehicle.pulley_radius", v.pulley_radius)?;
+    positive("vehicle.gravity", v.gravity)?;
+    for (i, x) in v.body_size.iter().enumerate() {
+        positive(&format!("vehicle.body_size[{i}]"), *x)?;
+    }
+    positive("vehicle.load_radius", v.load_radius)?;
+
+    let c = &w.cable;
+    finite("cable.length_min", &[c.length_min])?;
+    if c.length_min < 0.0 {
+        return Err((
+            "cable.length_min".into(),
+            format!("must be >= 0, got {}", c.length_min),
+        ));
+    }
+    positive("cable.length_max", c.length_max)?;
+    if c.length_max <= c.length_min {
+        return Err((
+            "cable.length_max".into(),
+            format!(
+                "must exceed cable.length_min ({} <= {})",
+                c.length_max, c.length_min
+            ),
+        ));
+    }
+
+    let m = &w.mpc;
+    if m.horizon == 0 {
+        return Err(("mpc.horizon".into(), "must be at least 1".into()));
+    }
+    if m.horizon > 10_000 {
+        return Err((
+            "mpc.horizon".into(),
+            format!("{} intervals is beyond what this tool plans", m.horizon),
+        ));
+    }
+    positive("mpc.dt", m.dt)?;
+    if let UDesSpec::Values(u) = &m.u_des {
+        finite("mpc.u_des", u)?;
+    }
+    if m.stage_weights.len() != NX + NU {
+        return Err((
+            "mpc.stage_weights".into(),
+            format!(
+                "needs {} entries (20 states, then 5 inputs), got {}",
+                NX + NU,
+                m.stage_weights.len()
+            ),
+        ));
+    }
+    if m.terminal_weights.len() != NX {
+        return Err((
+            "mpc.terminal_weights".into(),
+            format!("needs {NX} entries, got {}", m.terminal_weights.len()),
+        ));
+    }
+    for (f, ws) in [
+        ("mpc.stage_weights", &m.stage_weights),
+        ("mpc.terminal_weights", &m.terminal_weights),
+    ] {
+        finite(f, ws)?;
+        if let Some(x) = ws.iter().find(|x| **x < 0.0) {
+            return Err((f.into(), format!("weights must be >= 0, got {x}")));
+        }
+    }
+    finite("mpc.obstacle_weight", &[m.obstacle_weight])?;
+    if m.obstacle_weight < 0.0 {
+        return Err(("mpc.obstacle_weight".into(), "must be >= 0".into()));
+    }
+    if m.cable_points < 2 {
+        return Err((
+            "mpc.cable_points".into(),
+            "must be at least 2 (load and quadrotor)".into(),
+        ));
+    }
+    finite("mpc.alpha", &[m.alpha])?;
+    if m.alpha < 2.0 {
+        return Err((
+            "mpc.alpha".into(),
+            format!("must be >= 2 so that eq. 13 is smooth, got {}", m.alpha),
+        ));
+    }
+    positive("mpc.beta", m.beta)?;
+    positive("mpc.gamma", m.gamma)?;
+    let b = &m.bounds;
+    for (f, r) in [
+        ("mpc.bounds.thrust", b.thrust),
+        ("mpc.bounds.moment_x", b.moment_x),
+        ("mpc.bounds.moment_y", b.moment_y),
+        ("mpc.bounds.moment_z", b.moment_z),
+        ("mpc.bounds.pulley_torque", b.pulley_torque),
+    ] {
+        if let Some(r) = r {
+            range(f, r)?;
+        }
+    }
+    if m.converged.max_iterations == 0 {
+        return Err((
+            "mpc.converged.max_iterations".into(),
+            "must be at least 1".into(),
+        ));
+    }
+    positive("mpc.converged.tolerance", m.converged.tolerance)?;
+
+    for (name, s) in [("initial", &w.initial), ("goal", &w.goal)] {
+        let x = s.state();
+        finite(name, &x)?;
+        let pn = (s.cable_direction.iter().map(|v| v * v).sum::<f64>()).sqrt();
+        if (pn - 1.0).abs() > 1e-6 {
+            return Err((
+                format!("{name}.cable_direction"),
+                format!("must be a unit vector, its norm is {pn}"),
+            ));
+        }
+        let pw: f64 = (0..3)
+            .map(|i| s.cable_direction[i] * s.cable_angular_velocity[i])
+            .sum();
+        if pw.abs() > 1e-6 {
+            return Err((
+                format!("{name}.cable_angular_velocity"),
+                format!("must be perpendicular to the cable (p . omega = {pw})"),
+            ));
+        }
+        if s.attitude[1].cos().abs() < 1e-3 {
+            return Err((
+                format!("{name}.attitude"),
+                "pitch at +-90 degrees is an Euler-angle singularity".into(),
+            ));
+        }
+        if s.cable_length < c.length_min || s.cable_length > c.length_max {
+            return Err((
+                format!("{name}.cable_length"),
+                format!(
+                    "{} is outside [cable.length_min, cable.length_max] = [{}, {}]",
+                    s.cable_length, c.length_min, c.length_max
+                ),
+            ));
+        }
+        if s.cable_length < model::MIN_CABLE_LENGTH {
+            return Err((
+                format!("{name}.cable_length"),
+                "must be positive (eq. 4 divides by it)".into(),
+            ));
+        }
+    }
+
+    let s = &w.simulation;
+    positive("simulation.t_final", s.t_final)?;
+    positive("simulation.step", s.step)?;
+    if s.step > m.dt {
+        return Err((
+            "simulation.step".into(),
+            format!("must not exceed mpc.dt ({} > {})", s.step, m.dt),
+        ));
+    }
+    let ratio = m.dt / s.step;
+    if (ratio - ratio.round()).abs() > 1e-9 * ratio {
+        return Err((
+            "simulation.step".into(),
+            format!(
+                "mpc.dt ({}) must be a whole multiple of it ({})",
+                m.dt, s.step
+            ),
+        ));
+    }
+
+    let g = &w.gate;
+    finite("gate.min_clearance_m", &[g.min_clearance_m])?;
+    positive("gate.goal_tolerance_m", g.goal_tolerance_m)?;
+    Ok(())
+}
+
+fn resolve_plates(w: &WorldFile) -> Result<Vec<Plate>, Invalid> {
+    let mut names = std::collections::HashSet::new();
+    w.obstacles
+        .plates
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let f = |k: &str| format!("obstacles.plates[{i}].{k}");
+            if p.name.trim().is_empty() {
+                return Err((f("name"), "must not be empty".into()));
+            }
+            if !names.insert(p.name.clone()) {
+                return Err((f("name"), format!("`{}` names another plate too", p.name)));
+            }
+            finite(&f("at"), &[p.at])?;
+            finite(&f("velocity"), &p.velocity)?;
+            positive(&f("thickness"), p.thickness)?;
+            let given = [p.x, p.y, p.z];
+            let axis = ["x", "y", "z"];
+            let n = p.normal.index();
+            if given[n].is_some() {
+                return Err((
+                    f(axis[n]),
+                    format!(
+                        "a plate with normal `{}` has no range along its normal; give `at` instead",
+                        axis[n]
+                    ),
+                ));
+            }
+            let [a, b] = p.normal.in_plane();
+            let mut span = [[0.0; 2]; 2];
+            for (j, ax) in [a, b].into_iter().enumerate() {
+                let r = given[ax].ok_or_else(|| {
+                    (
+                        f(axis[ax]),
+                        format!(
+                            "a plate with normal `{}` needs its range along {}",
+                            axis[n], axis[ax]
+                        ),
+                    )
+                })?;
+                range(&f(axis[ax]), r)?;
+                span[j] = r;
+            }
+            Ok(Plate {
+                name: p.name.clone(),
+                normal: p.normal,
+                at: p.at,
+                span,
+                thickness: p.thickness,
+                velocity: p.velocity,
+            })
+        })
+        .collect()
+}
+
+/// The start must not put any cable point inside a plate's slab.
+fn check_start_clear(w: &World) -> Result<(), Invalid> {
+    let x = w.spec.initial.state();
+    let n = w.spec.mpc.cable_points;
+    for (i, plate) in w.plates.iter().enumerate() {
+        for k in 0..n {
+            let s = k as f64 / (n - 1) as f64;
+            let pt: [f64; 3] = std::array::from_fn(|j| x[j] - s * x[idx::L] * x[idx::P + j]);
+            if plate.in_footprint(&pt, 0.0)
+                && plate.normal_offset(&pt, 0.0).abs() <= 0.5 * plate.thickness
+            {
+                return Err((
+                    format!("obstacles.plates[{i}]"),
+                    format!(
+                        "the initial state puts cable point {k} at {pt:?} inside plate `{}`",
+                        plate.name
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// 1-based line and column of a byte offset.
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, col)
+}
+
+/// The first backticked word of a serde message (`missing field `name``).
+fn backticked(msg: &str) -> Option<String> {
+    let start = msg.find('`')? + 1;
+    let len = msg[start..].find('`')?;
+    Some(msg[start..start + len].to_string())
+}
+
+/// Dotted path of the innermost key or value that contains a byte offset.
+fn path_at(text: &str, offset: usize) -> Option<String> {
+    use toml::de::{DeTable, DeValue};
+    fn walk(v: &DeValue<'_>, offset: usize, path: &mut String) {
+        match v {
+            DeValue::Table(t) => {
+                for (k, val) in t.iter() {
+                    let in_key = k.span().contains(&offset);
+                    if in_key
+                        || val.span().contains(&offset)
+                        || matches!(val.get_ref(), DeValue::Table(_) | DeValue::Array(_))
+                            && contains_deep(val.get_ref(), offset)
+                    {
+                        if !path.is_empty() {
+                            path.push('.');
+                        }
+                        path.push_str(k.get_ref());
+                        if !in_key {
+                            walk(val.get_ref(), offset, path);
+                        }
+                        return;
+                    }
+                }
+            }
+            DeValue::Array(a) => {
+                for (i, val) in a.iter().enumerate() {
+                    if val.span().contains(&offset) || contains_deep(val.get_ref(), offset) {
+                        path.push_str(&format!("[{i}]"));
+                        walk(val.get_ref(), offset, path);
+                        return;
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    fn contains_deep(v: &DeValue<'_>, offset: usize) -> bool {
+        match v {
+            DeValue::Table(t) => t.iter().any(|(k, val)| {
+                k.span().contains(&offset)
+                    || val.span().contains(&offset)
+                    || contains_deep(val.get_ref(), offset)
+            }),
+            DeValue::Array(a) => a
+                .iter()
+                .any(|val| val.span().contains(&offset) || contains_deep(val.get_ref(), offset)),
+            _ => false,
+        }
+    }
+    let doc = DeTable::parse(text).ok()?;
+    let root = DeValue::Table(doc.into_inner());
+    let mut path = String::new();
+    walk(&root, offset, &mut path);
+    (!path.is_empty()).then_some(path)
+}
+
+/// Line and column of a dotted field path, or of its nearest ancestor present in the file.
+fn locate(text: &str, field: &str) -> Option<(usize, usize)> {
+    use toml::de::{DeTable, DeValue};
+    let doc = DeTable::parse(text).ok()?;
+    let mut segs: Vec<Seg> = Vec::new();
+    for part in field.split('.') {
+        let (name, rest) = part.split_once('[').map_or((part, ""), |(n, r)| (n, r));
+        segs.push(Seg::Key(name.to_string()));
+        for idx in rest.split('[') {
+            if let Ok(i) = idx.trim_end_matches(']').parse::<usize>() {
+                segs.push(Seg::Index(i));
+            }
+        }
+    }
+    let mut best: Option<usize> = None;
+    let mut cur = DeValue::Table(doc.into_inner());
+    for seg in segs {
+        let next = match (&cur, seg) {
+            (DeValue::Table(t), Seg::Key(k)) => t
+                .iter()
+                .find(|(kk, _)| kk.get_ref() == &k)
+                .map(|(kk, v)| (kk.span().start, v.clone())),
+            (DeValue::Array(a), Seg::Index(i)) => a.get(i).map(|v| (v.span().start, v.clone())),
+            _ => None,
+        };
+        match next {
+            Some((start, v)) => {
+                best = Some(start);
+                cur = v.into_inner();
+            }
+            None => break,
+        }
+    }
+    best.map(|o| line_col(text, o))
+}
+
+enum Seg {
+    Key(String),
+    Index(usize),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_world_is_the_paper() {
+        let w = World::default_world();
+        assert_eq!(w.spec.mpc.horizon, 60);
+        assert_eq!(w.plates.len(), 2);
+        assert_eq!(
+            w.spec.initial.state(),
+            model::hanging_state([0.0, 0.0, 1.0], 1.0)
+        );
+        assert_eq!(
+            w.spec.goal.state(),
+            model::hanging_state([6.0, 0.0, 1.0], 1.0)
+        );
+    }
+
+    #[test]
+    fn unknown_field_names_line_and_field() {
+        let text = "name = \"t\"\n[mpc]\nhorizon = 10\nhorizn = 3\n";
+        let e = World::from_str(text, "t.toml").unwrap_err();
+        assert_eq!(e.line, Some(4), "{e}");
+        assert!(e.field.contains("horizn"), "{e}");
+        assert!(e.to_string().starts_with("t.toml:4:"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_names_field() {
+        let text = "name = \"t\"\n[vehicle]\nmass_load = \"heavy\"\n";
+        let e = World::from_str(text, "t.toml").unwrap_err();
+        assert_eq!(e.line, Some(3), "{e}");
+        assert_eq!(e.field, "vehicle.mass_load", "{e}");
+    }
+
+    #[test]
+    fn semantic_errors_are_located() {
+        let cases = [
+            (
+                "name = \"t\"\n[vehicle]\nmass_load = -0.1\n",
+                "vehicle.mass_load",
+                3,
+            ),
+            (
+                "name = \"t\"\n[cable]\nlength_min = 0.5\nlength_max = 0.2\n",
+                "cable.length_max",
+                4,
+            ),
+            ("name = \"t\"\n[mpc]\nhorizon = 0\n", "mpc.horizon", 3),
+            ("name = \"t\"\n[mpc]\ndt = -0.04\n", "mpc.dt", 3),
+            (
+                "name = \"t\"\n[[obstacles.plates]]\nname = \"a\"\nnormal = \"z\"\nat = 1.0\nx = [1.0, 1.0]\ny = [0.0, 1.0]\n",
+                "obstacles.plates[0].x",
+                6,
+            ),
+        ];
+        for (text, field, line) in cases {
+            let e = World::from_str(text, "t.toml").unwrap_err();
+            assert_eq!(e.field, field, "{e}");
+            assert_eq!(e.line, Some(line), "{e}");
+        }
+    }
+
+    #[test]
+    fn start_inside_obstacle_is_rejected() {
+        let text = "name = \"t\"\n[[obstacles.plates]]\nname = \"a\"\nnormal = \"z\"\nat = 1.5\nx = [-1.0, 1.0]\ny = [-1.0, 1.0]\n";
+        let e = World::from_str(text, "t.toml").unwrap_err();
+        assert_eq!(e.field, "obstacles.plates[0]", "{e}");
+        assert_eq!(e.line, Some(2), "{e}");
+    }
+
+    #[test]
+    fn resolved_world_round_trips() {
+        let w = World::default_world();
+        let again = World::from_str(&w.resolved_toml(), "resolved").unwrap();
+        assert_eq!(again.spec, w.spec);
+    }
+}

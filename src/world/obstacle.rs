@@ -1,0 +1,161 @@
+//! Obstacle geometry: rectangular plates, horizontal or vertical, optionally moving.
+//!
+//! A plate lies in the plane `x[normal] = at + velocity[normal] t`, over a rectangle given by two
+//! ranges along the other two axes (its *footprint*), both shifted by the plate's velocity. The
+//! paper's tunnel is two horizontal plates (`normal = z`); walls, windows and boxes are built from
+//! vertical ones. `thickness` is used by the true-geometry audit (a thin box); the planner's
+//! potential (eq. 13) treats the plate as a surface.
+
+use serde::{Deserialize, Serialize};
+
+/// A coordinate axis of the inertial frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Axis {
+    /// x
+    X,
+    /// y
+    Y,
+    /// z (up)
+    Z,
+}
+
+impl Axis {
+    /// Index 0, 1 or 2.
+    pub fn index(self) -> usize {
+        match self {
+            Axis::X => 0,
+            Axis::Y => 1,
+            Axis::Z => 2,
+        }
+    }
+    /// The two other axes, in increasing order.
+    pub fn in_plane(self) -> [usize; 2] {
+        match self {
+            Axis::X => [1, 2],
+            Axis::Y => [0, 2],
+            Axis::Z => [0, 1],
+        }
+    }
+}
+
+/// A resolved rectangular plate.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Plate {
+    /// Name used in reports.
+    pub name: String,
+    /// Axis normal to the plate.
+    pub normal: Axis,
+    /// Position along the normal at `t = 0` (m).
+    pub at: f64,
+    /// Ranges of the footprint along the two in-plane axes (`normal.in_plane()` order), at `t = 0`.
+    pub span: [[f64; 2]; 2],
+    /// Thickness of the plate for the true-geometry audit (m).
+    pub thickness: f64,
+    /// Constant velocity (m/s), known to the planner.
+    pub velocity: [f64; 3],
+}
+
+impl Plate {
+    /// Offset of the plate at time `t`: `velocity * t`.
+    #[inline]
+    pub fn shift(&self, t: f64) -> [f64; 3] {
+        [
+            self.velocity[0] * t,
+            self.velocity[1] * t,
+            self.velocity[2] * t,
+        ]
+    }
+
+    /// Position along the normal at time `t`.
+    #[inline]
+    pub fn at_time(&self, t: f64) -> f64 {
+        self.at + self.velocity[self.normal.index()] * t
+    }
+
+    /// Footprint ranges at time `t`.
+    #[inline]
+    pub fn span_at(&self, t: f64) -> [[f64; 2]; 2] {
+        let s = self.shift(t);
+        let [a, b] = self.normal.in_plane();
+        [
+            [self.span[0][0] + s[a], self.span[0][1] + s[a]],
+            [self.span[1][0] + s[b], self.span[1][1] + s[b]],
+        ]
+    }
+
+    /// Whether the projection of `pt` along the normal falls inside the footprint at time `t`.
+    pub fn in_footprint(&self, pt: &[f64; 3], t: f64) -> bool {
+        let sp = self.span_at(t);
+        let [a, b] = self.normal.in_plane();
+        (sp[0][0]..=sp[0][1]).contains(&pt[a]) && (sp[1][0]..=sp[1][1]).contains(&pt[b])
+    }
+
+    /// Signed distance of `pt` from the plate's mid-plane along the normal at time `t`.
+    pub fn normal_offset(&self, pt: &[f64; 3], t: f64) -> f64 {
+        pt[self.normal.index()] - self.at_time(t)
+    }
+
+    /// Centre of the plate at time `t`.
+    pub fn center(&self, t: f64) -> [f64; 3] {
+        let sp = self.span_at(t);
+        let [a, b] = self.normal.in_plane();
+        let mut c = [0.0; 3];
+        c[self.normal.index()] = self.at_time(t);
+        c[a] = 0.5 * (sp[0][0] + sp[0][1]);
+        c[b] = 0.5 * (sp[1][0] + sp[1][1]);
+        c
+    }
+
+    /// Half extents of the plate's box (in the axis order x, y, z).
+    pub fn half_extents(&self) -> [f64; 3] {
+        let [a, b] = self.normal.in_plane();
+        let mut h = [0.0; 3];
+        h[self.normal.index()] = 0.5 * self.thickness;
+        h[a] = 0.5 * (self.span[0][1] - self.span[0][0]);
+        h[b] = 0.5 * (self.span[1][1] - self.span[1][0]);
+        h
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn floor() -> Plate {
+        Plate {
+            name: "floor".into(),
+            normal: Axis::Z,
+            at: 1.2,
+            span: [[2.0, 4.0], [-0.5, 0.5]],
+            thickness: 0.02,
+            velocity: [0.5, 0.0, 0.1],
+        }
+    }
+
+    #[test]
+    fn moving_plate_geometry() {
+        let p = floor();
+        assert!(p.in_footprint(&[2.1, 0.0, 0.0], 0.0));
+        assert!(!p.in_footprint(&[2.1, 0.0, 0.0], 1.0)); // moved to [2.5, 4.5]
+        assert!((p.at_time(2.0) - 1.4).abs() < 1e-12);
+        assert!((p.normal_offset(&[0.0, 0.0, 1.5], 0.0) - 0.3).abs() < 1e-12);
+        assert_eq!(p.center(0.0), [3.0, 0.0, 1.2]);
+        assert_eq!(p.half_extents(), [1.0, 0.5, 0.01]);
+    }
+
+    #[test]
+    fn vertical_plate_axes() {
+        let wall = Plate {
+            name: "wall".into(),
+            normal: Axis::X,
+            at: 3.0,
+            span: [[-1.0, 1.0], [0.0, 2.0]],
+            thickness: 0.1,
+            velocity: [0.0; 3],
+        };
+        assert!(wall.in_footprint(&[0.0, 0.5, 1.0], 0.0));
+        assert!(!wall.in_footprint(&[0.0, 0.5, 2.5], 0.0));
+        assert_eq!(wall.half_extents(), [0.05, 1.0, 1.0]);
+    }
+}

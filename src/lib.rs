@@ -8,4 +8,6 @@
 //! clearance) -> [`report`] (report.json, CSV, plots).
 
 pub mod model;
+pub mod ocp;
+pub mod solver;
 pub mod world;

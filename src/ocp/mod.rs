@@ -1,0 +1,289 @@
+//! The optimal control problem (paper eqs. 7-20) in multiple-shooting form.
+//!
+//! ```text
+//! min  sum_{k<N} 1/2 |h_k(x_k, u_k)|^2 + 1/2 |h_N(x_N)|^2
+//! s.t. x_0 = x_hat,  x_{k+1} = F(x_k, u_k)  (RK4, eq. 9),
+//!      L_min <= L_k <= L_max (k = 1..N),  u_lo <= u_k <= u_hi (optional)
+//! ```
+//! with the nonlinear least-squares residuals (so that Gauss-Newton applies)
+//! `h_k = [sqrt(Q1) ([x_k; u_k] - [x_des; u_des]); sqrt(Q2) Lambda(x_k, t_k)]` (eqs. 12, 15) and
+//! `h_N = sqrt(W_N) (x_N - x_des)`. `Lambda` is the potential of [`potential`] at the cable points.
+//! `t_k = t + k dt` lets moving plates move along the horizon. The bound on `L_0` is dropped:
+//! `x_0` is fixed to the measurement.
+
+pub mod potential;
+
+use crate::model::{Input, NU, NX, Params, Real, State, idx};
+use crate::world::World;
+use nalgebra::{Const, SMatrix, SVector, U1};
+use num_dual::DualSVec64;
+pub use potential::Potential;
+
+/// Stage variable size `[x; u]`.
+pub const NZ: usize = NX + NU;
+/// Variables the potential depends on: `x_L` (3), `p` (3), `L`.
+const POT_VARS: [usize; 7] = [0, 1, 2, 3, 4, 5, idx::L];
+
+/// The OCP data.
+#[derive(Clone, Debug)]
+pub struct Ocp {
+    /// Planner's model parameters.
+    pub params: Params,
+    /// Number of shooting intervals `N`.
+    pub horizon: usize,
+    /// Shooting interval (s).
+    pub dt: f64,
+    /// Desired state.
+    pub x_des: State,
+    /// Reference input.
+    pub u_des: Input,
+    /// `diag(Q1)` on `[x; u]`.
+    pub stage_weights: [f64; NZ],
+    /// `diag(W_N)`.
+    pub terminal_weights: [f64; NX],
+    /// `Q2 = obstacle_weight * I`.
+    pub obstacle_weight: f64,
+    /// The potential field.
+    pub potential: Potential,
+    /// `[L_min, L_max]`.
+    pub length_bounds: [f64; 2],
+    /// Input lower bounds (`-inf` where unbounded).
+    pub input_lo: Input,
+    /// Input upper bounds (`+inf` where unbounded).
+    pub input_hi: Input,
+}
+
+impl Ocp {
+    /// The OCP of a world.
+    pub fn from_world(w: &World) -> Self {
+        let m = &w.spec.mpc;
+        let (input_lo, input_hi) = m.bounds.arrays();
+        Ocp {
+            params: w.params(),
+            horizon: m.horizon,
+            dt: m.dt,
+            x_des: w.spec.goal.state(),
+            u_des: w.u_des(),
+            stage_weights: std::array::from_fn(|i| m.stage_weights[i]),
+            terminal_weights: std::array::from_fn(|i| m.terminal_weights[i]),
+            obstacle_weight: m.obstacle_weight,
+            potential: Potential {
+                plates: w.plates.clone(),
+                alpha: m.alpha,
+                beta: m.beta,
+                gamma: m.gamma,
+                cable_points: m.cable_points,
+            },
+            length_bounds: [w.spec.cable.length_min, w.spec.cable.length_max],
+            input_lo,
+            input_hi,
+        }
+    }
+
+    /// Size of the stage residual `h_k`.
+    pub fn stage_residual_len(&self) -> usize {
+        NZ + self.potential.cable_points
+    }
+
+    /// The stage residual `h_k(x, u)` at time `t` into `out` (length [`Self::stage_residual_len`]).
+    pub fn stage_residual<T: Real>(&self, t: f64, x: &State<T>, u: &Input<T>, out: &mut [T]) {
+        for i in 0..NX {
+            out[i] = (x[i] - self.x_des[i]) * self.stage_weights[i].sqrt();
+        }
+        for j in 0..NU {
+            out[NX + j] = (u[j] - self.u_des[j]) * self.stage_weights[NX + j].sqrt();
+        }
+        let (x_l, p) = ([x[0], x[1], x[2]], [x[3], x[4], x[5]]);
+        let sw = self.obstacle_weight.sqrt();
+        for i in 0..self.potential.cable_points {
+            let q = self.potential.cable_point(&x_l, &p, x[idx::L], i);
+            out[NZ + i] = self.potential.field(t, &q) * sw;
+        }
+    }
+
+    /// Stage cost `1/2 |h_k|^2`.
+    pub fn stage_cost(&self, t: f64, x: &State, u: &Input) -> f64 {
+        let track: f64 = (0..NX)
+            .map(|i| self.stage_weights[i] * (x[i] - self.x_des[i]).powi(2))
+            .chain((0..NU).map(|j| self.stage_weights[NX + j] * (u[j] - self.u_des[j]).powi(2)))
+            .sum();
+        let (x_l, p) = ([x[0], x[1], x[2]], [x[3], x[4], x[5]]);
+        let obs: f64 = (0..self.potential.cable_points)
+            .map(|i| {
+                self.potential
+                    .field(t, &self.potential.cable_point(&x_l, &p, x[idx::L], i))
+                    .powi(2)
+            })
+            .sum();
+        0.5 * track + 0.5 * self.obstacle_weight * obs
+    }
+
+    /// Terminal cost `1/2 |h_N|^2`.
+    pub fn terminal_cost(&self, x: &State) -> f64 {
+        0.5 * (0..NX)
+            .map(|i| self.terminal_weights[i] * (x[i] - self.x_des[i]).powi(2))
+            .sum::<f64>()
+    }
+
+    /// Gauss-Newton model of the stage at `(x, u)`, time `t`: writes `H = J^T J` and `g = J^T h`
+    /// on `[x; u]` and returns the cost `1/2 |h|^2`. Allocation-free.
+    pub fn stage_gauss_newton(
+        &self,
+        t: f64,
+        x: &State,
+        u: &Input,
+        h: &mut SMatrix<f64, NZ, NZ>,
+        g: &mut SVector<f64, NZ>,
+    ) -> f64 {
+        h.fill(0.0);
+        let mut cost = 0.0;
+        for i in 0..NZ {
+            let d = if i < NX {
+                x[i] - self.x_des[i]
+            } else {
+                u[i - NX] - self.u_des[i - NX]
+            };
+            let w = self.stage_weights[i];
+            h[(i, i)] = w;
+            g[i] = w * d;
+            cost += 0.5 * w * d * d;
+        }
+        if self.obstacle_weight == 0.0 || self.potential.plates.is_empty() {
+            return cost;
+        }
+        type D7 = DualSVec64<7>;
+        let xl: [D7; 3] = std::array::from_fn(|i| D7::from_re(x[i]).derivative(i));
+        let p: [D7; 3] = std::array::from_fn(|i| D7::from_re(x[3 + i]).derivative(3 + i));
+        let l = D7::from_re(x[idx::L]).derivative(6);
+        let w = self.obstacle_weight;
+        for i in 0..self.potential.cable_points {
+            let q = self.potential.cable_point(&xl, &p, l, i);
+            let lam = self.potential.field(t, &q);
+            let grad = lam.eps.unwrap_generic(Const::<7>, U1);
+            cost += 0.5 * w * lam.re * lam.re;
+            for (a, &ia) in POT_VARS.iter().enumerate() {
+                g[ia] += w * lam.re * grad[a];
+                for (b, &ib) in POT_VARS.iter().enumerate() {
+                    h[(ia, ib)] += w * grad[a] * grad[b];
+                }
+            }
+        }
+        cost
+    }
+
+    /// Gauss-Newton model of the terminal cost (exact: it is quadratic).
+    pub fn terminal_gauss_newton(
+        &self,
+        x: &State,
+        h: &mut SMatrix<f64, NX, NX>,
+        g: &mut SVector<f64, NX>,
+    ) -> f64 {
+        h.fill(0.0);
+        for i in 0..NX {
+            h[(i, i)] = self.terminal_weights[i];
+            g[i] = self.terminal_weights[i] * (x[i] - self.x_des[i]);
+        }
+        self.terminal_cost(x)
+    }
+
+    /// Whether input `j` carries a bound.
+    pub fn input_bounded(&self, j: usize) -> bool {
+        self.input_lo[j].is_finite() || self.input_hi[j].is_finite()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::project;
+
+    fn ocp() -> Ocp {
+        Ocp::from_world(&World::default_world())
+    }
+
+    /// A state with cable points near the tunnel floor, so the potential matters.
+    fn near_tunnel() -> (State, Input) {
+        let mut x = crate::model::hanging_state([2.4, 0.05, 1.15], 0.55);
+        x[3] = 0.1;
+        x[4] = -0.05;
+        x[5] = -0.99;
+        x[6..18].copy_from_slice(&[
+            0.05, -0.1, 0.02, 0.8, 0.1, -0.1, 0.2, 0.1, 0.0, 0.1, 0.2, -0.1,
+        ]);
+        x[idx::L_DOT] = -0.2;
+        project(&mut x);
+        (x, [20.0, 0.01, -0.02, 0.0, -0.05])
+    }
+
+    #[test]
+    fn gauss_newton_matches_finite_differences_of_residual() {
+        let ocp = ocp();
+        let (x, u) = near_tunnel();
+        let mut h = SMatrix::<f64, NZ, NZ>::zeros();
+        let mut g = SVector::<f64, NZ>::zeros();
+        let cost = ocp.stage_gauss_newton(0.0, &x, &u, &mut h, &mut g);
+        assert!((cost - ocp.stage_cost(0.0, &x, &u)).abs() < 1e-12);
+        let m = ocp.stage_residual_len();
+        let mut r0 = vec![0.0; m];
+        ocp.stage_residual(0.0, &x, &u, &mut r0);
+        assert!((0.5 * r0.iter().map(|v| v * v).sum::<f64>() - cost).abs() < 1e-12);
+        // the potential really is active here
+        assert!(r0[NZ..].iter().any(|v| *v > 1e-3), "{:?}", &r0[NZ..]);
+        // J by central differences, then compare J^T J and J^T r
+        let eps = 1e-6;
+        let mut jac = vec![[0.0; NZ]; m];
+        for j in 0..NZ {
+            let (mut xp, mut xm, mut up, mut um) = (x, x, u, u);
+            if j < NX {
+                xp[j] += eps;
+                xm[j] -= eps;
+            } else {
+                up[j - NX] += eps;
+                um[j - NX] -= eps;
+            }
+            let (mut rp, mut rm) = (vec![0.0; m], vec![0.0; m]);
+            ocp.stage_residual(0.0, &xp, &up, &mut rp);
+            ocp.stage_residual(0.0, &xm, &um, &mut rm);
+            for i in 0..m {
+                jac[i][j] = (rp[i] - rm[i]) / (2.0 * eps);
+            }
+        }
+        for a in 0..NZ {
+            let ga: f64 = (0..m).map(|i| jac[i][a] * r0[i]).sum();
+            assert!(
+                (ga - g[a]).abs() < 1e-6 * (1.0 + ga.abs()),
+                "g[{a}]: fd {ga} vs {}",
+                g[a]
+            );
+            for b in 0..NZ {
+                let hab: f64 = (0..m).map(|i| jac[i][a] * jac[i][b]).sum();
+                assert!(
+                    (hab - h[(a, b)]).abs() < 1e-5 * (1.0 + hab.abs()),
+                    "H[{a},{b}]: fd {hab} vs {}",
+                    h[(a, b)]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn gradient_is_cost_derivative() {
+        let ocp = ocp();
+        let (x, u) = near_tunnel();
+        let mut h = SMatrix::<f64, NZ, NZ>::zeros();
+        let mut g = SVector::<f64, NZ>::zeros();
+        ocp.stage_gauss_newton(0.3, &x, &u, &mut h, &mut g);
+        for j in [0, 2, 3, 5, idx::L] {
+            let eps = 1e-6;
+            let (mut xp, mut xm) = (x, x);
+            xp[j] += eps;
+            xm[j] -= eps;
+            let fd = (ocp.stage_cost(0.3, &xp, &u) - ocp.stage_cost(0.3, &xm, &u)) / (2.0 * eps);
+            assert!(
+                (fd - g[j]).abs() < 1e-6 * (1.0 + fd.abs()),
+                "{j}: {fd} vs {}",
+                g[j]
+            );
+        }
+    }
+}

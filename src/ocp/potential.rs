@@ -1,0 +1,114 @@
+//! The repulsive potential of rectangular plates (paper eqs. 13-15).
+//!
+//! For a plate with normal axis `n`, in-plane axes `a`, `b`, footprint ranges `[a1, a2]`,
+//! `[b1, b2]` and position `n0` (all at the stage's time, for moving plates):
+//! ```text
+//! lambda(q) = exp(-((q_a - (a1 + a2)/2) / ((a2 - a1)/beta))^alpha)
+//!           * exp(-((q_b - (b1 + b2)/2) / ((b2 - b1)/beta))^alpha)
+//!           * exp(-gamma (q_n - n0)^2)
+//! ```
+//! The paper's horizontal plate is `n = z`. The field is the sum over plates (eq. 14) and is
+//! evaluated at the cable points `x_L - (i / (n - 1)) L p`, `i = 0 .. n - 1` (paper: n = 11;
+//! `i = n - 1` is the quadrotor). The powers are taken as `(s^2)^(alpha/2)`, smooth for `alpha >= 2`.
+
+use crate::model::Real;
+use crate::world::Plate;
+
+/// Eq. 13-14 parameters and the plates.
+#[derive(Clone, Debug)]
+pub struct Potential {
+    /// The plates.
+    pub plates: Vec<Plate>,
+    /// Footprint sharpness.
+    pub alpha: f64,
+    /// Footprint scale.
+    pub beta: f64,
+    /// Normal decay (1/m^2).
+    pub gamma: f64,
+    /// Number of cable points.
+    pub cable_points: usize,
+}
+
+impl Potential {
+    #[inline]
+    fn pow_half_alpha<T: Real>(&self, s2: T) -> T {
+        let e = 0.5 * self.alpha;
+        if e.fract() == 0.0 {
+            s2.powi(e as i32)
+        } else {
+            s2.powf(e)
+        }
+    }
+
+    /// Eq. 13 for one plate at time `t`.
+    pub fn plate_field<T: Real>(&self, plate: &Plate, t: f64, q: &[T; 3]) -> T {
+        let span = plate.span_at(t);
+        let [a, b] = plate.normal.in_plane();
+        let sa = (q[a] - 0.5 * (span[0][0] + span[0][1])) * (self.beta / (span[0][1] - span[0][0]));
+        let sb = (q[b] - 0.5 * (span[1][0] + span[1][1])) * (self.beta / (span[1][1] - span[1][0]));
+        let dn = q[plate.normal.index()] - plate.at_time(t);
+        (-(self.pow_half_alpha(sa * sa) + self.pow_half_alpha(sb * sb) + dn * dn * self.gamma))
+            .exp()
+    }
+
+    /// Eq. 14: the sum over plates.
+    pub fn field<T: Real>(&self, t: f64, q: &[T; 3]) -> T {
+        self.plates
+            .iter()
+            .fold(T::zero(), |acc, p| acc + self.plate_field(p, t, q))
+    }
+
+    /// Cable point `i`: `x_L - (i / (n - 1)) L p`.
+    #[inline]
+    pub fn cable_point<T: Real>(&self, x_l: &[T; 3], p: &[T; 3], l: T, i: usize) -> [T; 3] {
+        let s = l * (i as f64 / (self.cable_points - 1) as f64);
+        [x_l[0] - p[0] * s, x_l[1] - p[1] * s, x_l[2] - p[2] * s]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::{Axis, Plate};
+
+    fn pot() -> Potential {
+        Potential {
+            plates: vec![Plate {
+                name: "floor".into(),
+                normal: Axis::Z,
+                at: 1.2,
+                span: [[2.0, 4.0], [-0.5, 0.5]],
+                thickness: 0.01,
+                velocity: [0.0; 3],
+            }],
+            alpha: 8.0,
+            beta: 1.6,
+            gamma: 50.0,
+            cable_points: 11,
+        }
+    }
+
+    #[test]
+    fn closed_form_values() {
+        let p = pot();
+        // centre of the plate: all three factors are 1
+        assert!((p.field::<f64>(0.0, &[3.0, 0.0, 1.2]) - 1.0).abs() < 1e-15);
+        // 0.1 m above the centre: exp(-50 * 0.01)
+        assert!((p.field::<f64>(0.0, &[3.0, 0.0, 1.3]) - (-0.5f64).exp()).abs() < 1e-15);
+        // at the x edge: ((1/(2/1.6))^8) = 0.8^8
+        let v: f64 = p.field(0.0, &[4.0, 0.0, 1.2]);
+        assert!((v - (-(0.8f64.powi(8))).exp()).abs() < 1e-15);
+        // far outside: vanishes
+        assert!(p.field::<f64>(0.0, &[0.0, 0.0, 1.2]) < 1e-20);
+    }
+
+    #[test]
+    fn non_integer_alpha_matches_integer_path() {
+        let mut p = pot();
+        p.alpha = 8.0000001;
+        let a: f64 = p.field(0.0, &[3.7, 0.1, 1.25]);
+        p.alpha = 8.0;
+        let b = p.field(0.0, &[3.7, 0.1, 1.25]);
+        assert!((a - b).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,425 @@
+//! Gauss-Newton SQP for the multiple-shooting OCP, in two modes.
+//!
+//! * **RTI** (the paper's, default): per control step, one QP linearized at the shifted previous
+//!   solution, full step (Diehl et al. 2002).
+//! * **Converged** (the paper's "without RTI"): SQP iterations until the step and the shooting
+//!   gaps are below the tolerance, each step length chosen by backtracking on the l1 merit
+//!   function `phi(w) = J(w) + mu (|x_0 - x_hat|_1 + sum_k |F(x_k, u_k) - x_{k+1}|_1)`, with
+//!   `mu > |lam|_inf`, and the Armijo condition `phi(w + a dw) <= phi(w) + 1e-4 a D phi`,
+//!   `D phi = g^T dw - mu |c|_1`. A full-step GN-SQP cycles on this problem from the hover guess.
+//!
+//! The parts: [`SqpSettings`], the [`Workspace`] (all buffers, allocated once), the iteration
+//! ([`Mpc::step`]), and the per-step [`StepInfo`]. A failed QP or a model singularity is a status
+//! in the info: the plan then falls back to the shifted previous one.
+
+pub mod qp;
+
+use crate::model::{self, Input, ModelError, NU, NX, Sensitivities, State, idx, rk4_sensitivities};
+use crate::ocp::Ocp;
+use crate::world::SolverMode;
+use qp::{OcpQp, QpInfo, QpSolution, QpSolver, QpStatus};
+use serde::Serialize;
+use std::time::Instant;
+
+/// SQP settings.
+#[derive(Clone, Debug)]
+pub struct SqpSettings {
+    /// RTI or converged.
+    pub mode: SolverMode,
+    /// Converged mode: iteration cap per control step.
+    pub max_iterations: usize,
+    /// Converged mode: tolerance on `|dw|_inf` and on the shooting gaps.
+    pub tolerance: f64,
+}
+
+/// Outcome of one control step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StepStatus {
+    /// The QP (every QP, in converged mode) was solved and its step taken.
+    Ok,
+    /// Converged mode: the iteration cap was reached first (the last iterate is used).
+    NotConverged,
+    /// The QP failed: the shifted previous plan is used.
+    QpFailed,
+    /// The model could not be evaluated along the plan: the shifted previous plan is used.
+    ModelSingular,
+}
+
+impl StepStatus {
+    /// Short name used in CSV and reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StepStatus::Ok => "ok",
+            StepStatus::NotConverged => "not_converged",
+            StepStatus::QpFailed => "qp_failed",
+            StepStatus::ModelSingular => "model_singular",
+        }
+    }
+}
+
+/// Information about one control step (data, not an error).
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct StepInfo {
+    /// Outcome.
+    pub status: StepStatus,
+    /// Status of the last QP.
+    pub qp_status: QpStatus,
+    /// Model error, when `status` is `ModelSingular`.
+    pub model_error: Option<ModelError>,
+    /// SQP iterations (1 in RTI).
+    pub sqp_iterations: usize,
+    /// QP interior-point iterations, summed.
+    pub qp_iterations: u32,
+    /// QPs that failed in this step.
+    pub qp_failures: usize,
+    /// Wall time of the whole step (ms).
+    pub time_ms: f64,
+    /// Of which: sensitivities and cost linearization (ms).
+    pub linearize_ms: f64,
+    /// Of which: QP solves (ms).
+    pub qp_ms: f64,
+    /// NLP cost of the plan after the step.
+    pub cost: f64,
+    /// Largest shooting gap of the plan after the step (converged mode; RTI: of the linearization).
+    pub max_gap: f64,
+}
+
+/// All buffers of the SQP, allocated once.
+pub struct Workspace {
+    /// Plan states `x_0..x_N`.
+    pub x: Vec<State>,
+    /// Plan inputs `u_0..u_{N-1}`.
+    pub u: Vec<Input>,
+    qp: OcpQp,
+    sol: QpSolution,
+    sens: Vec<Sensitivities>,
+    x_trial: Vec<State>,
+    u_trial: Vec<Input>,
+}
+
+/// The model predictive controller: OCP, settings, QP backend and workspace.
+pub struct Mpc {
+    /// The OCP.
+    pub ocp: Ocp,
+    /// Settings.
+    pub settings: SqpSettings,
+    backend: Box<dyn QpSolver + Send>,
+    ws: Workspace,
+    merit_mu: f64,
+}
+
+impl Mpc {
+    /// A controller whose initial plan is `x_init` held and `u_init` applied at every node.
+    pub fn new(
+        ocp: Ocp,
+        settings: SqpSettings,
+        backend: Box<dyn QpSolver + Send>,
+        x_init: &State,
+        u_init: &Input,
+    ) -> Self {
+        let n = ocp.horizon;
+        let x_bounded = vec![idx::L];
+        let u_bounded: Vec<usize> = (0..NU).filter(|&j| ocp.input_bounded(j)).collect();
+        let qp = OcpQp::new(n, x_bounded, u_bounded);
+        let ws = Workspace {
+            x: vec![*x_init; n + 1],
+            u: vec![*u_init; n],
+            qp,
+            sol: QpSolution::new(n),
+            sens: vec![Sensitivities::default(); n],
+            x_trial: vec![*x_init; n + 1],
+            u_trial: vec![*u_init; n],
+        };
+        Mpc {
+            ocp,
+            settings,
+            backend,
+            ws,
+            merit_mu: 0.0,
+        }
+    }
+
+    /// Name of the QP backend.
+    pub fn backend_name(&self) -> &'static str {
+        self.backend.name()
+    }
+
+    /// The current plan (states, inputs).
+    pub fn plan(&self) -> (&[State], &[Input]) {
+        (&self.ws.x, &self.ws.u)
+    }
+
+    /// One control step at time `t` from the measured state `x_hat`: returns the input to apply
+    /// over the next interval and the step's info. Afterwards the plan is shifted by one interval,
+    /// ready for the next step.
+    pub fn step(&mut self, t: f64, x_hat: &State) -> (Input, StepInfo) {
+        let start = Instant::now();
+        let mut info = StepInfo {
+            status: StepStatus::Ok,
+            qp_status: QpStatus::Solved,
+            model_error: None,
+            sqp_iterations: 0,
+            qp_iterations: 0,
+            qp_failures: 0,
+            time_ms: 0.0,
+            linearize_ms: 0.0,
+            qp_ms: 0.0,
+            cost: f64::NAN,
+            max_gap: f64::NAN,
+        };
+        match self.settings.mode {
+            SolverMode::Rti => self.rti(t, x_hat, &mut info),
+            SolverMode::Converged => self.converged(t, x_hat, &mut info),
+        }
+        let u0 = self.clamped_first_input();
+        self.shift();
+        info.time_ms = start.elapsed().as_secs_f64() * 1e3;
+        (u0, info)
+    }
+
+    fn clamped_first_input(&self) -> Input {
+        std::array::from_fn(|j| self.ws.u[0][j].clamp(self.ocp.input_lo[j], self.ocp.input_hi[j]))
+    }
+
+    fn rti(&mut self, t: f64, x_hat: &State, info: &mut StepInfo) {
+        info.sqp_iterations = 1;
+        let t0 = Instant::now();
+        let lin = self.linearize(t, x_hat);
+        info.linearize_ms += t0.elapsed().as_secs_f64() * 1e3;
+        match lin {
+            Err(e) => {
+                info.status = StepStatus::ModelSingular;
+                info.model_error = Some(e);
+            }
+            Ok(_) => {
+                info.max_gap = self.max_gap_of_qp();
+                let q = self.solve_qp(info);
+                if q.status.is_usable() {
+                    self.apply_step(1.0);
+                    info.cost = self.cost(t);
+                } else {
+                    info.status = StepStatus::QpFailed;
+                }
+            }
+        }
+    }
+
+    fn converged(&mut self, t: f64, x_hat: &State, info: &mut StepInfo) {
+        info.status = StepStatus::NotConverged;
+        for _ in 0..self.settings.max_iterations {
+            info.sqp_iterations += 1;
+            let t0 = Instant::now();
+            let lin = self.linearize(t, x_hat);
+            info.linearize_ms += t0.elapsed().as_secs_f64() * 1e3;
+            let cost = match lin {
+                Err(e) => {
+                    info.status = StepStatus::ModelSingular;
+                    info.model_error = Some(e);
+                    return;
+                }
+                Ok(c) => c,
+            };
+            let q = self.solve_qp(info);
+            if !q.status.is_usable() {
+                info.status = StepStatus::QpFailed;
+                return;
+            }
+            let gap = self.max_gap_of_qp();
+            let step_norm = self.step_norm();
+            if step_norm < self.settings.tolerance && gap < self.settings.tolerance {
+                info.status = StepStatus::Ok;
+                info.cost = cost;
+                info.max_gap = gap;
+                return;
+            }
+            // l1 merit line search
+            let lam_max = self.ws.sol.lam.iter().map(|l| l.amax()).fold(0.0, f64::max);
+            self.merit_mu = self.merit_mu.max(1.1 * lam_max + 1e-6);
+            let infeas = self.infeasibility_of_qp();
+            let phi0 = cost + self.merit_mu * infeas;
+            let dphi = self.directional_derivative() - self.merit_mu * infeas;
+            let mut alpha = 1.0;
+            let mut accepted = false;
+            while alpha > 1e-6 {
+                if let Ok(phi) = self.merit_at(t, x_hat, alpha) {
+                    if phi <= phi0 + 1e-4 * alpha * dphi.min(0.0) {
+                        accepted = true;
+                        break;
+                    }
+                }
+                alpha *= 0.5;
+            }
+            if !accepted {
+                // no decrease found: stop with the current iterate
+                info.cost = cost;
+                info.max_gap = gap;
+                return;
+            }
+            self.apply_step(alpha);
+            info.cost = self.cost(t);
+        }
+    }
+
+    /// Linearizes at the current plan into the QP; returns the plan's cost.
+    fn linearize(&mut self, t: f64, x_hat: &State) -> Result<f64, ModelError> {
+        let ocp = &self.ocp;
+        let ws = &mut self.ws;
+        let n = ocp.horizon;
+        let mut cost = 0.0;
+        for k in 0..n {
+            rk4_sensitivities(&ocp.params, &ws.x[k], &ws.u[k], ocp.dt, &mut ws.sens[k])?;
+            let s = &ws.sens[k];
+            ws.qp.a[k] = s.a;
+            ws.qp.b[k] = s.b;
+            for i in 0..NX {
+                ws.qp.c[k][i] = s.x_next[i] - ws.x[k + 1][i];
+            }
+            cost += ocp.stage_gauss_newton(
+                t + k as f64 * ocp.dt,
+                &ws.x[k],
+                &ws.u[k],
+                &mut ws.qp.h[k],
+                &mut ws.qp.g[k],
+            );
+            for j in 0..NU {
+                ws.qp.u_lo[k][j] = ocp.input_lo[j] - ws.u[k][j];
+                ws.qp.u_hi[k][j] = ocp.input_hi[j] - ws.u[k][j];
+            }
+        }
+        cost += ocp.terminal_gauss_newton(&ws.x[n], &mut ws.qp.h_n, &mut ws.qp.g_n);
+        for k in 0..=n {
+            ws.qp.x_lo[k][idx::L] = ocp.length_bounds[0] - ws.x[k][idx::L];
+            ws.qp.x_hi[k][idx::L] = ocp.length_bounds[1] - ws.x[k][idx::L];
+        }
+        for i in 0..NX {
+            ws.qp.x0[i] = x_hat[i] - ws.x[0][i];
+        }
+        Ok(cost)
+    }
+
+    fn solve_qp(&mut self, info: &mut StepInfo) -> QpInfo {
+        let t0 = Instant::now();
+        let q = self.backend.solve(&self.ws.qp, &mut self.ws.sol);
+        info.qp_ms += t0.elapsed().as_secs_f64() * 1e3;
+        info.qp_iterations += q.iterations;
+        info.qp_status = q.status;
+        if !q.status.is_usable() {
+            info.qp_failures += 1;
+        }
+        q
+    }
+
+    fn apply_step(&mut self, alpha: f64) {
+        let ws = &mut self.ws;
+        for (x, d) in ws.x.iter_mut().zip(&ws.sol.dx) {
+            for i in 0..NX {
+                x[i] += alpha * d[i];
+            }
+        }
+        for (u, d) in ws.u.iter_mut().zip(&ws.sol.du) {
+            for j in 0..NU {
+                u[j] += alpha * d[j];
+            }
+        }
+    }
+
+    fn max_gap_of_qp(&self) -> f64 {
+        self.ws.qp.c.iter().map(|c| c.amax()).fold(0.0, f64::max)
+    }
+
+    fn infeasibility_of_qp(&self) -> f64 {
+        self.ws.qp.c.iter().map(|c| c.lp_norm(1)).sum::<f64>() + self.ws.qp.x0.lp_norm(1)
+    }
+
+    fn step_norm(&self) -> f64 {
+        let dx = self.ws.sol.dx.iter().map(|d| d.amax()).fold(0.0, f64::max);
+        let du = self.ws.sol.du.iter().map(|d| d.amax()).fold(0.0, f64::max);
+        dx.max(du)
+    }
+
+    fn directional_derivative(&self) -> f64 {
+        let ws = &self.ws;
+        let n = ws.qp.horizon;
+        let mut d = 0.0;
+        for k in 0..n {
+            let g = &ws.qp.g[k];
+            d += (0..NX).map(|i| g[i] * ws.sol.dx[k][i]).sum::<f64>();
+            d += (0..NU).map(|j| g[NX + j] * ws.sol.du[k][j]).sum::<f64>();
+        }
+        d + ws.qp.g_n.dot(&ws.sol.dx[n])
+    }
+
+    /// Merit function at `w + alpha dw` (uses the trial buffers).
+    fn merit_at(&mut self, t: f64, x_hat: &State, alpha: f64) -> Result<f64, ModelError> {
+        let ocp = &self.ocp;
+        let ws = &mut self.ws;
+        let n = ocp.horizon;
+        for k in 0..=n {
+            for i in 0..NX {
+                ws.x_trial[k][i] = ws.x[k][i] + alpha * ws.sol.dx[k][i];
+            }
+        }
+        for k in 0..n {
+            for j in 0..NU {
+                ws.u_trial[k][j] = ws.u[k][j] + alpha * ws.sol.du[k][j];
+            }
+        }
+        let mut cost = ocp.terminal_cost(&ws.x_trial[n]);
+        let mut infeas: f64 = (0..NX).map(|i| (ws.x_trial[0][i] - x_hat[i]).abs()).sum();
+        for k in 0..n {
+            cost += ocp.stage_cost(t + k as f64 * ocp.dt, &ws.x_trial[k], &ws.u_trial[k]);
+            let next = model::rk4(&ocp.params, &ws.x_trial[k], &ws.u_trial[k], ocp.dt)?;
+            infeas += (0..NX)
+                .map(|i| (next[i] - ws.x_trial[k + 1][i]).abs())
+                .sum::<f64>();
+        }
+        let v = cost + self.merit_mu * infeas;
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(ModelError::NonFinite)
+        }
+    }
+
+    /// NLP cost of the current plan.
+    pub fn cost(&self, t: f64) -> f64 {
+        let ocp = &self.ocp;
+        let n = ocp.horizon;
+        (0..n)
+            .map(|k| ocp.stage_cost(t + k as f64 * ocp.dt, &self.ws.x[k], &self.ws.u[k]))
+            .sum::<f64>()
+            + ocp.terminal_cost(&self.ws.x[n])
+    }
+
+    /// Shifts the plan by one interval; the new last node is simulated with the last input.
+    fn shift(&mut self) {
+        let ws = &mut self.ws;
+        let n = ws.u.len();
+        ws.x.rotate_left(1);
+        ws.u.rotate_left(1);
+        if n >= 2 {
+            ws.u[n - 1] = ws.u[n - 2];
+        }
+        let prev = ws.x[n - 1];
+        ws.x[n] = model::rk4(&self.ocp.params, &prev, &ws.u[n - 1], self.ocp.dt).unwrap_or(prev);
+        model::project(&mut ws.x[n]);
+    }
+}
+
+/// A QP backend by name.
+pub fn backend(kind: crate::world::QpBackend) -> Box<dyn QpSolver + Send> {
+    match kind {
+        crate::world::QpBackend::Clarabel => Box::new(qp::clarabel::ClarabelQp::new()),
+    }
+}
+
+/// Settings from a world.
+pub fn settings(w: &crate::world::World) -> SqpSettings {
+    let m = &w.spec.mpc;
+    SqpSettings {
+        mode: m.mode,
+        max_iterations: m.converged.max_iterations,
+        tolerance: m.converged.tolerance,
+    }
+}

@@ -9,5 +9,7 @@
 
 pub mod model;
 pub mod ocp;
+pub mod report;
+pub mod sim;
 pub mod solver;
 pub mod world;

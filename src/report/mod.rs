@@ -1,0 +1,315 @@
+//! Outputs of a run: the gate's verdict, `report.json`, `trajectory.csv` and SVG plots.
+//!
+//! Every file is written to a temporary name and renamed into place, `report.json` last, so a
+//! folder never holds a half-written report. Timings (`solver.step_ms`, `timing`) are the only
+//! fields of `report.json` that differ between two runs of the same world.
+
+pub mod gate;
+pub mod plot;
+
+use crate::model::{NU, NX, idx};
+use crate::sim::{RunOutcome, RunResult};
+use crate::world::World;
+use gate::Check;
+use serde::Serialize;
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+
+/// Summary statistics of a sample (nearest-rank percentiles).
+#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
+pub struct Stats {
+    /// Mean.
+    pub mean: f64,
+    /// Median.
+    pub median: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+impl Stats {
+    /// Statistics of `v` (zeros when empty).
+    pub fn of(v: &[f64]) -> Self {
+        if v.is_empty() {
+            return Stats {
+                mean: 0.0,
+                median: 0.0,
+                p99: 0.0,
+                max: 0.0,
+            };
+        }
+        let mut s = v.to_vec();
+        s.sort_by(f64::total_cmp);
+        let rank = |q: f64| s[((q * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1];
+        Stats {
+            mean: s.iter().sum::<f64>() / s.len() as f64,
+            median: rank(0.5),
+            p99: rank(0.99),
+            max: s[s.len() - 1],
+        }
+    }
+}
+
+/// Versions of this tool and the engines it links.
+pub fn versions() -> Value {
+    let mut m = serde_json::Map::new();
+    m.insert("quadpulley".into(), json!(env!("CARGO_PKG_VERSION")));
+    for kv in env!("QUADPULLEY_DEP_VERSIONS")
+        .split(',')
+        .filter(|s| !s.is_empty())
+    {
+        if let Some((k, v)) = kv.split_once('=') {
+            m.insert(k.into(), json!(v));
+        }
+    }
+    m.insert("rustc".into(), json!(env!("QUADPULLEY_RUSTC")));
+    Value::Object(m)
+}
+
+/// The evaluated run: verdict, checks and the JSON report.
+pub struct Report {
+    /// Whether every check passed.
+    pub passed: bool,
+    /// The checks, in order.
+    pub checks: Vec<Check>,
+    /// The report document.
+    pub json: Value,
+}
+
+/// Final load-position error (m).
+pub fn final_load_error(world: &World, r: &RunResult) -> f64 {
+    let goal = world.spec.goal.load_position;
+    (0..3)
+        .map(|i| (r.final_state[i] - goal[i]).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// Evaluates the gate and builds the report document.
+pub fn build(world: &World, r: &RunResult) -> Report {
+    let checks = gate::evaluate(world, r);
+    let passed = checks.iter().all(|c| c.passed);
+    let step_ms: Vec<f64> = r.samples.iter().map(|s| s.info.time_ms).collect();
+    let qp_failures: usize = r.samples.iter().map(|s| s.info.qp_failures).sum();
+    let mut by_status = serde_json::Map::new();
+    for s in &r.samples {
+        let e = by_status.entry(s.info.status.as_str()).or_insert(json!(0));
+        *e = json!(e.as_u64().unwrap_or(0) + 1);
+    }
+    let qp_it: Vec<f64> = r
+        .samples
+        .iter()
+        .map(|s| s.info.qp_iterations as f64)
+        .collect();
+    let sqp_it: Vec<f64> = r
+        .samples
+        .iter()
+        .map(|s| s.info.sqp_iterations as f64)
+        .collect();
+    let err = final_load_error(world, r);
+    let sim_time = r.final_time;
+    let wall = r.planner_wall_s + r.plant_wall_s;
+    let world_json = serde_json::to_value(&world.spec).expect("world serializes");
+    let json = json!({
+        "schema": "quadpulley.report/1",
+        "verdict": if passed { "pass" } else { "fail" },
+        "reasons": checks.iter().filter(|c| !c.passed || passed).map(|c| c.message.clone()).collect::<Vec<_>>(),
+        "checks": checks,
+        "run": {
+            "world": world.spec.name,
+            "source": world.source,
+            "outcome": r.outcome,
+            "t_final_s": sim_time,
+            "control_steps": r.samples.len(),
+            "mode": world.spec.mpc.mode,
+            "horizon": world.spec.mpc.horizon,
+            "dt_s": world.spec.mpc.dt,
+        },
+        "plant": { "engine": r.plant_engine, "step_s": r.plant_step },
+        "goal": {
+            "final_load_error_m": err,
+            "final_load_position_m": &r.final_state[..3],
+            "target_load_position_m": world.spec.goal.load_position,
+            "tolerance_m": world.spec.gate.goal_tolerance_m,
+        },
+        "clearance": {
+            "kind": "point: the cable points against the plates, inside their footprints",
+            "min_m": r.point_clearance.as_ref().map(|c| c.min_m),
+            "t_s": r.point_clearance.as_ref().map(|c| c.t_s),
+            "obstacle": r.point_clearance.as_ref().map(|c| c.obstacle.clone()),
+            "point": r.point_clearance.as_ref().map(|c| c.point),
+            "threshold_m": world.spec.gate.min_clearance_m,
+        },
+        "cable": r.cable,
+        "solver": {
+            "mode": world.spec.mpc.mode,
+            "qp_backend": r.qp_backend,
+            "qp_failures": qp_failures,
+            "steps_by_status": by_status,
+            "qp_iterations": Stats::of(&qp_it),
+            "sqp_iterations": Stats::of(&sqp_it),
+            "step_ms": Stats::of(&step_ms),
+        },
+        "timing": {
+            "planner_s": r.planner_wall_s,
+            "plant_s": r.plant_wall_s,
+            "real_time_factor": if wall > 0.0 { sim_time / wall } else { 0.0 },
+        },
+        "world": world_json,
+        "versions": versions(),
+    });
+    Report {
+        passed,
+        checks,
+        json,
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(format!(".tmp-{}", std::process::id()));
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes).inspect_err(|_| {
+        let _ = std::fs::remove_file(&tmp);
+    })?;
+    std::fs::rename(&tmp, path).inspect_err(|_| {
+        let _ = std::fs::remove_file(&tmp);
+    })
+}
+
+/// The trajectory as CSV (columns documented in the README).
+pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let mut head: Vec<String> = vec!["t".into()];
+    head.extend(idx::NAMES.iter().map(|s| s.to_string()));
+    head.extend(idx::INPUT_NAMES.iter().map(|s| s.to_string()));
+    head.extend(
+        [
+            "status",
+            "qp_status",
+            "sqp_iterations",
+            "qp_iterations",
+            "step_ms",
+            "point_clearance_m",
+        ]
+        .iter()
+        .map(|s| s.to_string()),
+    );
+    w.write_record(&head)?;
+    for s in &r.samples {
+        let mut row: Vec<String> = Vec::with_capacity(head.len());
+        row.push(format!("{:.3}", s.t));
+        row.extend(s.x.iter().take(NX).map(|v| format!("{v:.9e}")));
+        row.extend(s.u.iter().take(NU).map(|v| format!("{v:.9e}")));
+        row.push(s.info.status.as_str().into());
+        row.push(
+            serde_json::to_value(s.info.qp_status)
+                .ok()
+                .and_then(|v| v.as_str().map(String::from))
+                .unwrap_or_default(),
+        );
+        row.push(s.info.sqp_iterations.to_string());
+        row.push(s.info.qp_iterations.to_string());
+        row.push(format!("{:.4}", s.info.time_ms));
+        row.push(s.clearance_m.map(|c| format!("{c:.6}")).unwrap_or_default());
+        w.write_record(&row)?;
+    }
+    w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
+}
+
+/// Writes all outputs of a run into `dir` (created if needed); `report.json` last.
+pub fn write_outputs(
+    dir: &Path,
+    world: &World,
+    r: &RunResult,
+    rep: &Report,
+) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let csv = trajectory_csv(r).map_err(std::io::Error::other)?;
+    write_atomic(&dir.join("trajectory.csv"), &csv)?;
+    for (name, svg) in plot::all(world, r).map_err(std::io::Error::other)? {
+        write_atomic(&dir.join(name), svg.as_bytes())?;
+    }
+    write_atomic(
+        &dir.join("world.resolved.toml"),
+        world.resolved_toml().as_bytes(),
+    )?;
+    let mut text = serde_json::to_string_pretty(&rep.json).map_err(std::io::Error::other)?;
+    text.push('\n');
+    write_atomic(&dir.join("report.json"), text.as_bytes())
+}
+
+/// One-paragraph summary for the terminal.
+pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
+    let s = &rep.json["solver"]["step_ms"];
+    let mut out = format!(
+        "world {} ({} s, {} control steps, {} / {}, plant {})\n",
+        world.spec.name,
+        r.final_time.round(),
+        r.samples.len(),
+        rep.json["solver"]["mode"].as_str().unwrap_or("?"),
+        r.qp_backend,
+        r.plant_engine
+    );
+    out += &format!(
+        "  final load error {:.4} m, point clearance min {}, cable {:.3}..{:.3} m\n",
+        final_load_error(world, r),
+        r.point_clearance.as_ref().map_or(
+            "n/a (never inside a footprint)".to_string(),
+            |c| format!("{:.4} m at t = {:.2} s ({})", c.min_m, c.t_s, c.obstacle)
+        ),
+        r.cable.min_length_m,
+        r.samples
+            .iter()
+            .map(|s| s.x[idx::L])
+            .fold(f64::NEG_INFINITY, f64::max),
+    );
+    out += &format!(
+        "  step time ms: mean {:.2}, median {:.2}, p99 {:.2}, max {:.2}; QP failures {}\n",
+        s["mean"].as_f64().unwrap_or(0.0),
+        s["median"].as_f64().unwrap_or(0.0),
+        s["p99"].as_f64().unwrap_or(0.0),
+        s["max"].as_f64().unwrap_or(0.0),
+        rep.json["solver"]["qp_failures"]
+    );
+    if let RunOutcome::PlantFailed { t_s, error } = &r.outcome {
+        out += &format!("  plant failed at t = {t_s:.3} s: {error}\n");
+    }
+    out += &format!("verdict: {}\n", if rep.passed { "PASS" } else { "FAIL" });
+    for c in &rep.checks {
+        out += &format!(
+            "  [{}] {}\n",
+            if c.passed { "ok" } else { "FAIL" },
+            c.message
+        );
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stats_nearest_rank() {
+        let v: Vec<f64> = (1..=100).map(|i| i as f64).collect();
+        let s = Stats::of(&v);
+        assert_eq!((s.mean, s.median, s.p99, s.max), (50.5, 50.0, 99.0, 100.0));
+        assert_eq!(Stats::of(&[3.0]).p99, 3.0);
+    }
+
+    #[test]
+    fn atomic_write_leaves_no_temporary() {
+        let dir = std::env::temp_dir().join(format!("qp-atomic-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        write_atomic(&dir.join("a.txt"), b"hello").unwrap();
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("a.txt")]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,218 @@
+//! SVG plots in the manner of the paper's Fig. 4: side view (x-z) with the plates and the cable
+//! drawn at intervals, cable length over time, inputs over time. plotters' SVG backend with its
+//! built-in font metrics: no system fonts are needed.
+
+use crate::model::{idx, quadrotor_position};
+use crate::sim::RunResult;
+use crate::world::{Axis, World};
+use plotters::prelude::*;
+
+type PlotResult = Result<String, String>;
+
+fn err<E: std::fmt::Debug>(e: E) -> String {
+    format!("plot: {e:?}")
+}
+
+/// Every plot of a run, as (file name, SVG text).
+pub fn all(world: &World, r: &RunResult) -> Result<Vec<(&'static str, String)>, String> {
+    Ok(vec![
+        ("side_view.svg", side_view(world, r)?),
+        ("cable_length.svg", cable_length(world, r)?),
+        ("inputs.svg", inputs(r)?),
+    ])
+}
+
+/// Side view (x-z): plates, load and quadrotor paths, the cable every 0.4 s.
+pub fn side_view(world: &World, r: &RunResult) -> PlotResult {
+    let load: Vec<(f64, f64)> = r.samples.iter().map(|s| (s.x[0], s.x[2])).collect();
+    let quad: Vec<(f64, f64)> = r
+        .samples
+        .iter()
+        .map(|s| {
+            let q = quadrotor_position(&s.x);
+            (q[0], q[2])
+        })
+        .collect();
+    let mut xs: Vec<f64> = load.iter().chain(&quad).map(|p| p.0).collect();
+    let mut zs: Vec<f64> = load.iter().chain(&quad).map(|p| p.1).collect();
+    for p in &world.plates {
+        let sp = p.span_at(0.0);
+        let [a, b] = p.normal.in_plane();
+        for (j, ax) in [a, b].into_iter().enumerate() {
+            match ax {
+                0 => xs.extend(sp[j]),
+                2 => zs.extend(sp[j]),
+                _ => {}
+            }
+        }
+        match p.normal {
+            Axis::X => xs.push(p.at),
+            Axis::Z => zs.push(p.at),
+            Axis::Y => {}
+        }
+    }
+    let (x0, x1) = bounds(&xs, 0.3);
+    let (z0, z1) = bounds(&zs, 0.3);
+    let width = 1000u32;
+    let height =
+        ((width as f64 - 120.0) * (z1 - z0) / (x1 - x0) + 120.0).clamp(300.0, 900.0) as u32;
+    let mut s = String::new();
+    {
+        let root = SVGBackend::with_string(&mut s, (width, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut c = ChartBuilder::on(&root)
+            .caption(
+                format!("{}: side view (x-z)", world.spec.name),
+                ("sans-serif", 20),
+            )
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(x0..x1, z0..z1)
+            .map_err(err)?;
+        c.configure_mesh()
+            .x_desc("x (m)")
+            .y_desc("z (m)")
+            .draw()
+            .map_err(err)?;
+        for p in &world.plates {
+            let sp = p.span_at(0.0);
+            let style = ShapeStyle {
+                color: BLACK.mix(0.8),
+                filled: true,
+                stroke_width: 4,
+            };
+            match p.normal {
+                Axis::Z => c
+                    .draw_series(LineSeries::new([(sp[0][0], p.at), (sp[0][1], p.at)], style))
+                    .map_err(err)?,
+                Axis::X => c
+                    .draw_series(LineSeries::new([(p.at, sp[1][0]), (p.at, sp[1][1])], style))
+                    .map_err(err)?,
+                Axis::Y => c
+                    .draw_series([Rectangle::new(
+                        [(sp[0][0], sp[1][0]), (sp[0][1], sp[1][1])],
+                        BLACK.mix(0.15).filled(),
+                    )])
+                    .map_err(err)?,
+            };
+        }
+        let every = ((0.4 / world.spec.mpc.dt).round() as usize).max(1);
+        for (l, q) in load.iter().zip(&quad).step_by(every) {
+            c.draw_series(LineSeries::new(
+                [*l, *q],
+                ShapeStyle {
+                    color: RGBColor(120, 120, 120).to_rgba(),
+                    filled: false,
+                    stroke_width: 1,
+                },
+            ))
+            .map_err(err)?;
+            c.draw_series([
+                Circle::new(*q, 4, RED.filled()),
+                Circle::new(*l, 3, BLUE.filled()),
+            ])
+            .map_err(err)?;
+        }
+        c.draw_series(LineSeries::new(load.clone(), BLUE.stroke_width(2)))
+            .map_err(err)?
+            .label("load")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+        c.draw_series(LineSeries::new(quad.clone(), RED.stroke_width(2)))
+            .map_err(err)?
+            .label("quadrotor")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
+        c.configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.9))
+            .draw()
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(s)
+}
+
+/// Cable length over time with its bounds.
+pub fn cable_length(world: &World, r: &RunResult) -> PlotResult {
+    let pts: Vec<(f64, f64)> = r.samples.iter().map(|s| (s.t, s.x[idx::L])).collect();
+    let t1 = r.final_time.max(1e-3);
+    let (lo, hi) = (world.spec.cable.length_min, world.spec.cable.length_max);
+    let mut s = String::new();
+    {
+        let root = SVGBackend::with_string(&mut s, (900, 350)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut c = ChartBuilder::on(&root)
+            .caption("cable length", ("sans-serif", 20))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..t1, (lo - 0.05)..(hi + 0.05))
+            .map_err(err)?;
+        c.configure_mesh()
+            .x_desc("t (s)")
+            .y_desc("L (m)")
+            .draw()
+            .map_err(err)?;
+        for b in [lo, hi] {
+            c.draw_series(LineSeries::new(
+                [(0.0, b), (t1, b)],
+                BLACK.mix(0.5).stroke_width(1),
+            ))
+            .map_err(err)?;
+        }
+        c.draw_series(LineSeries::new(pts, BLUE.stroke_width(2)))
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(s)
+}
+
+/// The five inputs over time, one panel each.
+pub fn inputs(r: &RunResult) -> PlotResult {
+    let names = [
+        "thrust f (N)",
+        "M_x (N m)",
+        "M_y (N m)",
+        "M_z (N m)",
+        "pulley torque tau (N m)",
+    ];
+    let t1 = r.final_time.max(1e-3);
+    let mut s = String::new();
+    {
+        let root = SVGBackend::with_string(&mut s, (900, 1000)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let panels = root.split_evenly((5, 1));
+        for (j, area) in panels.iter().enumerate() {
+            let pts: Vec<(f64, f64)> = r.samples.iter().map(|s| (s.t, s.u[j])).collect();
+            let vals: Vec<f64> = pts.iter().map(|p| p.1).collect();
+            let (y0, y1) = bounds(&vals, 0.1);
+            let mut c = ChartBuilder::on(area)
+                .caption(names[j], ("sans-serif", 16))
+                .margin(8)
+                .x_label_area_size(25)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0.0..t1, y0..y1)
+                .map_err(err)?;
+            c.configure_mesh().draw().map_err(err)?;
+            c.draw_series(LineSeries::new(pts, BLUE.stroke_width(2)))
+                .map_err(err)?;
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(s)
+}
+
+/// A padded range of the finite values of `v` (never empty).
+fn bounds(v: &[f64], pad: f64) -> (f64, f64) {
+    let (mut lo, mut hi) = v
+        .iter()
+        .filter(|x| x.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    if !lo.is_finite() {
+        (lo, hi) = (0.0, 1.0);
+    }
+    let span = (hi - lo).max(1e-3 * lo.abs().max(hi.abs()).max(1e-3));
+    (lo - pad * span, hi + pad * span)
+}

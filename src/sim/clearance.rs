@@ -1,0 +1,130 @@
+//! The paper's point clearance: the 11 cable points against the plates.
+//!
+//! A point's clearance to a plate counts only while the point is inside the plate's footprint.
+//! It is the distance to the plate's plane, signed positive on the side the point was on when it
+//! entered the footprint (or at the start, if it began inside), so it turns negative once the
+//! point has crossed the plate. Checked at every plant step.
+
+use crate::model::{State, idx};
+use crate::world::Plate;
+use serde::Serialize;
+
+/// Where and when the smallest clearance occurred.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct ClearanceMin {
+    /// Clearance (m); negative means the point crossed the plate.
+    pub min_m: f64,
+    /// Time (s).
+    pub t_s: f64,
+    /// Plate name.
+    pub obstacle: String,
+    /// Cable point index (0 = load, n-1 = quadrotor).
+    pub point: usize,
+}
+
+/// Tracks the point clearance along a run.
+#[derive(Clone, Debug)]
+pub struct PointClearance {
+    plates: Vec<Plate>,
+    n_points: usize,
+    /// Entry side per (plate, point): +1, -1, or 0 while outside the footprint.
+    side: Vec<f64>,
+    /// Overall minimum.
+    pub min: Option<ClearanceMin>,
+    /// Minimum over the current control interval (reset by `take_interval_min`).
+    interval_min: f64,
+    /// Whether any cable point was inside a footprint in the current interval.
+    interval_inside: bool,
+}
+
+impl PointClearance {
+    /// A tracker for these plates and `n_points` cable points.
+    pub fn new(plates: &[Plate], n_points: usize) -> Self {
+        Self {
+            plates: plates.to_vec(),
+            n_points,
+            side: vec![0.0; plates.len() * n_points],
+            min: None,
+            interval_min: f64::INFINITY,
+            interval_inside: false,
+        }
+    }
+
+    /// Observes the state at time `t`; returns whether any point is inside a footprint.
+    pub fn observe(&mut self, t: f64, x: &State) -> bool {
+        let mut inside_any = false;
+        for (pi, plate) in self.plates.iter().enumerate() {
+            for k in 0..self.n_points {
+                let s = k as f64 / (self.n_points - 1) as f64 * x[idx::L];
+                let q = [x[0] - s * x[3], x[1] - s * x[4], x[2] - s * x[5]];
+                let slot = &mut self.side[pi * self.n_points + k];
+                if !plate.in_footprint(&q, t) {
+                    *slot = 0.0;
+                    continue;
+                }
+                inside_any = true;
+                let d = plate.normal_offset(&q, t);
+                if *slot == 0.0 {
+                    *slot = if d >= 0.0 { 1.0 } else { -1.0 };
+                }
+                let c = *slot * d;
+                self.interval_min = self.interval_min.min(c);
+                if self.min.as_ref().is_none_or(|m| c < m.min_m) {
+                    self.min = Some(ClearanceMin {
+                        min_m: c,
+                        t_s: t,
+                        obstacle: plate.name.clone(),
+                        point: k,
+                    });
+                }
+            }
+        }
+        self.interval_inside |= inside_any;
+        inside_any
+    }
+
+    /// Minimum clearance since the last call (`None` when no point was inside a footprint).
+    pub fn take_interval_min(&mut self) -> Option<f64> {
+        let v = self.interval_inside.then_some(self.interval_min);
+        self.interval_min = f64::INFINITY;
+        self.interval_inside = false;
+        v
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::hanging_state;
+    use crate::world::Axis;
+
+    fn floor() -> Plate {
+        Plate {
+            name: "floor".into(),
+            normal: Axis::Z,
+            at: 1.2,
+            span: [[2.0, 4.0], [-0.5, 0.5]],
+            thickness: 0.01,
+            velocity: [0.0; 3],
+        }
+    }
+
+    #[test]
+    fn clearance_is_distance_and_turns_negative_on_crossing() {
+        let mut c = PointClearance::new(&[floor()], 11);
+        // outside the footprint: nothing counts
+        assert!(!c.observe(0.0, &hanging_state([0.0, 0.0, 1.0], 1.0)));
+        assert!(c.min.is_none());
+        // load 0.1 m above the floor, cable 0.5 m: load is the closest point
+        assert!(c.observe(0.1, &hanging_state([3.0, 0.0, 1.3], 0.5)));
+        let m = c.min.clone().unwrap();
+        assert!((m.min_m - 0.1).abs() < 1e-12 && m.point == 0 && m.obstacle == "floor");
+        // the load drops through the floor: negative clearance
+        c.observe(0.2, &hanging_state([3.0, 0.0, 1.15], 0.5));
+        let m = c.min.clone().unwrap();
+        assert!((m.min_m + 0.05).abs() < 1e-12, "{m:?}");
+        let iv = c.take_interval_min().unwrap();
+        assert!((iv + 0.05).abs() < 1e-12, "{iv}");
+        assert_eq!(c.take_interval_min(), None);
+    }
+}

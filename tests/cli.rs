@@ -1,0 +1,233 @@
+//! The binary: exit codes, error messages, outputs and determinism.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_quadpulley"))
+}
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("quadpulley-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn bad_world_files_exit_2_naming_file_line_and_field() {
+    let cases = [
+        ("bad-unknown-field.toml", 5, "mass_lod"),
+        ("bad-negative-mass.toml", 4, "vehicle.mass_load"),
+        ("bad-cable-bounds.toml", 5, "cable.length_max"),
+        ("bad-start-inside.toml", 3, "obstacles.plates[0]"),
+    ];
+    for (file, line, field) in cases {
+        let out_dir = tmp(file);
+        let out = bin()
+            .arg("run")
+            .arg(fixture(file))
+            .arg("--out")
+            .arg(&out_dir)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{file}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(&format!("{file}:{line}:")), "{file}: {err}");
+        assert!(err.contains(field), "{file}: {err}");
+        assert!(
+            !out_dir.exists(),
+            "{file}: an output folder was left behind"
+        );
+        // `check` reports the same error
+        let out = bin().arg("check").arg(fixture(file)).output().unwrap();
+        assert_eq!(out.status.code(), Some(2));
+    }
+    let out = bin()
+        .args(["run", "/nonexistent/world.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/world.toml"));
+}
+
+#[test]
+fn usage_error_exits_2() {
+    let out = bin().args(["run", "--no-such-flag"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn run_writes_outputs_and_passes() {
+    let dir = tmp("short-hover");
+    let out = bin()
+        .arg("run")
+        .arg(fixture("short-hover.toml"))
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "report.json",
+        "trajectory.csv",
+        "side_view.svg",
+        "cable_length.svg",
+        "inputs.svg",
+        "world.resolved.toml",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    let names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        names.iter().all(|n| !n.contains(".tmp")),
+        "temporary files left: {names:?}"
+    );
+    let rep: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(rep["verdict"], "pass");
+    assert_eq!(rep["world"]["name"], "short-hover");
+    assert!(rep["versions"]["clarabel"].is_string());
+    for k in ["mean", "median", "p99", "max"] {
+        assert!(rep["solver"]["step_ms"][k].as_f64().unwrap() > 0.0);
+    }
+    let csv = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(head.len(), 1 + 20 + 5 + 6);
+    assert_eq!(lines.count(), 10); // 0.4 s / 0.04 s
+    let svg = std::fs::read_to_string(dir.join("side_view.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("</svg>"));
+}
+
+#[test]
+fn failing_gate_exits_1_with_reasons() {
+    let dir = tmp("low-tunnel-gate");
+    let out = bin()
+        .arg("run")
+        .arg(fixture("low-tunnel-gate.toml"))
+        .arg("--out")
+        .arg(&dir)
+        .arg("-q")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let rep: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(rep["verdict"], "fail");
+    let failed: Vec<&str> = rep["checks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["passed"] == false)
+        .map(|c| c["name"].as_str().unwrap())
+        .collect();
+    assert!(failed.contains(&"clearance"), "{failed:?}");
+    assert!(
+        rep["reasons"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|r| r.as_str().unwrap().contains("below the threshold"))
+    );
+}
+
+/// Removes the fields that measure wall time.
+fn strip_timings(mut v: serde_json::Value) -> serde_json::Value {
+    v["solver"].as_object_mut().unwrap().remove("step_ms");
+    v.as_object_mut().unwrap().remove("timing");
+    v
+}
+
+#[test]
+fn default_world_runs_are_deterministic() {
+    let (a, b) = (tmp("det-a"), tmp("det-b"));
+    for d in [&a, &b] {
+        let out = bin()
+            .arg("run")
+            .arg("--out")
+            .arg(d)
+            .arg("-q")
+            .output()
+            .unwrap();
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let ra: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("report.json")).unwrap()).unwrap();
+    let rb: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(b.join("report.json")).unwrap()).unwrap();
+    assert_eq!(ra["verdict"], "pass");
+    assert_eq!(strip_timings(ra), strip_timings(rb));
+}
+
+#[test]
+fn model_command_matches_the_library() {
+    use std::io::Write;
+    let x = quadpulley::model::hanging_state([0.0, 0.0, 1.0], 1.0);
+    let prm = quadpulley::model::Params::paper();
+    let u = [21.0, 0.0, 0.01, 0.0, -0.03];
+    let mut child = bin()
+        .arg("model")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let line = serde_json::json!({"x": x, "u": u}).to_string();
+    let mut sing = x;
+    sing[7] = std::f64::consts::FRAC_PI_2;
+    let line2 = serde_json::json!({"x": sing, "u": u}).to_string();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(format!("{line}\n{line2}\n").as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    let mut rows = text.lines();
+    let v: serde_json::Value = serde_json::from_str(rows.next().unwrap()).unwrap();
+    let xd = quadpulley::model::dynamics(&prm, &x, &u).unwrap();
+    let xn = quadpulley::model::rk4(&prm, &x, &u, 0.04).unwrap();
+    for i in 0..20 {
+        assert_eq!(v["xdot"][i].as_f64().unwrap(), xd[i]);
+        assert_eq!(v["x_next"][i].as_f64().unwrap(), xn[i]);
+    }
+    let e: serde_json::Value = serde_json::from_str(rows.next().unwrap()).unwrap();
+    assert!(e["error"].as_str().unwrap().contains("singularity"));
+    // a malformed line is a usage error naming the line
+    let mut child = bin()
+        .arg("model")
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(b"{\"x\": [1, 2], \"u\": [0, 0, 0, 0, 0]}\n")
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("stdin:1"));
+}

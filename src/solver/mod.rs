@@ -411,6 +411,7 @@ impl Mpc {
 pub fn backend(kind: crate::world::QpBackend) -> Box<dyn QpSolver + Send> {
     match kind {
         crate::world::QpBackend::Clarabel => Box::new(qp::clarabel::ClarabelQp::new()),
+        crate::world::QpBackend::Riccati => Box::new(qp::riccati::RiccatiQp::new()),
     }
 }
 

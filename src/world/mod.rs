@@ -130,8 +130,10 @@ pub enum SolverMode {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum QpBackend {
-    /// Clarabel's sparse interior-point method.
+    /// Clarabel's sparse interior-point method (the reference).
     Clarabel,
+    /// The structured interior-point method with Riccati recursions.
+    Riccati,
 }
 
 /// The reference input `u_des` of eq. 12.

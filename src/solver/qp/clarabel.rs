@@ -33,8 +33,18 @@ impl Default for ClarabelQp {
 impl ClarabelQp {
     /// A backend with Clarabel's default tolerances.
     pub fn new() -> Self {
+        Self::with_tolerance(1e-8)
+    }
+
+    /// A backend with gap and feasibility tolerances `tol` (Clarabel's default: 1e-8); tighter
+    /// ones make it the reference in cross-checks.
+    pub fn with_tolerance(tol: f64) -> Self {
         let settings = DefaultSettingsBuilder::default()
             .verbose(false)
+            .tol_gap_abs(tol)
+            .tol_gap_rel(tol)
+            .tol_feas(tol)
+            .tol_ktratio(tol.max(1e-8) * 1e-2)
             .presolve_enable(false)
             .input_sparse_dropzeros(false)
             .max_iter(200)
@@ -281,7 +291,7 @@ impl QpSolver for ClarabelQp {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::solver::qp::kkt_residual;
 

@@ -1,0 +1,656 @@
+//! A structure-exploiting QP backend: a primal-dual interior-point method (Mehrotra
+//! predictor-corrector) whose Newton systems are solved by a Riccati recursion over the stages.
+//!
+//! Bounds `lo <= v <= hi` get slacks `s_lo = v - lo`, `s_hi = hi - v` and multipliers
+//! `l_lo, l_hi >= 0`. Eliminating slacks and multipliers from the Newton system leaves an
+//! equality-constrained LQ problem with Hessian `H_k + diag(l_lo/s_lo + l_hi/s_hi)`, solved by
+//! ```text
+//! P_N = H~_N;  Q_xx = H~_xx + A'PA,  Q_ux = H~_ux + B'PA,  Q_uu = H~_uu + B'PB,
+//! K = -Q_uu^-1 Q_ux,  P_k = Q_xx + Q_ux' K        (factorization, once per iteration)
+//! p_N = q~_N;  t = P c + p,  q_u = q~_u + B't,  k = -Q_uu^-1 q_u,  p_k = q~_x + A't + K'q_u
+//! dx_0 = c_init,  du_k = K dx_k + k,  dx_{k+1} = A dx_k + B du_k + c_k,  lam_k = -(P_k dx_k + p_k)
+//! ```
+//! The predictor and corrector share the factorization. All buffers are allocated when the
+//! backend first meets a horizon; an iteration allocates nothing. Multiplier signs are those of
+//! [`super::kkt_residual`].
+
+use super::{OcpQp, QpInfo, QpSolution, QpSolver, QpStatus};
+use crate::model::{NU, NX};
+use nalgebra::{SMatrix, SVector};
+
+type Mx = SMatrix<f64, NX, NX>;
+type Vx = SVector<f64, NX>;
+type Vu = SVector<f64, NU>;
+
+/// Settings of the interior-point method.
+#[derive(Clone, Debug)]
+pub struct RiccatiSettings {
+    /// Iteration cap.
+    pub max_iter: u32,
+    /// Tolerance on the stationarity residual (scaled by `1 + |g|_inf`).
+    pub tol_stat: f64,
+    /// Tolerance on the equality residual.
+    pub tol_eq: f64,
+    /// Tolerance on the mean complementarity `mu`.
+    pub tol_comp: f64,
+    /// Fraction of the step to the boundary.
+    pub step_fraction: f64,
+}
+
+impl Default for RiccatiSettings {
+    fn default() -> Self {
+        Self {
+            max_iter: 60,
+            tol_stat: 1e-9,
+            tol_eq: 1e-10,
+            tol_comp: 1e-10,
+            step_fraction: 0.995,
+        }
+    }
+}
+
+/// Slacks, multipliers and their steps for the bounds of one kind (states or inputs).
+#[derive(Clone, Debug)]
+struct Boxes<const D: usize> {
+    s_lo: Vec<SVector<f64, D>>,
+    s_hi: Vec<SVector<f64, D>>,
+    l_lo: Vec<SVector<f64, D>>,
+    l_hi: Vec<SVector<f64, D>>,
+    // residuals r_lo = v - lo - s_lo, r_hi = hi - v - s_hi
+    r_lo: Vec<SVector<f64, D>>,
+    r_hi: Vec<SVector<f64, D>>,
+    ds_lo: Vec<SVector<f64, D>>,
+    ds_hi: Vec<SVector<f64, D>>,
+    dl_lo: Vec<SVector<f64, D>>,
+    dl_hi: Vec<SVector<f64, D>>,
+}
+
+impl<const D: usize> Boxes<D> {
+    fn new(n: usize) -> Self {
+        let z = vec![SVector::<f64, D>::zeros(); n];
+        Self {
+            s_lo: z.clone(),
+            s_hi: z.clone(),
+            l_lo: z.clone(),
+            l_hi: z.clone(),
+            r_lo: z.clone(),
+            r_hi: z.clone(),
+            ds_lo: z.clone(),
+            ds_hi: z.clone(),
+            dl_lo: z.clone(),
+            dl_hi: z,
+        }
+    }
+}
+
+/// The workspace, sized for one horizon.
+struct Work {
+    n: usize,
+    // primal-dual iterate
+    dx: Vec<Vx>,
+    du: Vec<Vu>,
+    lam: Vec<Vx>,
+    xb: Boxes<NX>,
+    ub: Boxes<NU>,
+    // residuals
+    rs_x: Vec<Vx>,
+    rs_u: Vec<Vu>,
+    r_dyn: Vec<Vx>,
+    // Newton right-hand side and step
+    q_x: Vec<Vx>,
+    q_u: Vec<Vu>,
+    stp_x: Vec<Vx>,
+    stp_u: Vec<Vu>,
+    stp_lam: Vec<Vx>,
+    // factorization
+    p: Vec<Mx>,
+    k: Vec<SMatrix<f64, NU, NX>>,
+    quu_l: Vec<SMatrix<f64, NU, NU>>,
+    pv: Vec<Vx>,
+    kff: Vec<Vu>,
+    // barrier diagonals
+    sig_x: Vec<Vx>,
+    sig_u: Vec<Vu>,
+}
+
+impl Work {
+    fn new(n: usize) -> Self {
+        Self {
+            n,
+            dx: vec![Vx::zeros(); n + 1],
+            du: vec![Vu::zeros(); n],
+            lam: vec![Vx::zeros(); n + 1],
+            xb: Boxes::new(n + 1),
+            ub: Boxes::new(n),
+            rs_x: vec![Vx::zeros(); n + 1],
+            rs_u: vec![Vu::zeros(); n],
+            r_dyn: vec![Vx::zeros(); n + 1],
+            q_x: vec![Vx::zeros(); n + 1],
+            q_u: vec![Vu::zeros(); n],
+            stp_x: vec![Vx::zeros(); n + 1],
+            stp_u: vec![Vu::zeros(); n],
+            stp_lam: vec![Vx::zeros(); n + 1],
+            p: vec![Mx::zeros(); n + 1],
+            k: vec![SMatrix::zeros(); n],
+            quu_l: vec![SMatrix::zeros(); n],
+            pv: vec![Vx::zeros(); n + 1],
+            kff: vec![Vu::zeros(); n],
+            sig_x: vec![Vx::zeros(); n + 1],
+            sig_u: vec![Vu::zeros(); n],
+        }
+    }
+}
+
+/// The Riccati interior-point backend.
+pub struct RiccatiQp {
+    /// Settings.
+    pub settings: RiccatiSettings,
+    w: Option<Work>,
+}
+
+impl Default for RiccatiQp {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// In-place Cholesky of a small SPD matrix (lower factor); `false` if not positive definite.
+fn cholesky<const D: usize>(a: &mut SMatrix<f64, D, D>) -> bool {
+    for j in 0..D {
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= a[(j, k)] * a[(j, k)];
+        }
+        if d <= 0.0 || !d.is_finite() {
+            return false;
+        }
+        let d = d.sqrt();
+        a[(j, j)] = d;
+        for i in j + 1..D {
+            let mut s = a[(i, j)];
+            for k in 0..j {
+                s -= a[(i, k)] * a[(j, k)];
+            }
+            a[(i, j)] = s / d;
+        }
+        for i in 0..j {
+            a[(i, j)] = 0.0;
+        }
+    }
+    true
+}
+
+/// Solves `L L' x = b` in place.
+fn chol_solve<const D: usize, const C: usize>(l: &SMatrix<f64, D, D>, b: &mut SMatrix<f64, D, C>) {
+    for c in 0..C {
+        for i in 0..D {
+            let mut s = b[(i, c)];
+            for k in 0..i {
+                s -= l[(i, k)] * b[(k, c)];
+            }
+            b[(i, c)] = s / l[(i, i)];
+        }
+        for i in (0..D).rev() {
+            let mut s = b[(i, c)];
+            for k in i + 1..D {
+                s -= l[(k, i)] * b[(k, c)];
+            }
+            b[(i, c)] = s / l[(i, i)];
+        }
+    }
+}
+
+impl RiccatiQp {
+    /// A backend with default settings.
+    pub fn new() -> Self {
+        Self {
+            settings: RiccatiSettings::default(),
+            w: None,
+        }
+    }
+}
+
+/// Largest step in (0, 1] keeping `v + a dv >= 0` (over the listed indices).
+fn max_step<const D: usize>(
+    v: &[SVector<f64, D>],
+    dv: &[SVector<f64, D>],
+    idx: &[usize],
+    a: &mut f64,
+) {
+    for (vk, dk) in v.iter().zip(dv) {
+        for &i in idx {
+            if dk[i] < 0.0 {
+                *a = a.min(-vk[i] / dk[i]);
+            }
+        }
+    }
+}
+
+impl Work {
+    /// Residuals of the current iterate; returns (stationarity, equality, mu).
+    fn residuals(&mut self, qp: &OcpQp) -> (f64, f64, f64) {
+        let n = self.n;
+        let mut rs: f64 = 0.0;
+        let mut re: f64 = 0.0;
+        for k in 0..=n {
+            let mut rx: Vx;
+            if k < n {
+                let h = &qp.h[k];
+                let hxx = h.fixed_view::<NX, NX>(0, 0);
+                let hxu = h.fixed_view::<NX, NU>(0, NX);
+                let huu = h.fixed_view::<NU, NU>(NX, NX);
+                rx = hxx * self.dx[k] + hxu * self.du[k] + qp.g[k].fixed_rows::<NX>(0);
+                rx -= qp.a[k].tr_mul(&self.lam[k + 1]);
+                let mut ru: Vu =
+                    hxu.tr_mul(&self.dx[k]) + huu * self.du[k] + qp.g[k].fixed_rows::<NU>(NX);
+                ru -= qp.b[k].tr_mul(&self.lam[k + 1]);
+                for &j in &qp.u_bounded {
+                    ru[j] += self.ub.l_hi[k][j] - self.ub.l_lo[k][j];
+                    let v = self.du[k][j];
+                    self.ub.r_lo[k][j] = v - qp.u_lo[k][j] - self.ub.s_lo[k][j];
+                    self.ub.r_hi[k][j] = qp.u_hi[k][j] - v - self.ub.s_hi[k][j];
+                    re = re
+                        .max(self.ub.r_lo[k][j].abs())
+                        .max(self.ub.r_hi[k][j].abs());
+                }
+                rs = rs.max(ru.amax());
+                self.rs_u[k] = ru;
+                let d = self.dx[k + 1] - qp.a[k] * self.dx[k] - qp.b[k] * self.du[k] - qp.c[k];
+                re = re.max(d.amax());
+                self.r_dyn[k + 1] = d;
+            } else {
+                rx = qp.h_n * self.dx[n] + qp.g_n;
+            }
+            rx += self.lam[k];
+            if k >= 1 {
+                for &i in &qp.x_bounded {
+                    rx[i] += self.xb.l_hi[k][i] - self.xb.l_lo[k][i];
+                    let v = self.dx[k][i];
+                    self.xb.r_lo[k][i] = v - qp.x_lo[k][i] - self.xb.s_lo[k][i];
+                    self.xb.r_hi[k][i] = qp.x_hi[k][i] - v - self.xb.s_hi[k][i];
+                    re = re
+                        .max(self.xb.r_lo[k][i].abs())
+                        .max(self.xb.r_hi[k][i].abs());
+                }
+            }
+            rs = rs.max(rx.amax());
+            self.rs_x[k] = rx;
+        }
+        self.r_dyn[0] = self.dx[0] - qp.x0;
+        re = re.max(self.r_dyn[0].amax());
+        let (mut sum, mut m) = (0.0, 0usize);
+        for k in 1..=n {
+            for &i in &qp.x_bounded {
+                sum += self.xb.s_lo[k][i] * self.xb.l_lo[k][i]
+                    + self.xb.s_hi[k][i] * self.xb.l_hi[k][i];
+                m += 2;
+            }
+        }
+        for k in 0..n {
+            for &j in &qp.u_bounded {
+                sum += self.ub.s_lo[k][j] * self.ub.l_lo[k][j]
+                    + self.ub.s_hi[k][j] * self.ub.l_hi[k][j];
+                m += 2;
+            }
+        }
+        (rs, re, if m > 0 { sum / m as f64 } else { 0.0 })
+    }
+
+    /// Riccati factorization with the barrier diagonals; `false` on a non-SPD `Q_uu`.
+    fn factorize(&mut self, qp: &OcpQp) -> bool {
+        let n = self.n;
+        for k in 0..=n {
+            self.sig_x[k].fill(0.0);
+            if k >= 1 {
+                for &i in &qp.x_bounded {
+                    self.sig_x[k][i] = self.xb.l_lo[k][i] / self.xb.s_lo[k][i]
+                        + self.xb.l_hi[k][i] / self.xb.s_hi[k][i];
+                }
+            }
+            if k < n {
+                self.sig_u[k].fill(0.0);
+                for &j in &qp.u_bounded {
+                    self.sig_u[k][j] = self.ub.l_lo[k][j] / self.ub.s_lo[k][j]
+                        + self.ub.l_hi[k][j] / self.ub.s_hi[k][j];
+                }
+            }
+        }
+        self.p[n] = qp.h_n;
+        for i in 0..NX {
+            self.p[n][(i, i)] += self.sig_x[n][i];
+        }
+        for k in (0..n).rev() {
+            let h = &qp.h[k];
+            let (a, b) = (&qp.a[k], &qp.b[k]);
+            let pa = self.p[k + 1] * a;
+            let pb = self.p[k + 1] * b;
+            let mut qxx: Mx = h.fixed_view::<NX, NX>(0, 0) + a.tr_mul(&pa);
+            let qux: SMatrix<f64, NU, NX> =
+                h.fixed_view::<NX, NU>(0, NX).transpose() + b.tr_mul(&pa);
+            let mut quu: SMatrix<f64, NU, NU> = h.fixed_view::<NU, NU>(NX, NX) + b.tr_mul(&pb);
+            for i in 0..NX {
+                qxx[(i, i)] += self.sig_x[k][i];
+            }
+            for j in 0..NU {
+                quu[(j, j)] += self.sig_u[k][j];
+            }
+            if !cholesky(&mut quu) {
+                return false;
+            }
+            let mut kk = -qux;
+            chol_solve(&quu, &mut kk);
+            let mut pk = qxx + qux.tr_mul(&kk);
+            pk = (pk + pk.transpose()) * 0.5;
+            self.p[k] = pk;
+            self.k[k] = kk;
+            self.quu_l[k] = quu;
+        }
+        true
+    }
+
+    /// Builds the LQ gradient for complementarity targets `rc = target - s l [- ds_aff dl_aff]`,
+    /// solves by the factorization, and recovers slack and multiplier steps.
+    fn newton(&mut self, qp: &OcpQp, sigma_mu: f64, corrector: bool) {
+        let n = self.n;
+        // gradient q~ = r_stat - (rc_lo - l_lo r_lo)/s_lo + (rc_hi - l_hi r_hi)/s_hi
+        macro_rules! rhs {
+            ($bx:expr, $k:expr, $i:expr) => {{
+                let bx = &$bx;
+                let mut rc_lo = sigma_mu - bx.s_lo[$k][$i] * bx.l_lo[$k][$i];
+                let mut rc_hi = sigma_mu - bx.s_hi[$k][$i] * bx.l_hi[$k][$i];
+                if corrector {
+                    rc_lo -= bx.ds_lo[$k][$i] * bx.dl_lo[$k][$i];
+                    rc_hi -= bx.ds_hi[$k][$i] * bx.dl_hi[$k][$i];
+                }
+                let add = -(rc_lo - bx.l_lo[$k][$i] * bx.r_lo[$k][$i]) / bx.s_lo[$k][$i]
+                    + (rc_hi - bx.l_hi[$k][$i] * bx.r_hi[$k][$i]) / bx.s_hi[$k][$i];
+                (add, rc_lo, rc_hi)
+            }};
+        }
+        for k in 0..=n {
+            self.q_x[k] = self.rs_x[k];
+            if k >= 1 {
+                for &i in &qp.x_bounded {
+                    self.q_x[k][i] += rhs!(self.xb, k, i).0;
+                }
+            }
+            if k < n {
+                self.q_u[k] = self.rs_u[k];
+                for &j in &qp.u_bounded {
+                    self.q_u[k][j] += rhs!(self.ub, k, j).0;
+                }
+            }
+        }
+        // backward vector pass; c~ = -r_dyn
+        self.pv[n] = self.q_x[n];
+        for k in (0..n).rev() {
+            let t: Vx = self.pv[k + 1] - self.p[k + 1] * self.r_dyn[k + 1];
+            let qu: Vu = self.q_u[k] + qp.b[k].tr_mul(&t);
+            let qx: Vx = self.q_x[k] + qp.a[k].tr_mul(&t);
+            let mut kff = -qu;
+            chol_solve(&self.quu_l[k], &mut kff);
+            self.kff[k] = kff;
+            // p_k = q_x + Q_ux' k = q_x + K' q_u
+            let kq: Vx = self.k[k].tr_mul(&qu);
+            self.pv[k] = qx + kq;
+        }
+        // forward pass
+        self.stp_x[0] = -self.r_dyn[0];
+        for k in 0..n {
+            let du = self.k[k] * self.stp_x[k] + self.kff[k];
+            self.stp_u[k] = du;
+            self.stp_x[k + 1] = qp.a[k] * self.stp_x[k] + qp.b[k] * du - self.r_dyn[k + 1];
+        }
+        for k in 0..=n {
+            self.stp_lam[k] = -(self.p[k] * self.stp_x[k] + self.pv[k]);
+        }
+        // slack and multiplier steps
+        for k in 1..=n {
+            for &i in &qp.x_bounded {
+                let (_, rc_lo, rc_hi) = rhs!(self.xb, k, i);
+                let dv = self.stp_x[k][i];
+                let b = &mut self.xb;
+                b.ds_lo[k][i] = dv + b.r_lo[k][i];
+                b.ds_hi[k][i] = -dv + b.r_hi[k][i];
+                b.dl_lo[k][i] = (rc_lo - b.l_lo[k][i] * b.ds_lo[k][i]) / b.s_lo[k][i];
+                b.dl_hi[k][i] = (rc_hi - b.l_hi[k][i] * b.ds_hi[k][i]) / b.s_hi[k][i];
+            }
+        }
+        for k in 0..n {
+            for &j in &qp.u_bounded {
+                let (_, rc_lo, rc_hi) = rhs!(self.ub, k, j);
+                let dv = self.stp_u[k][j];
+                let b = &mut self.ub;
+                b.ds_lo[k][j] = dv + b.r_lo[k][j];
+                b.ds_hi[k][j] = -dv + b.r_hi[k][j];
+                b.dl_lo[k][j] = (rc_lo - b.l_lo[k][j] * b.ds_lo[k][j]) / b.s_lo[k][j];
+                b.dl_hi[k][j] = (rc_hi - b.l_hi[k][j] * b.ds_hi[k][j]) / b.s_hi[k][j];
+            }
+        }
+    }
+
+    fn step_length(&self, qp: &OcpQp) -> f64 {
+        let mut a: f64 = 1.0;
+        let xs = &qp.x_bounded[..];
+        let us = &qp.u_bounded[..];
+        max_step(&self.xb.s_lo[1..], &self.xb.ds_lo[1..], xs, &mut a);
+        max_step(&self.xb.s_hi[1..], &self.xb.ds_hi[1..], xs, &mut a);
+        max_step(&self.xb.l_lo[1..], &self.xb.dl_lo[1..], xs, &mut a);
+        max_step(&self.xb.l_hi[1..], &self.xb.dl_hi[1..], xs, &mut a);
+        max_step(&self.ub.s_lo, &self.ub.ds_lo, us, &mut a);
+        max_step(&self.ub.s_hi, &self.ub.ds_hi, us, &mut a);
+        max_step(&self.ub.l_lo, &self.ub.dl_lo, us, &mut a);
+        max_step(&self.ub.l_hi, &self.ub.dl_hi, us, &mut a);
+        a
+    }
+
+    /// Mean complementarity after a step `a`.
+    fn mu_after(&self, qp: &OcpQp, a: f64) -> f64 {
+        let (mut sum, mut m) = (0.0, 0usize);
+        for k in 1..=self.n {
+            for &i in &qp.x_bounded {
+                let b = &self.xb;
+                sum += (b.s_lo[k][i] + a * b.ds_lo[k][i]) * (b.l_lo[k][i] + a * b.dl_lo[k][i]);
+                sum += (b.s_hi[k][i] + a * b.ds_hi[k][i]) * (b.l_hi[k][i] + a * b.dl_hi[k][i]);
+                m += 2;
+            }
+        }
+        for k in 0..self.n {
+            for &j in &qp.u_bounded {
+                let b = &self.ub;
+                sum += (b.s_lo[k][j] + a * b.ds_lo[k][j]) * (b.l_lo[k][j] + a * b.dl_lo[k][j]);
+                sum += (b.s_hi[k][j] + a * b.ds_hi[k][j]) * (b.l_hi[k][j] + a * b.dl_hi[k][j]);
+                m += 2;
+            }
+        }
+        if m > 0 { sum / m as f64 } else { 0.0 }
+    }
+
+    fn take_step(&mut self, qp: &OcpQp, a: f64) {
+        let n = self.n;
+        for k in 0..=n {
+            self.dx[k] += self.stp_x[k] * a;
+            self.lam[k] += self.stp_lam[k] * a;
+            if k < n {
+                self.du[k] += self.stp_u[k] * a;
+            }
+        }
+        for k in 1..=n {
+            for &i in &qp.x_bounded {
+                let b = &mut self.xb;
+                b.s_lo[k][i] += a * b.ds_lo[k][i];
+                b.s_hi[k][i] += a * b.ds_hi[k][i];
+                b.l_lo[k][i] += a * b.dl_lo[k][i];
+                b.l_hi[k][i] += a * b.dl_hi[k][i];
+            }
+        }
+        for k in 0..n {
+            for &j in &qp.u_bounded {
+                let b = &mut self.ub;
+                b.s_lo[k][j] += a * b.ds_lo[k][j];
+                b.s_hi[k][j] += a * b.ds_hi[k][j];
+                b.l_lo[k][j] += a * b.dl_lo[k][j];
+                b.l_hi[k][j] += a * b.dl_hi[k][j];
+            }
+        }
+    }
+
+    /// Cold start: zero primal and equality multipliers, unit-scale slacks and multipliers.
+    fn cold_start(&mut self, qp: &OcpQp) {
+        let n = self.n;
+        for k in 0..=n {
+            self.dx[k].fill(0.0);
+            self.lam[k].fill(0.0);
+            if k < n {
+                self.du[k].fill(0.0);
+            }
+        }
+        for k in 1..=n {
+            for &i in &qp.x_bounded {
+                let b = &mut self.xb;
+                b.s_lo[k][i] = (-qp.x_lo[k][i]).max(1.0);
+                b.s_hi[k][i] = qp.x_hi[k][i].max(1.0);
+                b.l_lo[k][i] = 1.0;
+                b.l_hi[k][i] = 1.0;
+            }
+        }
+        for k in 0..n {
+            for &j in &qp.u_bounded {
+                let b = &mut self.ub;
+                b.s_lo[k][j] = (-qp.u_lo[k][j]).max(1.0);
+                b.s_hi[k][j] = qp.u_hi[k][j].max(1.0);
+                b.l_lo[k][j] = 1.0;
+                b.l_hi[k][j] = 1.0;
+            }
+        }
+    }
+
+    fn export(&self, qp: &OcpQp, sol: &mut QpSolution) {
+        let n = self.n;
+        for k in 0..=n {
+            sol.dx[k] = self.dx[k];
+            sol.lam[k] = self.lam[k];
+            sol.mu_x_lo[k].fill(0.0);
+            sol.mu_x_hi[k].fill(0.0);
+            if k >= 1 {
+                for &i in &qp.x_bounded {
+                    sol.mu_x_lo[k][i] = self.xb.l_lo[k][i];
+                    sol.mu_x_hi[k][i] = self.xb.l_hi[k][i];
+                }
+            }
+            if k < n {
+                sol.du[k] = self.du[k];
+                sol.mu_u_lo[k].fill(0.0);
+                sol.mu_u_hi[k].fill(0.0);
+                for &j in &qp.u_bounded {
+                    sol.mu_u_lo[k][j] = self.ub.l_lo[k][j];
+                    sol.mu_u_hi[k][j] = self.ub.l_hi[k][j];
+                }
+            }
+        }
+    }
+}
+
+impl QpSolver for RiccatiQp {
+    fn name(&self) -> &'static str {
+        "riccati"
+    }
+
+    fn solve(&mut self, qp: &OcpQp, sol: &mut QpSolution) -> QpInfo {
+        if self.w.as_ref().is_none_or(|w| w.n != qp.horizon) {
+            self.w = Some(Work::new(qp.horizon));
+        }
+        let st = self.settings.clone();
+        let w = self.w.as_mut().expect("allocated above");
+        w.cold_start(qp);
+        let gscale = 1.0 + qp.g.iter().map(|g| g.amax()).fold(qp.g_n.amax(), f64::max);
+        let mut status = QpStatus::MaxIterations;
+        let mut iterations = 0;
+        for it in 0..=st.max_iter {
+            let (rs, re, mu) = w.residuals(qp);
+            if !(rs.is_finite() && re.is_finite() && mu.is_finite()) {
+                status = QpStatus::NumericalError;
+                break;
+            }
+            if rs <= st.tol_stat * gscale && re <= st.tol_eq && mu <= st.tol_comp {
+                status = QpStatus::Solved;
+                break;
+            }
+            if it == st.max_iter {
+                break;
+            }
+            iterations = it + 1;
+            if !w.factorize(qp) {
+                status = QpStatus::NumericalError;
+                break;
+            }
+            // predictor
+            w.newton(qp, 0.0, false);
+            let a_aff = w.step_length(qp);
+            let mu_aff = w.mu_after(qp, a_aff);
+            let sigma = if mu > 0.0 {
+                (mu_aff / mu).powi(3).min(1.0)
+            } else {
+                0.0
+            };
+            // corrector (uses the predictor's ds, dl stored in the boxes)
+            w.newton(qp, sigma * mu, true);
+            let a = (st.step_fraction * w.step_length(qp)).min(1.0);
+            w.take_step(qp, a);
+        }
+        w.export(qp, sol);
+        let status = if status.is_usable() && !sol.is_finite() {
+            QpStatus::NumericalError
+        } else {
+            status
+        };
+        QpInfo { status, iterations }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solver::qp::clarabel::{ClarabelQp, tests::random_qp};
+    use crate::solver::qp::kkt_residual;
+
+    #[test]
+    fn matches_clarabel_on_random_ocp_qps() {
+        for seed in 1..6 {
+            let n = 15;
+            let qp = random_qp(n, seed);
+            let (mut a, mut b) = (QpSolution::new(n), QpSolution::new(n));
+            let mut rq = RiccatiQp::new();
+            rq.settings.tol_comp = 1e-13;
+            let ia = rq.solve(&qp, &mut a);
+            let ib = ClarabelQp::with_tolerance(1e-11).solve(&qp, &mut b);
+            assert_eq!(ia.status, QpStatus::Solved, "seed {seed}");
+            assert_eq!(ib.status, QpStatus::Solved);
+            let r = kkt_residual(&qp, &a);
+            assert!(
+                r.stationarity < 1e-7 && r.equality < 1e-9 && r.bounds < 1e-9,
+                "{r:?}"
+            );
+            assert!(r.dual_sign < 1e-12 && r.complementarity < 1e-8, "{r:?}");
+            let scale =
+                a.dx.iter()
+                    .map(|v| v.amax())
+                    .chain(a.du.iter().map(|v| v.amax()))
+                    .fold(0.0, f64::max);
+            for k in 0..n {
+                assert!(
+                    (a.du[k] - b.du[k]).amax() < 1e-6 * scale.max(1.0),
+                    "seed {seed} du[{k}] {} vs {} kkt {:?} {:?}",
+                    a.du[k],
+                    b.du[k],
+                    r,
+                    kkt_residual(&qp, &b)
+                );
+                assert!(
+                    (a.dx[k] - b.dx[k]).amax() < 1e-6 * scale.max(1.0),
+                    "seed {seed} dx[{k}]"
+                );
+            }
+        }
+    }
+}

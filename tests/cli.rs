@@ -107,7 +107,7 @@ fn run_writes_outputs_and_passes() {
     let csv = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
     let mut lines = csv.lines();
     let head: Vec<&str> = lines.next().unwrap().split(',').collect();
-    assert_eq!(head.len(), 1 + 20 + 5 + 6);
+    assert_eq!(head.len(), 1 + 20 + 5 + 8);
     assert_eq!(lines.count(), 10); // 0.4 s / 0.04 s
     let svg = std::fs::read_to_string(dir.join("side_view.svg")).unwrap();
     assert!(svg.starts_with("<svg") && svg.contains("</svg>"));
@@ -148,6 +148,7 @@ fn failing_gate_exits_1_with_reasons() {
 /// Removes the fields that measure wall time.
 fn strip_timings(mut v: serde_json::Value) -> serde_json::Value {
     v["solver"].as_object_mut().unwrap().remove("step_ms");
+    v["solver"].as_object_mut().unwrap().remove("phases_ms");
     v.as_object_mut().unwrap().remove("timing");
     v
 }

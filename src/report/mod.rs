@@ -150,6 +150,10 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "qp_iterations": Stats::of(&qp_it),
             "sqp_iterations": Stats::of(&sqp_it),
             "step_ms": Stats::of(&step_ms),
+            "phases_ms": {
+                "linearize": Stats::of(&r.samples.iter().map(|s| s.info.linearize_ms).collect::<Vec<_>>()),
+                "qp": Stats::of(&r.samples.iter().map(|s| s.info.qp_ms).collect::<Vec<_>>()),
+            },
         },
         "timing": {
             "planner_s": r.planner_wall_s,
@@ -192,6 +196,8 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
             "sqp_iterations",
             "qp_iterations",
             "step_ms",
+            "linearize_ms",
+            "qp_ms",
             "point_clearance_m",
         ]
         .iter()
@@ -213,6 +219,8 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
         row.push(s.info.sqp_iterations.to_string());
         row.push(s.info.qp_iterations.to_string());
         row.push(format!("{:.4}", s.info.time_ms));
+        row.push(format!("{:.4}", s.info.linearize_ms));
+        row.push(format!("{:.4}", s.info.qp_ms));
         row.push(s.clearance_m.map(|c| format!("{c:.6}")).unwrap_or_default());
         w.write_record(&row)?;
     }

@@ -145,6 +145,11 @@ impl Mpc {
         self.backend.name()
     }
 
+    /// The QP of the last SQP iteration (for cross-checks of backends).
+    pub fn last_qp(&self) -> &OcpQp {
+        &self.ws.qp
+    }
+
     /// The current plan (states, inputs).
     pub fn plan(&self) -> (&[State], &[Input]) {
         (&self.ws.x, &self.ws.u)

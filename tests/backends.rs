@@ -1,0 +1,137 @@
+//! The Riccati backend against the Clarabel reference on the QPs of the real RTI loop, and the
+//! steady-state control loop's allocations.
+
+use quadpulley::model::NU;
+use quadpulley::ocp::Ocp;
+use quadpulley::sim;
+use quadpulley::solver::qp::{QpSolution, QpSolver, QpStatus, riccati::RiccatiQp};
+use quadpulley::solver::{self as qsolver, Mpc, qp::clarabel::ClarabelQp};
+use quadpulley::world::{QpBackend, World};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+/// Counts allocations per thread (tests run in parallel threads).
+struct Counting;
+thread_local! {
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+}
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn world_with(qp: QpBackend) -> World {
+    let mut w = World::default_world();
+    w.spec.mpc.qp = qp;
+    w
+}
+
+#[test]
+fn riccati_and_clarabel_agree_on_the_qps_of_the_rti_loop() {
+    let wc = world_with(QpBackend::Clarabel);
+    let wr = world_with(QpBackend::Riccati);
+    let ocp = Ocp::from_world(&wc);
+    let u0 = ocp.u_des;
+    // the loop runs on tight Clarabel; every QP it meets is solved again by both backends
+    let mut mc = Mpc::new(
+        ocp,
+        qsolver::settings(&wc),
+        Box::new(ClarabelQp::with_tolerance(1e-11)),
+        &wc.spec.initial.state(),
+        &u0,
+    );
+    let mut mr = sim::controller(&wr);
+    let mut riccati = RiccatiQp::new();
+    riccati.settings.tol_comp = 1e-13;
+    let mut reference = ClarabelQp::with_tolerance(1e-11);
+    let n = wc.spec.mpc.horizon;
+    let (mut sa, mut sb) = (QpSolution::new(n), QpSolution::new(n));
+    let mut plant = sim::plant(&wc);
+    let sub = (wc.spec.mpc.dt / wc.spec.simulation.step).round() as usize;
+    let (mut worst_qp, mut worst_u): (f64, f64) = (0.0, 0.0);
+    // 2 s: the approach, reeling in and the tunnel entrance
+    for i in 0..50 {
+        let t = i as f64 * wc.spec.mpc.dt;
+        let x = plant.measure();
+        let (uc, ic) = mc.step(t, &x);
+        let (ur, ir) = mr.step(t, &x);
+        assert!(
+            ic.qp_status.is_usable() && ir.qp_status.is_usable(),
+            "step {i}: {ic:?} {ir:?}"
+        );
+        let qp = mc.last_qp();
+        assert_eq!(
+            riccati.solve(qp, &mut sa).status,
+            QpStatus::Solved,
+            "step {i}"
+        );
+        assert_eq!(
+            reference.solve(qp, &mut sb).status,
+            QpStatus::Solved,
+            "step {i}"
+        );
+        let scale = sb
+            .dx
+            .iter()
+            .map(|v| v.amax())
+            .chain(sb.du.iter().map(|v| v.amax()))
+            .fold(1e-3, f64::max);
+        for k in 0..n {
+            worst_qp = worst_qp
+                .max((sa.dx[k] - sb.dx[k]).amax() / scale)
+                .max((sa.du[k] - sb.du[k]).amax() / scale);
+        }
+        for j in 0..NU {
+            worst_u = worst_u.max((uc[j] - ur[j]).abs() / (1.0 + uc[j].abs()));
+        }
+        for _ in 0..sub {
+            plant.advance(&uc).unwrap();
+        }
+    }
+    assert!(
+        worst_qp < 1e-6,
+        "QP solutions differ by {worst_qp} (relative to the step size)"
+    );
+    // the two closed loops (each on its own plan) apply the same inputs: the RTI carries each
+    // backend's small QP residual into the next linearization, so this is looser
+    assert!(worst_u < 1e-4, "applied inputs differ by {worst_u}");
+}
+
+#[test]
+fn riccati_closed_loop_passes_like_clarabel_and_allocates_nothing_per_step() {
+    let w = world_with(QpBackend::Riccati);
+    let mut mpc = sim::controller(&w);
+    let mut plant = sim::plant(&w);
+    let sub = (w.spec.mpc.dt / w.spec.simulation.step).round() as usize;
+    let mut counted = 0;
+    for i in 0..60 {
+        let t = i as f64 * w.spec.mpc.dt;
+        let x = plant.measure();
+        let before = ALLOCS.with(|c| c.get());
+        let (u, info) = mpc.step(t, &x);
+        if i >= 5 {
+            counted += ALLOCS.with(|c| c.get()) - before;
+        }
+        assert!(info.qp_status.is_usable());
+        for _ in 0..sub {
+            plant.advance(&u).unwrap();
+        }
+    }
+    assert_eq!(
+        counted, 0,
+        "the control step allocated {counted} times in 55 steady-state steps"
+    );
+    // and the whole run passes the gate as the Clarabel one does
+    let mut mpc = sim::controller(&w);
+    let mut plant = sim::plant(&w);
+    let r = sim::run(&w, plant.as_mut(), &mut mpc);
+    let rep = quadpulley::report::build(&w, &r);
+    assert!(rep.passed, "{:?}", rep.checks);
+}

@@ -7,6 +7,7 @@
 //! constraints) -> [`solver`] (Gauss-Newton SQP, QP backends) -> [`sim`] (plant, closed loop,
 //! clearance) -> [`report`] (report.json, CSV, plots).
 
+pub mod bench;
 pub mod model;
 pub mod ocp;
 pub mod report;

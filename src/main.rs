@@ -43,6 +43,27 @@ enum Command {
         #[arg(long)]
         world: Option<PathBuf>,
     },
+    /// Benchmark the planner: the world's closed loop per backend, mode and horizon.
+    Bench {
+        /// World (default: the built-in paper world).
+        #[arg(long)]
+        world: Option<PathBuf>,
+        /// QP backends.
+        #[arg(long, value_delimiter = ',', default_value = "clarabel,riccati")]
+        backends: Vec<BackendArg>,
+        /// Solver modes.
+        #[arg(long, value_delimiter = ',', default_value = "rti,converged")]
+        modes: Vec<ModeArg>,
+        /// Horizons N (the world's dt is kept).
+        #[arg(long, value_delimiter = ',', default_value = "30,60,120")]
+        horizons: Vec<usize>,
+        /// Simulated seconds per case (default: the world's t_final).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Print {"cases": [...]} as JSON instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Validate a world file without running it.
     Check {
         /// World file (TOML).
@@ -57,6 +78,18 @@ enum Command {
 enum PlantArg {
     /// The analytic model (RK4 at the world's physics step).
     Model,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum BackendArg {
+    Clarabel,
+    Riccati,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ModeArg {
+    Rti,
+    Converged,
 }
 
 #[derive(Debug)]
@@ -164,6 +197,56 @@ fn cmd_model(world: Option<PathBuf>) -> Result<(), CliError> {
         .map_err(|e| CliError::Io(format!("stdout: {e}")))
 }
 
+fn cmd_bench(
+    world: Option<PathBuf>,
+    backends: Vec<BackendArg>,
+    modes: Vec<ModeArg>,
+    horizons: Vec<usize>,
+    duration: Option<f64>,
+    json: bool,
+) -> Result<(), CliError> {
+    use quadpulley::world::{QpBackend, SolverMode};
+    let w = load_world(world.as_ref())?;
+    if horizons.contains(&0) {
+        return Err(CliError::Input(
+            "--horizons: every horizon must be at least 1".into(),
+        ));
+    }
+    if duration.is_some_and(|d| !(d > 0.0 && d.is_finite())) {
+        return Err(CliError::Input(
+            "--duration must be a positive number of seconds".into(),
+        ));
+    }
+    let mut cases = Vec::new();
+    for &b in &backends {
+        for &m in &modes {
+            for &n in &horizons {
+                let backend = match b {
+                    BackendArg::Clarabel => QpBackend::Clarabel,
+                    BackendArg::Riccati => QpBackend::Riccati,
+                };
+                let mode = match m {
+                    ModeArg::Rti => SolverMode::Rti,
+                    ModeArg::Converged => SolverMode::Converged,
+                };
+                if !json {
+                    eprintln!("bench: {backend:?} {mode:?} N = {n} ...");
+                }
+                cases.push(quadpulley::bench::run_case(&w, backend, mode, n, duration));
+            }
+        }
+    }
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({ "world": w.spec.name, "versions": report::versions(), "cases": cases })
+        );
+    } else {
+        print!("{}", quadpulley::bench::table(&cases));
+    }
+    Ok(())
+}
+
 fn cmd_check(world: PathBuf, resolved: bool) -> Result<(), CliError> {
     let w = World::from_path(&world).map_err(CliError::World)?;
     if resolved {
@@ -184,6 +267,14 @@ fn main() -> ExitCode {
             quiet,
         } => cmd_run(world, out, plant, quiet).map(|pass| if pass { 0 } else { 1 }),
         Command::Model { world } => cmd_model(world).map(|_| 0),
+        Command::Bench {
+            world,
+            backends,
+            modes,
+            horizons,
+            duration,
+            json,
+        } => cmd_bench(world, backends, modes, horizons, duration, json).map(|_| 0),
         Command::Check { world, resolved } => cmd_check(world, resolved).map(|_| 0),
     };
     match result {

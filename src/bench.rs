@@ -1,0 +1,98 @@
+//! The planner benchmark: a world's closed loop per QP backend, solver mode and horizon, with
+//! per-phase step times. Timings are measurements of this machine, never test assertions.
+
+use crate::report::Stats;
+use crate::sim;
+use crate::world::{QpBackend, SolverMode, World};
+use serde::Serialize;
+
+/// One benchmark case and its measurements.
+#[derive(Clone, Debug, Serialize)]
+pub struct Case {
+    /// QP backend.
+    pub backend: QpBackend,
+    /// Solver mode.
+    pub mode: SolverMode,
+    /// Horizon `N` (with the world's `dt`, so the control period stays the same).
+    pub horizon: usize,
+    /// Control steps measured.
+    pub steps: usize,
+    /// Whole step (ms).
+    pub step_ms: Stats,
+    /// Phases (ms): `linearize` (sensitivities and cost models) and `qp` (QP solves).
+    pub phases: serde_json::Value,
+    /// QP iterations per step.
+    pub qp_iterations: Stats,
+    /// Failed QPs.
+    pub qp_failures: usize,
+    /// Whether the gate passed.
+    pub passed: bool,
+    /// Simulated time over wall time of the whole closed loop (planner and plant).
+    pub real_time_factor: f64,
+}
+
+/// Runs one case.
+pub fn run_case(
+    base: &World,
+    backend: QpBackend,
+    mode: SolverMode,
+    horizon: usize,
+    duration: Option<f64>,
+) -> Case {
+    let mut w = base.clone();
+    w.spec.mpc.qp = backend;
+    w.spec.mpc.mode = mode;
+    w.spec.mpc.horizon = horizon;
+    if let Some(d) = duration {
+        w.spec.simulation.t_final = d;
+    }
+    let mut mpc = sim::controller(&w);
+    let mut plant = sim::plant(&w);
+    let start = std::time::Instant::now();
+    let r = sim::run(&w, plant.as_mut(), &mut mpc);
+    let wall = start.elapsed().as_secs_f64();
+    let rep = crate::report::build(&w, &r);
+    let col = |f: fn(&sim::Sample) -> f64| Stats::of(&r.samples.iter().map(f).collect::<Vec<_>>());
+    Case {
+        backend,
+        mode,
+        horizon,
+        steps: r.samples.len(),
+        step_ms: col(|s| s.info.time_ms),
+        phases: serde_json::json!({
+            "linearize": col(|s| s.info.linearize_ms),
+            "qp": col(|s| s.info.qp_ms),
+        }),
+        qp_iterations: col(|s| s.info.qp_iterations as f64),
+        qp_failures: r.samples.iter().map(|s| s.info.qp_failures).sum(),
+        passed: rep.passed,
+        real_time_factor: r.final_time / wall,
+    }
+}
+
+/// A table of cases for the terminal.
+pub fn table(cases: &[Case]) -> String {
+    let mut s = String::from(
+        "backend   mode       N    steps  step ms: mean  median    p99     max | linearize med | qp med  qp it | pass  RTF\n",
+    );
+    for c in cases {
+        let ph = |k: &str| c.phases[k]["median"].as_f64().unwrap_or(f64::NAN);
+        s += &format!(
+            "{:<9} {:<9} {:>4} {:>7} {:>13.2} {:>7.2} {:>6.2} {:>7.2} | {:>13.2} | {:>6.2} {:>6.1} | {:<5} {:.1}\n",
+            format!("{:?}", c.backend).to_lowercase(),
+            format!("{:?}", c.mode).to_lowercase(),
+            c.horizon,
+            c.steps,
+            c.step_ms.mean,
+            c.step_ms.median,
+            c.step_ms.p99,
+            c.step_ms.max,
+            ph("linearize"),
+            ph("qp"),
+            c.qp_iterations.mean,
+            if c.passed { "yes" } else { "no" },
+            c.real_time_factor
+        );
+    }
+    s
+}

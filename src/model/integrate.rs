@@ -114,9 +114,8 @@ mod tests {
 
     fn test_state() -> State {
         let mut x = hanging_state([0.3, -0.2, 1.1], 0.8);
-        let p = [0.2, -0.1, -0.97];
-        let n = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]) as f64;
-        let n = n.sqrt();
+        let p: [f64; 3] = [0.2, -0.1, -0.97];
+        let n = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
         for i in 0..3 {
             x[idx::P + i] = p[i] / n;
         }

@@ -247,11 +247,12 @@ impl Mpc {
             let mut alpha = 1.0;
             let mut accepted = false;
             while alpha > 1e-6 {
-                if let Ok(phi) = self.merit_at(t, x_hat, alpha) {
-                    if phi <= phi0 + 1e-4 * alpha * dphi.min(0.0) {
-                        accepted = true;
-                        break;
-                    }
+                if self
+                    .merit_at(t, x_hat, alpha)
+                    .is_ok_and(|phi| phi <= phi0 + 1e-4 * alpha * dphi.min(0.0))
+                {
+                    accepted = true;
+                    break;
                 }
                 alpha *= 0.5;
             }

@@ -129,11 +129,9 @@ fn visit_a(qp: &OcpQp, rows: &Rows, mut f: impl FnMut(usize, usize, f64)) {
                     f(col, NX * (k + 1) + i, -qp.a[k][(i, j)]);
                 }
             }
-            if k >= 1 {
-                if let Some(bi) = qp.x_bounded.iter().position(|&b| b == j) {
-                    f(col, rows.x_row(k, bi), 1.0);
-                    f(col, rows.x_row(k, bi) + 1, -1.0);
-                }
+            if let Some(bi) = qp.x_bounded.iter().position(|&b| b == j).filter(|_| k >= 1) {
+                f(col, rows.x_row(k, bi), 1.0);
+                f(col, rows.x_row(k, bi) + 1, -1.0);
             }
         }
         if k < n {
@@ -228,16 +226,11 @@ impl QpSolver for ClarabelQp {
             status: QpStatus::NumericalError,
             iterations: 0,
         };
-        if self.solver.is_none() {
-            if self.build(qp, &rows).is_err() {
-                return fail;
-            }
-        } else {
+        if let Some(s) = self.solver.as_mut() {
             self.p_val.clear();
             visit_p(qp, |_, _, v| self.p_val.push(v));
             self.a_val.clear();
             visit_a(qp, &rows, |_, _, v| self.a_val.push(v));
-            let s = self.solver.as_mut().expect("built");
             let ok = s.update_P(&self.p_val).is_ok()
                 && s.update_A(&self.a_val).is_ok()
                 && s.update_q(&self.q).is_ok()
@@ -245,8 +238,12 @@ impl QpSolver for ClarabelQp {
             if !ok {
                 return fail;
             }
+        } else if self.build(qp, &rows).is_err() {
+            return fail;
         }
-        let s = self.solver.as_mut().expect("built");
+        let Some(s) = self.solver.as_mut() else {
+            return fail;
+        };
         s.solve();
         let status = match s.solution.status {
             SolverStatus::Solved => QpStatus::Solved,

@@ -69,14 +69,8 @@ proptest! {
     fn total_momentum_rate_is_external_force(x in state_strategy(), u in input_strategy()) {
         let prm = Params::paper();
         let momentum = |x: &State| -> [f64; 3] {
-            let p = [x[3], x[4], x[5]];
-            let w = [x[12], x[13], x[14]];
-            let pd = [w[1] * p[2] - w[2] * p[1], w[2] * p[0] - w[0] * p[2], w[0] * p[1] - w[1] * p[0]];
-            std::array::from_fn(|i| {
-                let vl = x[9 + i];
-                let vq = vl - x[idx::L_DOT] * p[i] - x[idx::L] * pd[i];
-                prm.m_l * vl + prm.m_q * vq
-            })
+            let vq = model::quadrotor_velocity(x);
+            std::array::from_fn(|i| prm.m_l * x[idx::V_L + i] + prm.m_q * vq[i])
         };
         let xd = model::dynamics(&prm, &x, &u).unwrap();
         let h = 1e-6;

@@ -196,6 +196,13 @@ pub fn quadrotor_position(x: &State) -> [f64; 3] {
     [x[0] - l * x[3], x[1] - l * x[4], x[2] - l * x[5]]
 }
 
+/// Quadrotor velocity `v_Q = v_L - Ldot p - L (omega x p)`.
+pub fn quadrotor_velocity(x: &State) -> [f64; 3] {
+    let (p, v_l, w) = (v3(x, idx::P), v3(x, idx::V_L), v3(x, idx::OMEGA));
+    let p_dot = cross(&w, &p);
+    std::array::from_fn(|i| v_l[i] - x[idx::L_DOT] * p[i] - x[idx::L] * p_dot[i])
+}
+
 /// Continuous-time dynamics `xdot = f(x, u)` (eqs. 1-6).
 pub fn dynamics<T: Real>(prm: &Params, x: &State<T>, u: &Input<T>) -> Result<State<T>, ModelError> {
     let p = v3(x, idx::P);
@@ -273,13 +280,10 @@ pub fn dynamics<T: Real>(prm: &Params, x: &State<T>, u: &Input<T>) -> Result<Sta
 /// Total mechanical energy of the model: kinetic energy of load, quadrotor (translation and
 /// rotation) and pulley (`I_p / r^2 Ldot^2 / 2`), plus potential energy.
 pub fn energy(prm: &Params, x: &State) -> f64 {
-    let p = v3(x, idx::P);
     let v_l = v3(x, idx::V_L);
-    let w = v3(x, idx::OMEGA);
     let om = v3(x, idx::BODY_RATES);
-    let (l, l_dot) = (x[idx::L], x[idx::L_DOT]);
-    let p_dot = cross(&w, &p);
-    let v_q: [f64; 3] = std::array::from_fn(|i| v_l[i] - l_dot * p[i] - l * p_dot[i]);
+    let l_dot = x[idx::L_DOT];
+    let v_q = quadrotor_velocity(x);
     let x_q = quadrotor_position(x);
     let [ix, iy, iz] = prm.inertia;
     0.5 * prm.m_l * dot(&v_l, &v_l)
@@ -292,13 +296,9 @@ pub fn energy(prm: &Params, x: &State) -> f64 {
 /// Power the inputs put into the system: thrust on the quadrotor, body moments less the
 /// pulley's reaction torque, and the pulley torque on the reel (`tau Ldot / r`).
 pub fn input_power(prm: &Params, x: &State, u: &Input) -> f64 {
-    let p = v3(x, idx::P);
-    let v_l = v3(x, idx::V_L);
-    let w = v3(x, idx::OMEGA);
     let om = v3(x, idx::BODY_RATES);
-    let (l, l_dot) = (x[idx::L], x[idx::L_DOT]);
-    let p_dot = cross(&w, &p);
-    let v_q: [f64; 3] = std::array::from_fn(|i| v_l[i] - l_dot * p[i] - l * p_dot[i]);
+    let l_dot = x[idx::L_DOT];
+    let v_q = quadrotor_velocity(x);
     let zb = body_z(&v3(x, idx::PHI));
     u[0] * dot(&zb, &v_q)
         + (u[1] - u[4]) * om[0]

@@ -69,18 +69,11 @@ impl Potential {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::world::{Axis, Plate};
+    use crate::world::Plate;
 
     fn pot() -> Potential {
         Potential {
-            plates: vec![Plate {
-                name: "floor".into(),
-                normal: Axis::Z,
-                at: 1.2,
-                span: [[2.0, 4.0], [-0.5, 0.5]],
-                thickness: 0.01,
-                velocity: [0.0; 3],
-            }],
+            plates: vec![Plate::paper_floor()],
             alpha: 8.0,
             beta: 1.6,
             gamma: 50.0,

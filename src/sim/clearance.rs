@@ -96,22 +96,10 @@ impl PointClearance {
 mod tests {
     use super::*;
     use crate::model::hanging_state;
-    use crate::world::Axis;
-
-    fn floor() -> Plate {
-        Plate {
-            name: "floor".into(),
-            normal: Axis::Z,
-            at: 1.2,
-            span: [[2.0, 4.0], [-0.5, 0.5]],
-            thickness: 0.01,
-            velocity: [0.0; 3],
-        }
-    }
 
     #[test]
     fn clearance_is_distance_and_turns_negative_on_crossing() {
-        let mut c = PointClearance::new(&[floor()], 11);
+        let mut c = PointClearance::new(&[Plate::paper_floor()], 11);
         // outside the footprint: nothing counts
         assert!(!c.observe(0.0, &hanging_state([0.0, 0.0, 1.0], 1.0)));
         assert!(c.min.is_none());

@@ -118,18 +118,29 @@ impl Plate {
     }
 }
 
+impl Plate {
+    /// The floor of the paper's tunnel (z = 1.2 over [2, 4] x [-0.5, 0.5]), static, 0.01 m thick.
+    pub fn paper_floor() -> Self {
+        Plate {
+            name: "floor".into(),
+            normal: Axis::Z,
+            at: 1.2,
+            span: [[2.0, 4.0], [-0.5, 0.5]],
+            thickness: 0.01,
+            velocity: [0.0; 3],
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn floor() -> Plate {
         Plate {
-            name: "floor".into(),
-            normal: Axis::Z,
-            at: 1.2,
-            span: [[2.0, 4.0], [-0.5, 0.5]],
             thickness: 0.02,
             velocity: [0.5, 0.0, 0.1],
+            ..Plate::paper_floor()
         }
     }
 

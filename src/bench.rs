@@ -19,7 +19,8 @@ pub struct Case {
     pub steps: usize,
     /// Whole step (ms).
     pub step_ms: Stats,
-    /// Phases (ms): `linearize` (sensitivities and cost models) and `qp` (QP solves).
+    /// Phases (ms): `linearize` (sensitivities and cost models), `qp` (QP solves),
+    /// `preparation` (work before the measurement) and `feedback` (work after it).
     pub phases: serde_json::Value,
     /// QP iterations per step.
     pub qp_iterations: Stats,
@@ -62,6 +63,8 @@ pub fn run_case(
         phases: serde_json::json!({
             "linearize": col(|s| s.info.linearize_ms),
             "qp": col(|s| s.info.qp_ms),
+            "preparation": col(|s| s.info.preparation_ms),
+            "feedback": col(|s| s.info.feedback_ms),
         }),
         qp_iterations: col(|s| s.info.qp_iterations as f64),
         qp_failures: r.samples.iter().map(|s| s.info.qp_failures).sum(),
@@ -73,12 +76,12 @@ pub fn run_case(
 /// A table of cases for the terminal.
 pub fn table(cases: &[Case]) -> String {
     let mut s = String::from(
-        "backend   mode       N    steps  step ms: mean  median    p99     max | linearize med | qp med  qp it | pass  RTF\n",
+        "backend   mode       N    steps  step ms: mean  median    p99     max | linearize med | qp med  qp it | prep med  feedback med | pass  RTF\n",
     );
     for c in cases {
         let ph = |k: &str| c.phases[k]["median"].as_f64().unwrap_or(f64::NAN);
         s += &format!(
-            "{:<9} {:<9} {:>4} {:>7} {:>13.2} {:>7.2} {:>6.2} {:>7.2} | {:>13.2} | {:>6.2} {:>6.1} | {:<5} {:.1}\n",
+            "{:<9} {:<9} {:>4} {:>7} {:>13.2} {:>7.2} {:>6.2} {:>7.2} | {:>13.2} | {:>6.2} {:>6.1} | {:>8.2} {:>13.2} | {:<5} {:.1}\n",
             format!("{:?}", c.backend).to_lowercase(),
             format!("{:?}", c.mode).to_lowercase(),
             c.horizon,
@@ -90,6 +93,8 @@ pub fn table(cases: &[Case]) -> String {
             ph("linearize"),
             ph("qp"),
             c.qp_iterations.mean,
+            ph("preparation"),
+            ph("feedback"),
             if c.passed { "yes" } else { "no" },
             c.real_time_factor
         );

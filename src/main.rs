@@ -63,6 +63,9 @@ enum Command {
         /// Print {"cases": [...]} as JSON instead of the table.
         #[arg(long)]
         json: bool,
+        /// Compute the stage sensitivities on two threads.
+        #[arg(long)]
+        parallel_sensitivities: bool,
     },
     /// Validate a world file without running it.
     Check {
@@ -197,16 +200,30 @@ fn cmd_model(world: Option<PathBuf>) -> Result<(), CliError> {
         .map_err(|e| CliError::Io(format!("stdout: {e}")))
 }
 
-fn cmd_bench(
+/// Arguments of `bench`.
+struct BenchArgs {
     world: Option<PathBuf>,
     backends: Vec<BackendArg>,
     modes: Vec<ModeArg>,
     horizons: Vec<usize>,
     duration: Option<f64>,
     json: bool,
-) -> Result<(), CliError> {
+    parallel_sensitivities: bool,
+}
+
+fn cmd_bench(a: BenchArgs) -> Result<(), CliError> {
     use quadpulley::world::{QpBackend, SolverMode};
-    let w = load_world(world.as_ref())?;
+    let BenchArgs {
+        world,
+        backends,
+        modes,
+        horizons,
+        duration,
+        json,
+        parallel_sensitivities,
+    } = a;
+    let mut w = load_world(world.as_ref())?;
+    w.spec.mpc.parallel_sensitivities |= parallel_sensitivities;
     if horizons.contains(&0) {
         return Err(CliError::Input(
             "--horizons: every horizon must be at least 1".into(),
@@ -274,7 +291,17 @@ fn main() -> ExitCode {
             horizons,
             duration,
             json,
-        } => cmd_bench(world, backends, modes, horizons, duration, json).map(|_| 0),
+            parallel_sensitivities,
+        } => cmd_bench(BenchArgs {
+            world,
+            backends,
+            modes,
+            horizons,
+            duration,
+            json,
+            parallel_sensitivities,
+        })
+        .map(|_| 0),
         Command::Check { world, resolved } => cmd_check(world, resolved).map(|_| 0),
     };
     match result {

@@ -153,6 +153,8 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "phases_ms": {
                 "linearize": Stats::of(&r.samples.iter().map(|s| s.info.linearize_ms).collect::<Vec<_>>()),
                 "qp": Stats::of(&r.samples.iter().map(|s| s.info.qp_ms).collect::<Vec<_>>()),
+                "preparation": Stats::of(&r.samples.iter().map(|s| s.info.preparation_ms).collect::<Vec<_>>()),
+                "feedback": Stats::of(&r.samples.iter().map(|s| s.info.feedback_ms).collect::<Vec<_>>()),
             },
         },
         "timing": {

@@ -30,6 +30,8 @@ pub struct SqpSettings {
     pub max_iterations: usize,
     /// Converged mode: tolerance on `|dw|_inf` and on the shooting gaps.
     pub tolerance: f64,
+    /// Compute the stage sensitivities on rayon's thread pool (two halves of the horizon).
+    pub parallel_sensitivities: bool,
 }
 
 /// Outcome of one control step.
@@ -79,6 +81,12 @@ pub struct StepInfo {
     pub linearize_ms: f64,
     /// Of which: QP solves (ms).
     pub qp_ms: f64,
+    /// Work that does not need the measurement: the first linearization at the shifted plan
+    /// and the shift (ms). In RTI it can run before the state arrives.
+    pub preparation_ms: f64,
+    /// Work after the measurement arrives: the QP and the step (RTI), all further SQP
+    /// iterations (converged) (ms).
+    pub feedback_ms: f64,
     /// NLP cost of the plan after the step.
     pub cost: f64,
     /// Largest shooting gap of the plan after the step (converged mode; RTI: of the linearization).
@@ -170,6 +178,8 @@ impl Mpc {
             time_ms: 0.0,
             linearize_ms: 0.0,
             qp_ms: 0.0,
+            preparation_ms: 0.0,
+            feedback_ms: 0.0,
             cost: f64::NAN,
             max_gap: f64::NAN,
         };
@@ -178,8 +188,13 @@ impl Mpc {
             SolverMode::Converged => self.converged(t, x_hat, &mut info),
         }
         let u0 = self.clamped_first_input();
+        let t_shift = Instant::now();
         self.shift();
+        info.preparation_ms += t_shift.elapsed().as_secs_f64() * 1e3;
         info.time_ms = start.elapsed().as_secs_f64() * 1e3;
+        if self.settings.mode == SolverMode::Converged {
+            info.feedback_ms = info.time_ms - info.preparation_ms;
+        }
         (u0, info)
     }
 
@@ -189,24 +204,29 @@ impl Mpc {
 
     fn rti(&mut self, t: f64, x_hat: &State, info: &mut StepInfo) {
         info.sqp_iterations = 1;
+        // preparation: everything that does not need the measurement
         let t0 = Instant::now();
-        let lin = self.linearize(t, x_hat);
+        let lin = self.linearize(t);
         info.linearize_ms += t0.elapsed().as_secs_f64() * 1e3;
-        match lin {
-            Err(e) => {
-                info.status = StepStatus::ModelSingular;
-                info.model_error = Some(e);
-            }
-            Ok(_) => {
-                info.max_gap = self.max_gap_of_qp();
-                let q = self.solve_qp(info);
-                if q.status.is_usable() {
-                    self.apply_step(1.0);
-                    info.cost = self.cost(t);
-                } else {
-                    info.status = StepStatus::QpFailed;
-                }
-            }
+        info.preparation_ms += t0.elapsed().as_secs_f64() * 1e3;
+        if let Err(e) = lin {
+            info.status = StepStatus::ModelSingular;
+            info.model_error = Some(e);
+            return;
+        }
+        // feedback: the QP with the new state
+        let t1 = Instant::now();
+        self.set_initial(x_hat);
+        info.max_gap = self.max_gap_of_qp();
+        let q = self.solve_qp(info);
+        if q.status.is_usable() {
+            self.apply_step(1.0);
+        } else {
+            info.status = StepStatus::QpFailed;
+        }
+        info.feedback_ms += t1.elapsed().as_secs_f64() * 1e3;
+        if q.status.is_usable() {
+            info.cost = self.cost(t);
         }
     }
 
@@ -215,8 +235,13 @@ impl Mpc {
         for _ in 0..self.settings.max_iterations {
             info.sqp_iterations += 1;
             let t0 = Instant::now();
-            let lin = self.linearize(t, x_hat);
-            info.linearize_ms += t0.elapsed().as_secs_f64() * 1e3;
+            let lin = self.linearize(t);
+            self.set_initial(x_hat);
+            let dt_lin = t0.elapsed().as_secs_f64() * 1e3;
+            info.linearize_ms += dt_lin;
+            if info.sqp_iterations == 1 {
+                info.preparation_ms += dt_lin;
+            }
             let cost = match lin {
                 Err(e) => {
                     info.status = StepStatus::ModelSingular;
@@ -268,13 +293,25 @@ impl Mpc {
     }
 
     /// Linearizes at the current plan into the QP; returns the plan's cost.
-    fn linearize(&mut self, t: f64, x_hat: &State) -> Result<f64, ModelError> {
+    fn linearize(&mut self, t: f64) -> Result<f64, ModelError> {
         let ocp = &self.ocp;
         let ws = &mut self.ws;
         let n = ocp.horizon;
         let mut cost = 0.0;
+        if self.settings.parallel_sensitivities {
+            use rayon::prelude::*;
+            let (x, u) = (&ws.x, &ws.u);
+            ws.sens
+                .par_iter_mut()
+                .with_min_len(n.div_ceil(2).max(1))
+                .enumerate()
+                .try_for_each(|(k, s)| rk4_sensitivities(&ocp.params, &x[k], &u[k], ocp.dt, s))?;
+        } else {
+            for k in 0..n {
+                rk4_sensitivities(&ocp.params, &ws.x[k], &ws.u[k], ocp.dt, &mut ws.sens[k])?;
+            }
+        }
         for k in 0..n {
-            rk4_sensitivities(&ocp.params, &ws.x[k], &ws.u[k], ocp.dt, &mut ws.sens[k])?;
             let s = &ws.sens[k];
             ws.qp.a[k] = s.a;
             ws.qp.b[k] = s.b;
@@ -298,10 +335,14 @@ impl Mpc {
             ws.qp.x_lo[k][idx::L] = ocp.length_bounds[0] - ws.x[k][idx::L];
             ws.qp.x_hi[k][idx::L] = ocp.length_bounds[1] - ws.x[k][idx::L];
         }
-        for i in 0..NX {
-            ws.qp.x0[i] = x_hat[i] - ws.x[0][i];
-        }
         Ok(cost)
+    }
+
+    /// The feedback's only new data: `dx_0 = x_hat - x_0`.
+    fn set_initial(&mut self, x_hat: &State) {
+        for (i, v) in x_hat.iter().enumerate() {
+            self.ws.qp.x0[i] = v - self.ws.x[0][i];
+        }
     }
 
     fn solve_qp(&mut self, info: &mut StepInfo) -> QpInfo {
@@ -428,5 +469,6 @@ pub fn settings(w: &crate::world::World) -> SqpSettings {
         mode: m.mode,
         max_iterations: m.converged.max_iterations,
         tolerance: m.converged.tolerance,
+        parallel_sensitivities: m.parallel_sensitivities,
     }
 }

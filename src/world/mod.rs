@@ -244,6 +244,9 @@ pub struct MpcSpec {
     pub bounds: InputBoundsSpec,
     /// Converged-mode settings.
     pub converged: ConvergedSpec,
+    /// Compute the stage sensitivities on two threads (off by default: sweeps already run one
+    /// world per core).
+    pub parallel_sensitivities: bool,
 }
 
 impl Default for MpcSpec {
@@ -269,6 +272,7 @@ impl Default for MpcSpec {
             gamma: 50.0,
             bounds: InputBoundsSpec::default(),
             converged: ConvergedSpec::default(),
+            parallel_sensitivities: false,
         }
     }
 }

@@ -81,6 +81,8 @@ enum Command {
 enum PlantArg {
     /// The analytic model (RK4 at the world's physics step).
     Model,
+    /// The rapier multibody simulation.
+    Rapier,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -136,9 +138,17 @@ fn cmd_run(
     quiet: bool,
 ) -> Result<bool, CliError> {
     let mut w = load_world(world.as_ref())?;
-    if let Some(PlantArg::Model) = plant {
-        w.spec.simulation.plant = PlantKind::Model;
+    match plant {
+        Some(PlantArg::Model) => w.spec.simulation.plant = PlantKind::Model,
+        Some(PlantArg::Rapier) => w.spec.simulation.plant = PlantKind::Rapier,
+        None => {}
     }
+    // the override must satisfy the same checks as the file
+    let text = world.as_ref().map_or_else(
+        || quadpulley::world::DEFAULT_WORLD.to_string(),
+        |p| std::fs::read_to_string(p).unwrap_or_default(),
+    );
+    let w = World::from_spec(w.spec, &text, &w.source).map_err(CliError::World)?;
     let dir = out.unwrap_or_else(|| PathBuf::from("out").join(&w.spec.name));
     std::fs::create_dir_all(&dir).map_err(|e| {
         CliError::Io(format!(

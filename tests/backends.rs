@@ -92,7 +92,7 @@ fn riccati_and_clarabel_agree_on_the_qps_of_the_rti_loop() {
             worst_u = worst_u.max((uc[j] - ur[j]).abs() / (1.0 + uc[j].abs()));
         }
         for _ in 0..sub {
-            plant.advance(&uc).unwrap();
+            plant.advance(&uc, &Default::default()).unwrap();
         }
     }
     assert!(
@@ -121,7 +121,7 @@ fn riccati_closed_loop_passes_like_clarabel_and_allocates_nothing_per_step() {
         }
         assert!(info.qp_status.is_usable());
         for _ in 0..sub {
-            plant.advance(&u).unwrap();
+            plant.advance(&u, &Default::default()).unwrap();
         }
     }
     assert_eq!(

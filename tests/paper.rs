@@ -2,12 +2,24 @@
 
 use quadpulley::model::idx;
 use quadpulley::solver::StepStatus;
-use quadpulley::world::{SolverMode, World};
+use quadpulley::world::{PlantKind, QpBackend, SolverMode, World};
 use quadpulley::{report, sim};
+
+fn as_published_on_the_model() -> World {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/worlds/paper-fig2-as-published.toml"
+    );
+    let mut w = World::from_path(std::path::Path::new(path)).unwrap();
+    // the paper's own setting: the analytic model as the plant, Clarabel as the QP solver
+    w.spec.simulation.plant = PlantKind::Model;
+    w.spec.mpc.qp = QpBackend::Clarabel;
+    w
+}
 
 #[test]
 fn paper_fig2_rti_passes_the_tunnel() {
-    let w = World::default_world();
+    let w = as_published_on_the_model();
     let mut mpc = sim::controller(&w);
     let mut plant = sim::plant(&w);
     let r = sim::run(&w, plant.as_mut(), &mut mpc);
@@ -33,9 +45,35 @@ fn paper_fig2_rti_passes_the_tunnel() {
     assert!(r.final_state[idx::L] > inside + 0.2);
     // every RTI step solved its QP
     assert!(r.samples.iter().all(|s| s.info.status == StepStatus::Ok));
+    // as published, the plan drives the cable slack right after the start, even on the model
     let rep = report::build(&w, &r);
-    assert!(rep.passed);
-    assert_eq!(rep.json["verdict"], "pass");
+    let failed: Vec<&str> = rep
+        .checks
+        .iter()
+        .filter(|c| !c.passed)
+        .map(|c| c.name)
+        .collect();
+    assert_eq!(failed, vec!["slack_cable"], "{:?}", rep.checks);
+    let first = &r.cable.slack_events[0];
+    assert!(first.start_s < 0.2, "{first:?}");
+}
+
+#[test]
+fn default_world_passes_on_the_model_plant() {
+    let mut w = World::default_world();
+    w.spec.simulation.plant = PlantKind::Model;
+    let mut mpc = sim::controller(&w);
+    let mut plant = sim::plant(&w);
+    let r = sim::run(&w, plant.as_mut(), &mut mpc);
+    let rep = report::build(&w, &r);
+    assert!(rep.passed, "{:?}", rep.checks);
+    assert!(r.cable.min_tension_n > 0.0);
+    // the winch bound holds on every applied input
+    assert!(
+        r.samples
+            .iter()
+            .all(|s| (-0.3 - 1e-9..=1e-9).contains(&s.u[4]))
+    );
 }
 
 #[test]

@@ -7,7 +7,8 @@ use serde::Serialize;
 /// One check of the gate.
 #[derive(Clone, Debug, Serialize)]
 pub struct Check {
-    /// Stable identifier (`clearance`, `goal`, `qp_failures`, `run_completed`).
+    /// Stable identifier (`run_completed`, `clearance`, `collisions`, `slack_cable`, `goal`,
+    /// `qp_failures`, `step_time`).
     pub name: &'static str,
     /// Whether it passed.
     pub passed: bool,
@@ -39,19 +40,25 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
             message: format!("the plant failed at t = {t_s:.3} s: {error}"),
         },
     });
-    out.push(match &r.point_clearance {
-        Some(c) => Check {
+    let true_min = r
+        .body_clearance
+        .iter()
+        .enumerate()
+        .filter_map(|(i, m)| m.as_ref().map(|m| (i, m)))
+        .min_by(|a, b| a.1.min_m.total_cmp(&b.1.min_m));
+    out.push(match true_min {
+        Some((b, m)) => Check {
             name: "clearance",
-            passed: c.min_m >= g.min_clearance_m,
-            value: Some(c.min_m),
+            passed: m.min_m >= g.min_clearance_m,
+            value: Some(m.min_m),
             threshold: Some(g.min_clearance_m),
             message: format!(
-                "minimum point clearance {:.4} m (cable point {} to `{}` at t = {:.3} s) {} the threshold {:.4} m",
-                c.min_m,
-                c.point,
-                c.obstacle,
-                c.t_s,
-                if c.min_m >= g.min_clearance_m { "meets" } else { "is below" },
+                "minimum true clearance {:.4} m ({} to `{}` at t = {:.3} s) {} the threshold {:.4} m",
+                m.min_m,
+                crate::sim::audit::BODY_NAMES[b],
+                m.obstacle,
+                m.t_s,
+                if m.min_m >= g.min_clearance_m { "meets" } else { "is below" },
                 g.min_clearance_m
             ),
         },
@@ -60,9 +67,45 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
             passed: true,
             value: None,
             threshold: Some(g.min_clearance_m),
-            message: "no cable point entered an obstacle footprint".into(),
+            message: "no obstacles".into(),
         },
     });
+    out.push(Check {
+        name: "collisions",
+        passed: r.collisions.is_empty(),
+        value: Some(r.collisions.len() as f64),
+        threshold: Some(0.0),
+        message: if r.collisions.is_empty() {
+            "no collision".into()
+        } else {
+            let c = &r.collisions[0];
+            format!(
+                "{} collision(s); first: {} with `{}` at t = {:.3} s for {:.3} s, {:.4} m deep",
+                r.collisions.len(),
+                c.body,
+                c.obstacle,
+                c.start_s,
+                c.duration_s,
+                c.max_penetration_m
+            )
+        },
+    });
+    if g.fail_on_slack || !r.cable.slack_events.is_empty() {
+        let n = r.cable.slack_events.len();
+        out.push(Check {
+            name: "slack_cable",
+            passed: n == 0 || !g.fail_on_slack,
+            value: Some(r.cable.min_tension_n),
+            threshold: Some(0.0),
+            message: match r.cable.slack_events.first() {
+                None => format!("the cable stayed taut (lowest tension {:.4} N)", r.cable.min_tension_n),
+                Some(e) => format!(
+                    "{n} slack interval(s); first at t = {:.3} s for {:.3} s (tension down to {:.4} N)",
+                    e.start_s, e.duration_s, e.min_tension_n
+                ),
+            },
+        });
+    }
     let err = super::final_load_error(world, r);
     out.push(Check {
         name: "goal",
@@ -88,5 +131,18 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
         threshold: Some(g.max_qp_failures as f64),
         message: format!("{fails} failed QPs (at most {} allowed)", g.max_qp_failures),
     });
+    if let Some(budget) = g.max_step_ms {
+        let max = r.samples.iter().map(|s| s.info.time_ms).fold(0.0, f64::max);
+        out.push(Check {
+            name: "step_time",
+            passed: max <= budget,
+            value: Some(max),
+            threshold: Some(budget),
+            message: format!(
+                "slowest planner step {max:.2} ms {} the budget {budget:.2} ms",
+                if max <= budget { "within" } else { "exceeds" }
+            ),
+        });
+    }
     out
 }

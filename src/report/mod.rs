@@ -51,6 +51,15 @@ impl Stats {
     }
 }
 
+/// Version of a linked crate, as recorded from Cargo.lock at build time.
+pub fn dep_version(name: &str) -> &'static str {
+    env!("QUADPULLEY_DEP_VERSIONS")
+        .split(',')
+        .filter_map(|kv| kv.split_once('='))
+        .find(|(k, _)| *k == name)
+        .map_or("?", |(_, v)| v)
+}
+
 /// Versions of this tool and the engines it links.
 pub fn versions() -> Value {
     let mut m = serde_json::Map::new();
@@ -109,8 +118,21 @@ pub fn build(world: &World, r: &RunResult) -> Report {
         .collect();
     let err = final_load_error(world, r);
     let sim_time = r.final_time;
-    let wall = r.planner_wall_s + r.plant_wall_s;
+    let wall = r.total_wall_s;
     let world_json = serde_json::to_value(&world.spec).expect("world serializes");
+    let overall = r
+        .body_clearance
+        .iter()
+        .enumerate()
+        .filter_map(|(i, m)| m.as_ref().map(|m| (i, m)))
+        .min_by(|a, b| a.1.min_m.total_cmp(&b.1.min_m));
+    let mut bodies = serde_json::Map::new();
+    for (i, m) in r.body_clearance.iter().enumerate() {
+        bodies.insert(
+            crate::sim::audit::BODY_NAMES[i].into(),
+            serde_json::to_value(m).expect("numbers"),
+        );
+    }
     let json = json!({
         "schema": "quadpulley.report/1",
         "verdict": if passed { "pass" } else { "fail" },
@@ -126,7 +148,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "horizon": world.spec.mpc.horizon,
             "dt_s": world.spec.mpc.dt,
         },
-        "plant": { "engine": r.plant_engine, "step_s": r.plant_step },
+        "plant": { "engine": r.plant_engine, "step_s": r.plant_step, "seed": world.spec.simulation.seed },
         "goal": {
             "final_load_error_m": err,
             "final_load_position_m": &r.final_state[..3],
@@ -134,13 +156,23 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "tolerance_m": world.spec.gate.goal_tolerance_m,
         },
         "clearance": {
-            "kind": "point: the cable points against the plates, inside their footprints",
-            "min_m": r.point_clearance.as_ref().map(|c| c.min_m),
-            "t_s": r.point_clearance.as_ref().map(|c| c.t_s),
-            "obstacle": r.point_clearance.as_ref().map(|c| c.obstacle.clone()),
-            "point": r.point_clearance.as_ref().map(|c| c.point),
+            "min_m": overall.map(|(_, m)| m.min_m).or(r.point_clearance.as_ref().map(|c| c.min_m)),
+            "kind": if overall.is_some() { "true geometry (parry): quadrotor box, cable capsule, load ball against the plate boxes" } else { "point (no true-geometry minimum: no obstacles)" },
+            "body": overall.map(|(b, _)| crate::sim::audit::BODY_NAMES[b]),
+            "t_s": overall.map(|(_, m)| m.t_s),
+            "obstacle": overall.map(|(_, m)| m.obstacle.clone()),
             "threshold_m": world.spec.gate.min_clearance_m,
+            "bodies": bodies,
+            "point": {
+                "kind": "the paper's: cable points against the plate planes, inside their footprints",
+                "min_m": r.point_clearance.as_ref().map(|c| c.min_m),
+                "t_s": r.point_clearance.as_ref().map(|c| c.t_s),
+                "obstacle": r.point_clearance.as_ref().map(|c| c.obstacle.clone()),
+                "cable_point": r.point_clearance.as_ref().map(|c| c.point),
+            },
         },
+        "collisions": r.collisions,
+        "model_mismatch": r.mismatch,
         "cable": r.cable,
         "solver": {
             "mode": world.spec.mpc.mode,
@@ -160,6 +192,8 @@ pub fn build(world: &World, r: &RunResult) -> Report {
         "timing": {
             "planner_s": r.planner_wall_s,
             "plant_s": r.plant_wall_s,
+            "audit_s": r.audit_wall_s,
+            "total_s": r.total_wall_s,
             "real_time_factor": if wall > 0.0 { sim_time / wall } else { 0.0 },
         },
         "world": world_json,
@@ -201,6 +235,13 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
             "linearize_ms",
             "qp_ms",
             "point_clearance_m",
+            "clearance_quadrotor_m",
+            "clearance_cable_m",
+            "clearance_load_m",
+            "min_tension_n",
+            "mismatch_load_position_m",
+            "mismatch_attitude_rad",
+            "mismatch_cable_length_m",
         ]
         .iter()
         .map(|s| s.to_string()),
@@ -224,6 +265,25 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
         row.push(format!("{:.4}", s.info.linearize_ms));
         row.push(format!("{:.4}", s.info.qp_ms));
         row.push(s.clearance_m.map(|c| format!("{c:.6}")).unwrap_or_default());
+        for c in s.body_clearance_m {
+            row.push(if c.is_finite() {
+                format!("{c:.6}")
+            } else {
+                String::new()
+            });
+        }
+        row.push(format!("{:.6}", s.min_tension_n));
+        for g in ["load_position_m", "attitude_rad", "cable_length_m"] {
+            let i = crate::sim::mismatch::GROUPS
+                .iter()
+                .position(|(n, _, _)| *n == g)
+                .expect("group");
+            row.push(
+                s.mismatch
+                    .map(|m| format!("{:.3e}", m[i]))
+                    .unwrap_or_default(),
+            );
+        }
         w.write_record(&row)?;
     }
     w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
@@ -264,17 +324,48 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
         r.plant_engine
     );
     out += &format!(
-        "  final load error {:.4} m, point clearance min {}, cable {:.3}..{:.3} m\n",
+        "  final load error {:.4} m; cable {:.3}..{:.3} m, lowest tension {:.3} N\n",
         final_load_error(world, r),
-        r.point_clearance.as_ref().map_or(
-            "n/a (never inside a footprint)".to_string(),
-            |c| format!("{:.4} m at t = {:.2} s ({})", c.min_m, c.t_s, c.obstacle)
-        ),
         r.cable.min_length_m,
         r.samples
             .iter()
             .map(|s| s.x[idx::L])
             .fold(f64::NEG_INFINITY, f64::max),
+        r.cable.min_tension_n,
+    );
+    for (i, m) in r.body_clearance.iter().enumerate() {
+        if let Some(m) = m {
+            out += &format!(
+                "  true clearance {:<9} {:>8.4} m at t = {:.2} s ({})\n",
+                crate::sim::audit::BODY_NAMES[i],
+                m.min_m,
+                m.t_s,
+                m.obstacle
+            );
+        }
+    }
+    if let Some(c) = &r.point_clearance {
+        out += &format!(
+            "  point clearance (paper) {:.4} m at t = {:.2} s ({}, cable point {})\n",
+            c.min_m, c.t_s, c.obstacle, c.point
+        );
+    }
+    let mm = &r.mismatch["one_step"];
+    if mm["load_position_m"]["count"].as_u64().unwrap_or(0) > 0 {
+        out += &format!(
+            "  one-step model mismatch: load position rms {:.2e} m (max {:.2e}), cable length rms {:.2e} m, attitude rms {:.2e} rad\n",
+            mm["load_position_m"]["rms"].as_f64().unwrap_or(0.0),
+            mm["load_position_m"]["max"].as_f64().unwrap_or(0.0),
+            mm["cable_length_m"]["rms"].as_f64().unwrap_or(0.0),
+            mm["attitude_rad"]["rms"].as_f64().unwrap_or(0.0),
+        );
+    }
+    out += &format!(
+        "  wall time: planner {:.2} s, plant {:.2} s, audit {:.2} s; real-time factor {:.1}\n",
+        r.planner_wall_s,
+        r.plant_wall_s,
+        r.audit_wall_s,
+        r.final_time / r.total_wall_s.max(1e-9)
     );
     out += &format!(
         "  step time ms: mean {:.2}, median {:.2}, p99 {:.2}, max {:.2}; QP failures {}\n",

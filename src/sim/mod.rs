@@ -1,19 +1,52 @@
 //! The closed loop: a plant the planner does not see, the MPC every `dt` with a zero-order hold,
-//! and the clearance audit at every plant step.
+//! and the audit at every plant step.
 //!
 //! [`Plant`] is the seam between the planner and the physics: [`AnalyticPlant`] integrates the
 //! analytic model (RK4 at `simulation.step`, projected back onto `|p| = 1`, `p . omega = 0` after
-//! every step), as the paper's own simulations do.
+//! every step), as the paper's own simulations do; [`rapier::RapierPlant`] is a rigid-body
+//! simulation. Each physics step the loop applies the held input and the disturbances, records
+//! the true state for the sensor, and audits the clearance: the paper's point clearance
+//! ([`clearance`]) and the true geometry with parry ([`audit`]). Each control step it compares
+//! the model's predictions with what happened ([`mismatch`]).
 
+pub mod audit;
 pub mod clearance;
+pub mod disturbance;
+pub mod mismatch;
+pub mod rapier;
 
 use crate::model::{self, Input, ModelError, Params, State, idx};
 use crate::ocp::Ocp;
 use crate::solver::{self, Mpc, StepInfo};
-use crate::world::World;
+use crate::world::{PlantKind, World};
+use audit::{Audit, BodyMin, Collision};
 use clearance::{ClearanceMin, PointClearance};
+use disturbance::{Disturbances, Sensor};
+use mismatch::{GroupErrors, Mismatch};
 use serde::Serialize;
 use std::time::Instant;
+
+/// Poses of the bodies, for the audit.
+#[derive(Clone, Copy, Debug)]
+pub struct Bodies {
+    /// Quadrotor centre of mass (m).
+    pub quad_position: [f64; 3],
+    /// Quadrotor attitude, body -> inertial (rows).
+    pub quad_rotation: [[f64; 3]; 3],
+    /// Cable attachment point (m).
+    pub attach: [f64; 3],
+    /// Load centre (m).
+    pub load: [f64; 3],
+}
+
+/// External forces over one physics step (N, inertial frame).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ExternalForces {
+    /// On the quadrotor's centre of mass.
+    pub quad: [f64; 3],
+    /// On the load.
+    pub load: [f64; 3],
+}
 
 /// A simulated system: advanced one physics step at a time, measured as the model's 20 states.
 pub trait Plant {
@@ -23,28 +56,36 @@ pub trait Plant {
     fn step_size(&self) -> f64;
     /// Current time (s).
     fn time(&self) -> f64;
-    /// The state as the planner's model sees it.
+    /// The true state, in the planner's model coordinates.
     fn measure(&self) -> State;
-    /// Advances one physics step holding `u`.
-    fn advance(&mut self, u: &Input) -> Result<(), ModelError>;
+    /// Poses of the bodies.
+    fn bodies(&self) -> Bodies;
+    /// Cable tension over the last step (N).
+    fn tension(&self) -> f64;
+    /// Advances one physics step holding `u`, with external forces `ext`.
+    fn advance(&mut self, u: &Input, ext: &ExternalForces) -> Result<(), ModelError>;
 }
 
-/// The analytic model as the plant.
+/// The analytic model as the plant (external forces are not part of the model: validation keeps
+/// disturbances for the rapier plant).
 pub struct AnalyticPlant {
     params: Params,
     x: State,
     t: f64,
     h: f64,
+    tension: f64,
 }
 
 impl AnalyticPlant {
     /// A plant at `x0` with parameters `params` and step `h`.
     pub fn new(params: Params, x0: State, h: f64) -> Self {
+        let tension = params.m_l * params.g;
         Self {
             params,
             x: x0,
             t: 0.0,
             h,
+            tension,
         }
     }
 }
@@ -62,9 +103,29 @@ impl Plant for AnalyticPlant {
     fn measure(&self) -> State {
         self.x
     }
-    fn advance(&mut self, u: &Input) -> Result<(), ModelError> {
+    fn bodies(&self) -> Bodies {
+        let q = model::quadrotor_position(&self.x);
+        Bodies {
+            quad_position: q,
+            quad_rotation: model::rotation(&[
+                self.x[idx::PHI],
+                self.x[idx::PHI + 1],
+                self.x[idx::PHI + 2],
+            ]),
+            attach: q,
+            load: [self.x[0], self.x[1], self.x[2]],
+        }
+    }
+    fn tension(&self) -> f64 {
+        self.tension
+    }
+    fn advance(&mut self, u: &Input, _ext: &ExternalForces) -> Result<(), ModelError> {
         let mut x = model::rk4(&self.params, &self.x, u, self.h)?;
         model::project(&mut x);
+        // T = (I_p / r^2) L'' - tau / r, at the new state
+        let xd = model::dynamics(&self.params, &x, u)?;
+        let p = &self.params;
+        self.tension = p.i_p / (p.r * p.r) * xd[idx::L_DOT] - u[4] / p.r;
         self.x = x;
         self.t += self.h;
         Ok(())
@@ -76,14 +137,22 @@ impl Plant for AnalyticPlant {
 pub struct Sample {
     /// Time at the start of the interval (s).
     pub t: f64,
-    /// Measured state at `t`.
+    /// True state at `t`.
     pub x: State,
+    /// The measurement given to the planner at `t`.
+    pub x_measured: State,
     /// Input applied over the interval.
     pub u: Input,
     /// Solver info of the step.
     pub info: StepInfo,
     /// Smallest point clearance over the interval (`None` when outside every footprint).
     pub clearance_m: Option<f64>,
+    /// Smallest true clearance per body over the interval (quadrotor, cable, load).
+    pub body_clearance_m: [f64; 3],
+    /// One-step model mismatch closed at `t` (per group of [`mismatch::GROUPS`]).
+    pub mismatch: Option<GroupErrors>,
+    /// Smallest cable tension over the interval (N).
+    pub min_tension_n: f64,
 }
 
 /// How the run ended.
@@ -108,6 +177,21 @@ pub struct CableStats {
     pub min_length_m: f64,
     /// Longest cable length while any cable point is inside a plate footprint (m).
     pub max_length_in_obstacle_m: Option<f64>,
+    /// Smallest tension (N).
+    pub min_tension_n: f64,
+    /// Intervals with tension <= 0.
+    pub slack_events: Vec<SlackEvent>,
+}
+
+/// An interval of slack cable.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct SlackEvent {
+    /// Start (s).
+    pub start_s: f64,
+    /// Duration (s).
+    pub duration_s: f64,
+    /// Lowest tension (N).
+    pub min_tension_n: f64,
 }
 
 /// Everything a closed-loop run produced.
@@ -123,6 +207,12 @@ pub struct RunResult {
     pub outcome: RunOutcome,
     /// The paper's point clearance minimum.
     pub point_clearance: Option<ClearanceMin>,
+    /// True-geometry minimum per body (quadrotor, cable, load); `None` without obstacles.
+    pub body_clearance: [Option<BodyMin>; 3],
+    /// Collision events.
+    pub collisions: Vec<Collision>,
+    /// Model mismatch summary (JSON).
+    pub mismatch: serde_json::Value,
     /// Cable statistics.
     pub cable: CableStats,
     /// Plant engine.
@@ -135,6 +225,10 @@ pub struct RunResult {
     pub planner_wall_s: f64,
     /// Wall time of the plant (s).
     pub plant_wall_s: f64,
+    /// Wall time of the clearance audit (s).
+    pub audit_wall_s: f64,
+    /// Wall time of the whole loop (s).
+    pub total_wall_s: f64,
 }
 
 /// A controller set up from a world.
@@ -153,83 +247,134 @@ pub fn controller(world: &World) -> Mpc {
 /// The plant a world asks for.
 pub fn plant(world: &World) -> Box<dyn Plant> {
     let s = &world.spec.simulation;
+    let x0 = world.spec.initial.state();
     match s.plant {
-        crate::world::PlantKind::Model => Box::new(AnalyticPlant::new(
-            world.params(),
-            world.spec.initial.state(),
+        PlantKind::Model => Box::new(AnalyticPlant::new(world.plant_params(), x0, s.step)),
+        PlantKind::Rapier => Box::new(rapier::RapierPlant::new(
+            world.plant_params(),
+            &x0,
+            world.spec.plant_vehicle.attachment_offset,
             s.step,
+            [world.spec.cable.length_min, world.spec.cable.length_max],
         )),
     }
 }
 
 /// Runs the closed loop of a world to `t_final`.
 pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
+    let t_start = Instant::now();
     let dt = world.spec.mpc.dt;
+    let h = plant.step_size();
     let steps = (world.spec.simulation.t_final / dt).round() as usize;
-    let sub = (dt / plant.step_size()).round() as usize;
+    let sub = (dt / h).round() as usize;
+    let seed = world.spec.simulation.seed;
     let mut clearance = PointClearance::new(&world.plates, world.spec.mpc.cable_points);
+    let mut audit = Audit::new(world);
+    let mut mismatch = Mismatch::new(world.params(), dt, h, world.spec.mpc.horizon);
+    let mut disturbances = Disturbances::new(&world.spec.disturbances, seed);
+    let mut sensor = Sensor::new(&world.spec.sensor, seed);
     let mut samples = Vec::with_capacity(steps);
     let mut outcome = RunOutcome::Completed;
     let (mut planner_wall, mut plant_wall) = (0.0, 0.0);
     let x0 = plant.measure();
+    sensor.record(&x0);
+    audit.observe(0.0, &plant.bodies(), h);
     let mut min_len = x0[idx::L];
     let mut max_len_in: Option<f64> = None;
     if clearance.observe(0.0, &x0) {
         max_len_in = Some(x0[idx::L]);
     }
+    let mut min_tension = f64::INFINITY;
+    let mut slack: Vec<SlackEvent> = Vec::new();
+    let mut open_slack: Option<SlackEvent> = None;
     'outer: for i in 0..steps {
         let t = i as f64 * dt;
-        let x_hat = plant.measure();
+        let x_true = plant.measure();
+        let x_hat = sensor.measure();
         let t0 = Instant::now();
         let (u, info) = mpc.step(t, &x_hat);
         planner_wall += t0.elapsed().as_secs_f64();
-        let t1 = Instant::now();
+        let mm = mismatch.control_step(i, &x_true, &u);
+        mismatch.plan(i, mpc.plan().0);
+        let mut interval_tension = f64::INFINITY;
+        let mut failed = None;
         for _ in 0..sub {
-            if let Err(error) = plant.advance(&u) {
-                outcome = RunOutcome::PlantFailed {
-                    t_s: plant.time(),
-                    error,
-                };
-                plant_wall += t1.elapsed().as_secs_f64();
-                samples.push(Sample {
-                    t,
-                    x: x_hat,
-                    u,
-                    info,
-                    clearance_m: clearance.take_interval_min(),
-                });
-                break 'outer;
+            let ext = disturbances.forces(plant.time(), h);
+            let t1 = Instant::now();
+            let r = plant.advance(&u, &ext);
+            plant_wall += t1.elapsed().as_secs_f64();
+            if let Err(error) = r {
+                failed = Some(error);
+                break;
             }
+            let tp = plant.time();
             let x = plant.measure();
+            sensor.record(&x);
             min_len = min_len.min(x[idx::L]);
-            if clearance.observe(plant.time(), &x) {
+            if clearance.observe(tp, &x) {
                 max_len_in = Some(max_len_in.map_or(x[idx::L], |m: f64| m.max(x[idx::L])));
             }
+            audit.observe(tp, &plant.bodies(), h);
+            let tension = plant.tension();
+            interval_tension = interval_tension.min(tension);
+            min_tension = min_tension.min(tension);
+            if tension <= 0.0 {
+                let e = open_slack.get_or_insert(SlackEvent {
+                    start_s: tp - h,
+                    duration_s: 0.0,
+                    min_tension_n: tension,
+                });
+                e.duration_s = tp - e.start_s;
+                e.min_tension_n = e.min_tension_n.min(tension);
+            } else if let Some(e) = open_slack.take() {
+                slack.push(e);
+            }
         }
-        plant_wall += t1.elapsed().as_secs_f64();
         samples.push(Sample {
             t,
-            x: x_hat,
+            x: x_true,
+            x_measured: x_hat,
             u,
             info,
             clearance_m: clearance.take_interval_min(),
+            body_clearance_m: audit.take_interval(),
+            mismatch: mm,
+            min_tension_n: interval_tension,
         });
+        if let Some(error) = failed {
+            outcome = RunOutcome::PlantFailed {
+                t_s: plant.time(),
+                error,
+            };
+            break 'outer;
+        }
     }
+    if let Some(e) = open_slack.take() {
+        slack.push(e);
+    }
+    audit.finish();
     RunResult {
         samples,
         final_state: plant.measure(),
         final_time: plant.time(),
         outcome,
         point_clearance: clearance.min.clone(),
+        body_clearance: audit.minima.clone(),
+        collisions: audit.collisions.clone(),
+        mismatch: mismatch.summary(),
         cable: CableStats {
             min_length_m: min_len,
             max_length_in_obstacle_m: max_len_in,
+            min_tension_n: min_tension,
+            slack_events: slack,
         },
         plant_engine: plant.engine(),
-        plant_step: plant.step_size(),
+        plant_step: h,
         qp_backend: mpc.backend_name().into(),
         planner_wall_s: planner_wall,
         plant_wall_s: plant_wall,
+        audit_wall_s: audit.wall_s,
+        total_wall_s: t_start.elapsed().as_secs_f64(),
     }
 }
 
@@ -243,7 +388,8 @@ mod tests {
         let x0 = model::hanging_state([0.0, 0.0, 1.0], 1.0);
         let mut p = AnalyticPlant::new(prm.clone(), x0, 1e-3);
         for _ in 0..2000 {
-            p.advance(&prm.hover_input()).unwrap();
+            p.advance(&prm.hover_input(), &ExternalForces::default())
+                .unwrap();
         }
         let x = p.measure();
         assert!(

@@ -32,6 +32,9 @@ pub struct SqpSettings {
     pub tolerance: f64,
     /// Compute the stage sensitivities on rayon's thread pool (two halves of the horizon).
     pub parallel_sensitivities: bool,
+    /// RTI: solve the first control step to convergence (converged-mode settings), so that the
+    /// real-time iterations start from an optimal plan instead of the hover guess.
+    pub converge_first_step: bool,
 }
 
 /// Outcome of one control step.
@@ -115,6 +118,7 @@ pub struct Mpc {
     backend: Box<dyn QpSolver + Send>,
     ws: Workspace,
     merit_mu: f64,
+    started: bool,
 }
 
 impl Mpc {
@@ -145,6 +149,7 @@ impl Mpc {
             backend,
             ws,
             merit_mu: 0.0,
+            started: false,
         }
     }
 
@@ -184,9 +189,13 @@ impl Mpc {
             max_gap: f64::NAN,
         };
         match self.settings.mode {
+            SolverMode::Rti if self.settings.converge_first_step && !self.started => {
+                self.converged(t, x_hat, &mut info)
+            }
             SolverMode::Rti => self.rti(t, x_hat, &mut info),
             SolverMode::Converged => self.converged(t, x_hat, &mut info),
         }
+        self.started = true;
         let u0 = self.clamped_first_input();
         let t_shift = Instant::now();
         self.shift();
@@ -470,5 +479,6 @@ pub fn settings(w: &crate::world::World) -> SqpSettings {
         max_iterations: m.converged.max_iterations,
         tolerance: m.converged.tolerance,
         parallel_sensitivities: m.parallel_sensitivities,
+        converge_first_step: m.converge_first_step,
     }
 }

@@ -105,6 +105,8 @@ pub struct CableSpec {
     pub length_min: f64,
     /// Upper bound (m).
     pub length_max: f64,
+    /// Cable radius for the true-geometry audit (m).
+    pub radius: f64,
 }
 
 impl Default for CableSpec {
@@ -112,6 +114,7 @@ impl Default for CableSpec {
         Self {
             length_min: 0.0,
             length_max: 1.0,
+            radius: 0.002,
         }
     }
 }
@@ -247,6 +250,9 @@ pub struct MpcSpec {
     /// Compute the stage sensitivities on two threads (off by default: sweeps already run one
     /// world per core).
     pub parallel_sensitivities: bool,
+    /// RTI: solve the first control step to convergence before the real-time iterations
+    /// (the paper's RTI starts from the hover guess: `false`).
+    pub converge_first_step: bool,
 }
 
 impl Default for MpcSpec {
@@ -255,7 +261,7 @@ impl Default for MpcSpec {
             horizon: 60,
             dt: 0.04,
             mode: SolverMode::Rti,
-            qp: QpBackend::Clarabel,
+            qp: QpBackend::Riccati,
             u_des: UDesSpec::Named(UDesName::Hover),
             stage_weights: vec![
                 8.0, 8.0, 8.0, 1.0, 1.0, 1.0, 20.0, 20.0, 20.0, 7.0, 7.0, 0.0, 20.0, 20.0, 20.0,
@@ -273,6 +279,7 @@ impl Default for MpcSpec {
             bounds: InputBoundsSpec::default(),
             converged: ConvergedSpec::default(),
             parallel_sensitivities: false,
+            converge_first_step: false,
         }
     }
 }
@@ -386,6 +393,97 @@ pub struct ObstaclesSpec {
 pub enum PlantKind {
     /// The analytic model integrated with RK4 at `step`, projected.
     Model,
+    /// A rapier multibody simulation (quadrotor, spherical joint, winch prismatic joint, load).
+    Rapier,
+}
+
+/// The plant's own parameters where they differ from the planner's `[vehicle]` (model error on
+/// purpose). Unset fields take the planner's values.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantVehicleSpec {
+    /// Quadrotor mass (kg).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mass_quadrotor: Option<f64>,
+    /// Load mass (kg).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mass_load: Option<f64>,
+    /// Quadrotor principal inertia (kg m^2).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub inertia: Option<[f64; 3]>,
+    /// Pulley moment of inertia (kg m^2).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pulley_inertia: Option<f64>,
+    /// Pulley radius (m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pulley_radius: Option<f64>,
+    /// Cable attachment point in the body frame, from the centre of mass (m). Rapier plant only.
+    pub attachment_offset: [f64; 3],
+}
+
+/// A push: a constant force on one body over an interval.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PushSpec {
+    /// Start (s).
+    pub t_s: f64,
+    /// Duration (s).
+    pub duration_s: f64,
+    /// Force (N, inertial frame).
+    pub force_n: [f64; 3],
+    /// `"quadrotor"` or `"load"`.
+    #[serde(default = "default_push_body")]
+    pub body: PushBody,
+}
+
+fn default_push_body() -> PushBody {
+    PushBody::Quadrotor
+}
+
+/// Which body a push acts on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PushBody {
+    /// The quadrotor.
+    Quadrotor,
+    /// The load.
+    Load,
+}
+
+/// External disturbances on the plant (the planner does not know them).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct DisturbanceSpec {
+    /// Constant wind force on the quadrotor (N, inertial frame).
+    pub wind_force_n: [f64; 3],
+    /// Standard deviation of the gust force on the quadrotor, per axis (N); 0 for none.
+    pub gust_std_n: f64,
+    /// Correlation time of the gusts (s), a first-order Gauss-Markov process.
+    pub gust_time_constant_s: f64,
+    /// Pushes.
+    pub pushes: Vec<PushSpec>,
+}
+
+/// Sensor noise (standard deviations, seeded) and delay of the state given to the planner.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorSpec {
+    /// Load position (m).
+    pub position_std_m: f64,
+    /// Cable direction (per component; renormalized).
+    pub direction_std: f64,
+    /// Euler angles (rad).
+    pub attitude_std_rad: f64,
+    /// Load velocity (m/s).
+    pub velocity_std_mps: f64,
+    /// Cable angular velocity and body rates (rad/s).
+    pub rate_std_radps: f64,
+    /// Cable length (m).
+    pub length_std_m: f64,
+    /// Cable length rate (m/s).
+    pub length_rate_std_mps: f64,
+    /// Delay of the measurement, in physics steps.
+    pub delay_steps: usize,
 }
 
 /// Closed-loop simulation settings.
@@ -398,6 +496,8 @@ pub struct SimulationSpec {
     pub step: f64,
     /// Plant.
     pub plant: PlantKind,
+    /// Master seed of every random draw (gusts, sensor noise).
+    pub seed: u64,
 }
 
 impl Default for SimulationSpec {
@@ -405,7 +505,8 @@ impl Default for SimulationSpec {
         Self {
             t_final: 8.0,
             step: 0.001,
-            plant: PlantKind::Model,
+            plant: PlantKind::Rapier,
+            seed: 0,
         }
     }
 }
@@ -420,6 +521,11 @@ pub struct GateSpec {
     pub goal_tolerance_m: f64,
     /// Largest admissible number of failed QPs.
     pub max_qp_failures: usize,
+    /// Largest admissible planner step time (ms); unset: not checked (timings are machine-bound).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_step_ms: Option<f64>,
+    /// Whether a slack cable fails the gate.
+    pub fail_on_slack: bool,
 }
 
 impl Default for GateSpec {
@@ -428,6 +534,8 @@ impl Default for GateSpec {
             min_clearance_m: 0.0,
             goal_tolerance_m: 0.1,
             max_qp_failures: 5,
+            max_step_ms: None,
+            fail_on_slack: true,
         }
     }
 }
@@ -462,6 +570,15 @@ pub struct WorldFile {
     /// Closed-loop simulation.
     #[serde(default)]
     pub simulation: SimulationSpec,
+    /// The plant's parameters where they differ from the planner's.
+    #[serde(default)]
+    pub plant_vehicle: PlantVehicleSpec,
+    /// Disturbances on the plant.
+    #[serde(default)]
+    pub disturbances: DisturbanceSpec,
+    /// Sensor noise and delay.
+    #[serde(default)]
+    pub sensor: SensorSpec,
     /// Pass/fail thresholds.
     #[serde(default)]
     pub gate: GateSpec,
@@ -547,6 +664,18 @@ impl World {
     /// Planner parameters.
     pub fn params(&self) -> Params {
         self.spec.vehicle.params()
+    }
+
+    /// The plant's parameters: the planner's, with `[plant_vehicle]` applied.
+    pub fn plant_params(&self) -> Params {
+        let mut p = self.params();
+        let o = &self.spec.plant_vehicle;
+        p.m_q = o.mass_quadrotor.unwrap_or(p.m_q);
+        p.m_l = o.mass_load.unwrap_or(p.m_l);
+        p.inertia = o.inertia.unwrap_or(p.inertia);
+        p.i_p = o.pulley_inertia.unwrap_or(p.i_p);
+        p.r = o.pulley_radius.unwrap_or(p.r);
+        p
     }
 
     /// Reference input `u_des`.
@@ -784,6 +913,88 @@ fn validate(w: &WorldFile) -> Result<(), Invalid> {
     let g = &w.gate;
     finite("gate.min_clearance_m", &[g.min_clearance_m])?;
     positive("gate.goal_tolerance_m", g.goal_tolerance_m)?;
+    if let Some(ms) = g.max_step_ms {
+        positive("gate.max_step_ms", ms)?;
+    }
+    finite("cable.radius", &[c.radius])?;
+    if c.radius < 0.0 {
+        return Err(("cable.radius".into(), "must be >= 0".into()));
+    }
+
+    let pv = &w.plant_vehicle;
+    for (f, v) in [
+        ("plant_vehicle.mass_quadrotor", pv.mass_quadrotor),
+        ("plant_vehicle.mass_load", pv.mass_load),
+        ("plant_vehicle.pulley_inertia", pv.pulley_inertia),
+        ("plant_vehicle.pulley_radius", pv.pulley_radius),
+    ] {
+        if let Some(v) = v {
+            positive(f, v)?;
+        }
+    }
+    if let Some(i) = pv.inertia {
+        for (k, v) in i.iter().enumerate() {
+            positive(&format!("plant_vehicle.inertia[{k}]"), *v)?;
+        }
+    }
+    finite("plant_vehicle.attachment_offset", &pv.attachment_offset)?;
+    if s.plant == PlantKind::Model && pv.attachment_offset != [0.0; 3] {
+        return Err(("plant_vehicle.attachment_offset".into(), "needs simulation.plant = \"rapier\" (the analytic model attaches the cable at the centre of mass)".into()));
+    }
+
+    let d = &w.disturbances;
+    finite("disturbances.wind_force_n", &d.wind_force_n)?;
+    finite("disturbances.gust_std_n", &[d.gust_std_n])?;
+    if d.gust_std_n < 0.0 {
+        return Err(("disturbances.gust_std_n".into(), "must be >= 0".into()));
+    }
+    if d.gust_std_n > 0.0 {
+        positive("disturbances.gust_time_constant_s", d.gust_time_constant_s)?;
+    }
+    for (i, p) in d.pushes.iter().enumerate() {
+        finite(&format!("disturbances.pushes[{i}].t_s"), &[p.t_s])?;
+        positive(
+            &format!("disturbances.pushes[{i}].duration_s"),
+            p.duration_s,
+        )?;
+        finite(&format!("disturbances.pushes[{i}].force_n"), &p.force_n)?;
+    }
+    if s.plant == PlantKind::Model && crate::sim::disturbance::Disturbances::any(d) {
+        return Err(("disturbances".into(), "external forces need simulation.plant = \"rapier\" (the analytic model has no force inputs)".into()));
+    }
+    let se = &w.sensor;
+    for (f, v) in [
+        ("sensor.position_std_m", se.position_std_m),
+        ("sensor.direction_std", se.direction_std),
+        ("sensor.attitude_std_rad", se.attitude_std_rad),
+        ("sensor.velocity_std_mps", se.velocity_std_mps),
+        ("sensor.rate_std_radps", se.rate_std_radps),
+        ("sensor.length_std_m", se.length_std_m),
+        ("sensor.length_rate_std_mps", se.length_rate_std_mps),
+    ] {
+        finite(f, &[v])?;
+        if v < 0.0 {
+            return Err((f.into(), format!("must be >= 0, got {v}")));
+        }
+    }
+    if s.plant == PlantKind::Rapier {
+        let st = &w.initial;
+        for (f, v) in [
+            ("initial.load_velocity", st.load_velocity),
+            ("initial.cable_angular_velocity", st.cable_angular_velocity),
+            ("initial.body_rates", st.body_rates),
+        ] {
+            if v != [0.0; 3] {
+                return Err((f.into(), "the rapier plant starts at rest: give zero velocities (or use simulation.plant = \"model\")".into()));
+            }
+        }
+        if st.cable_length_rate != 0.0 {
+            return Err((
+                "initial.cable_length_rate".into(),
+                "the rapier plant starts at rest".into(),
+            ));
+        }
+    }
     Ok(())
 }
 

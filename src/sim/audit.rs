@@ -1,0 +1,286 @@
+//! The true-geometry clearance audit: parry's signed distance of each body to every plate, at
+//! every physics step.
+//!
+//! Bodies: the quadrotor's box (`vehicle.body_size`, at its pose), the cable as a capsule of
+//! radius `cable.radius` from the attachment point to the load's centre, and the load's ball
+//! (`vehicle.load_radius`). Each plate is a box of its thickness, where it is at that time. A
+//! negative distance is a penetration depth; a collision event runs from the first step with a
+//! distance at or below zero to the last, with its deepest penetration.
+
+use super::Bodies;
+use crate::world::{Plate, World};
+use parry3d_f64::math::{Pose, Vector};
+use parry3d_f64::query;
+use parry3d_f64::shape::{Ball, Capsule, Cuboid};
+use rapier3d_f64::glamx::{DMat3, DQuat};
+use serde::Serialize;
+
+/// The audited bodies.
+pub const BODY_NAMES: [&str; 3] = ["quadrotor", "cable", "load"];
+
+/// Smallest clearance of one body.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct BodyMin {
+    /// Signed distance (m); negative is penetration.
+    pub min_m: f64,
+    /// Time (s).
+    pub t_s: f64,
+    /// Plate.
+    pub obstacle: String,
+    /// Witness point on the body (m).
+    pub witness_body: [f64; 3],
+    /// Witness point on the plate (m).
+    pub witness_obstacle: [f64; 3],
+}
+
+/// One collision: a body touching or inside a plate over an interval.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Collision {
+    /// Body name.
+    pub body: String,
+    /// Plate name.
+    pub obstacle: String,
+    /// First contact (s).
+    pub start_s: f64,
+    /// Duration (s).
+    pub duration_s: f64,
+    /// Deepest penetration (m, positive).
+    pub max_penetration_m: f64,
+    /// Where the deepest penetration was (witness on the body).
+    pub at: [f64; 3],
+}
+
+fn v(a: [f64; 3]) -> Vector {
+    Vector::new(a[0], a[1], a[2])
+}
+
+fn a3(v: Vector) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+/// The audit's shapes and running results.
+pub struct Audit {
+    plates: Vec<Plate>,
+    plate_shapes: Vec<Cuboid>,
+    body: Cuboid,
+    cable_radius: f64,
+    load: Ball,
+    /// Per body: the minimum so far.
+    pub minima: [Option<BodyMin>; 3],
+    /// Closed collision events.
+    pub collisions: Vec<Collision>,
+    open: Vec<Option<Collision>>,
+    /// Per body: the minimum over the current control interval.
+    interval: [f64; 3],
+    /// Wall time spent in queries (s).
+    pub wall_s: f64,
+}
+
+impl Audit {
+    /// An audit of the world's bodies against its plates.
+    pub fn new(world: &World) -> Self {
+        let vs = &world.spec.vehicle;
+        Audit {
+            plates: world.plates.clone(),
+            plate_shapes: world
+                .plates
+                .iter()
+                .map(|p| Cuboid::new(v(p.half_extents())))
+                .collect(),
+            body: Cuboid::new(v([
+                0.5 * vs.body_size[0],
+                0.5 * vs.body_size[1],
+                0.5 * vs.body_size[2],
+            ])),
+            cable_radius: world.spec.cable.radius,
+            load: Ball::new(vs.load_radius),
+            minima: [None, None, None],
+            collisions: Vec::new(),
+            open: vec![None; 3 * world.plates.len()],
+            interval: [f64::INFINITY; 3],
+            wall_s: 0.0,
+        }
+    }
+
+    /// Signed distance and witnesses of one body to one plate.
+    fn query(
+        &self,
+        body: usize,
+        b: &Bodies,
+        plate_pose: &Pose,
+        plate: &Cuboid,
+    ) -> (f64, [f64; 3], [f64; 3]) {
+        let c = match body {
+            0 => {
+                let r = b.quad_rotation;
+                let m = DMat3::from_cols(
+                    v([r[0][0], r[1][0], r[2][0]]),
+                    v([r[0][1], r[1][1], r[2][1]]),
+                    v([r[0][2], r[1][2], r[2][2]]),
+                );
+                let pose = Pose::from_parts(v(b.quad_position), DQuat::from_mat3(&m).normalize());
+                query::contact(&pose, &self.body, plate_pose, plate, f64::MAX)
+            }
+            1 => {
+                let cap = Capsule::new(v(b.attach), v(b.load), self.cable_radius);
+                query::contact(&Pose::IDENTITY, &cap, plate_pose, plate, f64::MAX)
+            }
+            _ => query::contact(
+                &Pose::from_translation(v(b.load)),
+                &self.load,
+                plate_pose,
+                plate,
+                f64::MAX,
+            ),
+        };
+        match c {
+            Ok(Some(c)) => (c.dist, a3(c.point1), a3(c.point2)),
+            // convex-convex pairs are always supported; treat anything else as unknown-far
+            _ => (f64::INFINITY, [f64::NAN; 3], [f64::NAN; 3]),
+        }
+    }
+
+    /// Audits the bodies at time `t`.
+    pub fn observe(&mut self, t: f64, b: &Bodies, h: f64) {
+        let start = std::time::Instant::now();
+        for (pi, plate) in self.plates.iter().enumerate() {
+            let pose = Pose::from_translation(v(plate.center(t)));
+            for body in 0..3 {
+                let (d, wb, wo) = self.query(body, b, &pose, &self.plate_shapes[pi]);
+                self.interval[body] = self.interval[body].min(d);
+                if self.minima[body].as_ref().is_none_or(|m| d < m.min_m) {
+                    self.minima[body] = Some(BodyMin {
+                        min_m: d,
+                        t_s: t,
+                        obstacle: plate.name.clone(),
+                        witness_body: wb,
+                        witness_obstacle: wo,
+                    });
+                }
+                let slot = &mut self.open[pi * 3 + body];
+                if d <= 0.0 {
+                    let c = slot.get_or_insert_with(|| Collision {
+                        body: BODY_NAMES[body].into(),
+                        obstacle: plate.name.clone(),
+                        start_s: t,
+                        duration_s: 0.0,
+                        max_penetration_m: 0.0,
+                        at: wb,
+                    });
+                    c.duration_s = t - c.start_s + h;
+                    if -d > c.max_penetration_m {
+                        c.max_penetration_m = -d;
+                        c.at = wb;
+                    }
+                } else if let Some(c) = slot.take() {
+                    self.collisions.push(c);
+                }
+            }
+        }
+        self.wall_s += start.elapsed().as_secs_f64();
+    }
+
+    /// Closes open collision events at the end of a run.
+    pub fn finish(&mut self) {
+        for slot in &mut self.open {
+            if let Some(c) = slot.take() {
+                self.collisions.push(c);
+            }
+        }
+        self.collisions
+            .sort_by(|a, b| a.start_s.total_cmp(&b.start_s));
+    }
+
+    /// Per-body minima over the control interval since the last call.
+    pub fn take_interval(&mut self) -> [f64; 3] {
+        std::mem::replace(&mut self.interval, [f64::INFINITY; 3])
+    }
+
+    /// The smallest clearance over all bodies.
+    pub fn overall_min(&self) -> Option<(usize, &BodyMin)> {
+        self.minima
+            .iter()
+            .enumerate()
+            .filter_map(|(i, m)| m.as_ref().map(|m| (i, m)))
+            .min_by(|a, b| a.1.min_m.total_cmp(&b.1.min_m))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::rotation;
+
+    fn tunnel_world() -> World {
+        World::default_world()
+    }
+
+    fn level(quad: [f64; 3], load: [f64; 3]) -> Bodies {
+        Bodies {
+            quad_position: quad,
+            quad_rotation: rotation(&[0.0; 3]),
+            attach: quad,
+            load,
+        }
+    }
+
+    #[test]
+    fn level_quadrotor_between_the_plates() {
+        let w = tunnel_world();
+        let mut a = Audit::new(&w);
+        // quadrotor centre at z = 1.6: box top at 1.65, ceiling's lower face at 1.795
+        a.observe(0.0, &level([3.0, 0.0, 1.6], [3.0, 0.0, 1.3]), 1e-3);
+        let q = a.minima[0].clone().unwrap();
+        assert_eq!(q.obstacle, "tunnel-ceiling");
+        assert!((q.min_m - 0.145).abs() < 1e-9, "{q:?}");
+        // load ball bottom at 1.25, floor's upper face at 1.205
+        let l = a.minima[2].clone().unwrap();
+        assert!((l.min_m - 0.045).abs() < 1e-9, "{l:?}");
+        assert_eq!(l.obstacle, "tunnel-floor");
+        assert!(a.collisions.is_empty());
+    }
+
+    #[test]
+    fn rolled_quadrotor_reaches_higher() {
+        let w = tunnel_world();
+        let mut a = Audit::new(&w);
+        let roll = 0.3f64;
+        let b = Bodies {
+            quad_position: [3.0, 0.0, 1.6],
+            quad_rotation: rotation(&[roll, 0.0, 0.0]),
+            attach: [3.0, 0.0, 1.6],
+            load: [3.0, 0.0, 1.3],
+        };
+        a.observe(0.0, &b, 1e-3);
+        // highest corner of a 0.4 x 0.1 section rolled by 0.3 rad: 0.2 sin + 0.05 cos
+        let top = 1.6 + 0.2 * roll.sin() + 0.05 * roll.cos();
+        let q = a.minima[0].clone().unwrap();
+        assert!(
+            (q.min_m - (1.795 - top)).abs() < 1e-9,
+            "{q:?} vs {}",
+            1.795 - top
+        );
+    }
+
+    #[test]
+    fn cable_through_a_plate_is_a_collision() {
+        let w = tunnel_world();
+        let mut a = Audit::new(&w);
+        // cable from z = 1.5 down to a load under the floor: crosses the floor plate
+        let b = level([3.0, 0.0, 1.5], [3.0, 0.0, 1.0]);
+        a.observe(0.0, &b, 1e-3);
+        a.observe(1e-3, &b, 1e-3);
+        a.observe(2e-3, &level([3.0, 0.0, 1.6], [3.0, 0.0, 1.4]), 1e-3);
+        a.finish();
+        let c = a.minima[1].clone().unwrap();
+        assert!(c.min_m < 0.0, "{c:?}");
+        let cable: Vec<_> = a.collisions.iter().filter(|c| c.body == "cable").collect();
+        assert_eq!(cable.len(), 1, "{:?}", a.collisions);
+        assert_eq!(cable[0].obstacle, "tunnel-floor");
+        assert!((cable[0].duration_s - 2e-3).abs() < 1e-12);
+        // penetration: the plate is 0.01 thick, a vertical segment through it penetrates by the
+        // shallowest way out of the box: half the plate width in y minus nothing... at least the
+        // plate half-thickness plus the radius
+        assert!(cable[0].max_penetration_m >= 0.005, "{:?}", cable[0]);
+    }
+}

@@ -1,0 +1,366 @@
+//! The physics plant: rapier simulates the quadrotor, the winch and the load as a multibody that
+//! the planner never sees.
+//!
+//! The chain (reduced coordinates, after `engine-notes.md`): quadrotor (free root) -> spherical
+//! joint at the cable attachment point -> a light link body -> prismatic joint along the link's
+//! `-z` (the cable) -> load. The prismatic coordinate is the cable length less its initial value;
+//! its armature is the reel's reflected inertia `I_p / r^2`, and its limits are the cable-length
+//! bounds. Every step applies, in the inertial frame: the thrust `f R e3` and the torque
+//! `R (M - tau e_p)` (body moments less the pulley's reaction) on the quadrotor, the winch force
+//! pair `+-(tau / r) p` on the load and the link, and the disturbances. Multibody damping is set
+//! to zero (rapier's default 0.1 per dof dissipates the swing). The bodies carry no colliders:
+//! contacts do not push back; the clearance audit measures the true geometry with parry instead.
+//!
+//! The cable tension follows from the reel: `T = (I_p / r^2) L'' - tau / r`, with `L''` from the
+//! change of `Ldot` over the step; `T <= 0` is a slack cable, where the taut-cable model no longer
+//! holds.
+
+use super::{Bodies, ExternalForces, Plant};
+use crate::model::{self, Input, ModelError, Params, State, idx};
+use rapier3d_f64::glamx::{DMat3, DQuat};
+use rapier3d_f64::prelude::*;
+
+/// A rapier multibody plant.
+pub struct RapierPlant {
+    world: PhysicsWorld,
+    quad: RigidBodyHandle,
+    link: RigidBodyHandle,
+    load: RigidBodyHandle,
+    prm: Params,
+    offset: [f64; 3],
+    t: f64,
+    h: f64,
+    tension: f64,
+    last: State,
+}
+
+fn v(a: [f64; 3]) -> Vector {
+    Vector::new(a[0], a[1], a[2])
+}
+fn a3(v: Vector) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+fn quat_of(r: &[[f64; 3]; 3]) -> DQuat {
+    let m = DMat3::from_cols(
+        v([r[0][0], r[1][0], r[2][0]]),
+        v([r[0][1], r[1][1], r[2][1]]),
+        v([r[0][2], r[1][2], r[2][2]]),
+    );
+    DQuat::from_mat3(&m).normalize()
+}
+
+/// Mass of the massless-in-theory link between the two joints (kg).
+const LINK_MASS: f64 = 1e-4;
+/// Its inertia (kg m^2).
+const LINK_INERTIA: f64 = 1e-8;
+/// Rotational inertia given to the point-mass load (kg m^2), tiny so it stays a point mass.
+const LOAD_INERTIA: f64 = 1e-9;
+
+impl RapierPlant {
+    /// A plant at rest in state `x0` (velocities must be zero), with parameters `prm`, the cable
+    /// attached at `offset` (body frame), physics step `h` and cable-length bounds `l_bounds`.
+    pub fn new(prm: Params, x0: &State, offset: [f64; 3], h: f64, l_bounds: [f64; 2]) -> Self {
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -prm.g);
+        world.integration_parameters.dt = h;
+        world.integration_parameters.num_solver_iterations = 1;
+        let phi = [x0[idx::PHI], x0[idx::PHI + 1], x0[idx::PHI + 2]];
+        let rot = model::rotation(&phi);
+        let q_rot = quat_of(&rot);
+        let l0 = x0[idx::L];
+        let p = v([x0[idx::P], x0[idx::P + 1], x0[idx::P + 2]]);
+        let x_l = v([x0[0], x0[1], x0[2]]);
+        let attach = x_l - p * l0;
+        let off_world = q_rot * v(offset);
+        let x_q = attach - off_world;
+
+        let quad = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .pose(Pose::from_parts(x_q, q_rot))
+                .additional_mass_properties(MassProperties::new(
+                    Vector::ZERO,
+                    prm.m_q,
+                    v(prm.inertia),
+                ))
+                .can_sleep(false),
+        );
+        // the link's -z points along the cable
+        let link_rot = DQuat::from_rotation_arc(-Vector::Z, p);
+        let link = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .pose(Pose::from_parts(attach, link_rot))
+                .additional_mass_properties(MassProperties::new(
+                    Vector::ZERO,
+                    LINK_MASS,
+                    Vector::splat(LINK_INERTIA),
+                ))
+                // the model's link is massless: its small numerical mass must not weigh
+                .gravity_scale(0.0)
+                .can_sleep(false),
+        );
+        let load = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .pose(Pose::from_parts(x_l, link_rot))
+                .additional_mass_properties(MassProperties::new(
+                    Vector::ZERO,
+                    prm.m_l,
+                    Vector::splat(LOAD_INERTIA),
+                ))
+                .can_sleep(false),
+        );
+        // joint frames chosen so that zero joint coordinates reproduce the initial poses
+        let spherical = SphericalJointBuilder::new()
+            .local_frame1(Pose::from_parts(v(offset), DQuat::IDENTITY))
+            .local_frame2(Pose::from_parts(Vector::ZERO, link_rot.inverse() * q_rot));
+        world
+            .insert_multibody_joint(quad, link, spherical)
+            .expect("a chain, not a cycle");
+        let prismatic = PrismaticJointBuilder::new(-Vector::Z)
+            .local_anchor1(Vector::ZERO)
+            .local_anchor2(Vector::new(0.0, 0.0, l0))
+            .limits([l_bounds[0] - l0, l_bounds[1] - l0]);
+        world
+            .insert_multibody_joint(link, load, prismatic)
+            .expect("a chain, not a cycle");
+        let id = *world
+            .multibody_joints
+            .rigid_body_link(load)
+            .expect("load is in the multibody");
+        let mb = world
+            .multibody_joints
+            .get_multibody_mut(id.multibody)
+            .expect("the multibody");
+        mb.damping_mut().fill(0.0);
+        let dof = mb.link(id.id).expect("load link").assembly_id();
+        mb.armature_mut()[dof] = prm.i_p / (prm.r * prm.r);
+        let mut plant = RapierPlant {
+            world,
+            quad,
+            link,
+            load,
+            prm,
+            offset,
+            t: 0.0,
+            h,
+            tension: 0.0,
+            last: *x0,
+        };
+        plant.last = plant.read_state();
+        plant.tension = plant.prm.m_l * plant.prm.g;
+        plant
+    }
+
+    /// Linear and angular velocity of a link, from the multibody's generalized velocities (the
+    /// rigid bodies' own velocity fields lag one step behind for multibody links).
+    fn link_velocity(&self, body: RigidBodyHandle) -> (Vector, Vector) {
+        let id = self
+            .world
+            .multibody_joints
+            .rigid_body_link(body)
+            .expect("a multibody link");
+        let mb = self
+            .world
+            .multibody_joints
+            .get_multibody(id.multibody)
+            .expect("the multibody");
+        let jac = mb.body_jacobian(id.id);
+        if jac.ncols() != mb.ndofs() {
+            // before the first step the Jacobians are not built yet
+            let rb = &self.world.bodies[body];
+            return (rb.linvel(), rb.angvel());
+        }
+        let v6 = jac * mb.generalized_velocity();
+        (
+            Vector::new(v6[0], v6[1], v6[2]),
+            Vector::new(v6[3], v6[4], v6[5]),
+        )
+    }
+
+    fn read_state(&self) -> State {
+        let (q, l) = (&self.world.bodies[self.quad], &self.world.bodies[self.load]);
+        let (q_linvel, q_angvel) = self.link_velocity(self.quad);
+        let (l_linvel, _) = self.link_velocity(self.load);
+        let rot = *q.rotation();
+        let m = DMat3::from_quat(rot);
+        let r = |i: usize, j: usize| m.col(j)[i];
+        let roll = r(2, 1).atan2(r(2, 2));
+        let pitch = (-r(2, 0)).clamp(-1.0, 1.0).asin();
+        let yaw = r(1, 0).atan2(r(0, 0));
+        let w_world = q_angvel;
+        let om = rot.inverse() * w_world;
+        let off = rot * v(self.offset);
+        let attach = q.translation() + off;
+        let v_attach = q_linvel + w_world.cross(off);
+        let x_l = l.translation();
+        let v_l = l_linvel;
+        let d = x_l - attach;
+        let len = d.length();
+        let p = d / len;
+        let v_rel = v_l - v_attach;
+        let l_dot = p.dot(v_rel);
+        let w = p.cross(v_rel) / len;
+        let mut x = [0.0; model::NX];
+        x[0..3].copy_from_slice(&a3(x_l));
+        x[3..6].copy_from_slice(&a3(p));
+        x[6..9].copy_from_slice(&[roll, pitch, yaw]);
+        x[9..12].copy_from_slice(&a3(v_l));
+        x[12..15].copy_from_slice(&a3(w));
+        x[15..18].copy_from_slice(&a3(om));
+        x[idx::L] = len;
+        x[idx::L_DOT] = l_dot;
+        x
+    }
+}
+
+impl Plant for RapierPlant {
+    fn engine(&self) -> String {
+        format!(
+            "rapier3d-f64 {} (multibody: free quadrotor, spherical joint, prismatic winch with armature I_p/r^2)",
+            crate::report::dep_version("rapier3d-f64")
+        )
+    }
+    fn step_size(&self) -> f64 {
+        self.h
+    }
+    fn time(&self) -> f64 {
+        self.t
+    }
+    fn measure(&self) -> State {
+        self.last
+    }
+    fn tension(&self) -> f64 {
+        self.tension
+    }
+    fn bodies(&self) -> Bodies {
+        let q = &self.world.bodies[self.quad];
+        let m = DMat3::from_quat(*q.rotation());
+        let rot: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| m.col(j)[i]));
+        let attach = q.translation() + *q.rotation() * v(self.offset);
+        Bodies {
+            quad_position: a3(q.translation()),
+            quad_rotation: rot,
+            attach: a3(attach),
+            load: a3(self.world.bodies[self.load].translation()),
+        }
+    }
+
+    fn advance(&mut self, u: &Input, ext: &ExternalForces) -> Result<(), ModelError> {
+        if !u
+            .iter()
+            .chain(ext.quad.iter())
+            .chain(ext.load.iter())
+            .all(|x| x.is_finite())
+        {
+            return Err(ModelError::NonFinite);
+        }
+        let x = self.last;
+        let p = v([x[idx::P], x[idx::P + 1], x[idx::P + 2]]);
+        let (f, tau) = (u[0], u[4]);
+        let winch = p * (tau / self.prm.r);
+        {
+            let q = &mut self.world.bodies[self.quad];
+            let rot = *q.rotation();
+            q.reset_forces(false);
+            q.reset_torques(false);
+            q.add_force(rot * Vector::Z * f + v(ext.quad), false);
+            q.add_torque(rot * Vector::new(u[1] - tau, u[2], u[3]), false);
+        }
+        {
+            let l = &mut self.world.bodies[self.link];
+            l.reset_forces(false);
+            l.add_force(-winch, false);
+        }
+        {
+            let l = &mut self.world.bodies[self.load];
+            l.reset_forces(false);
+            l.add_force(winch + v(ext.load), false);
+        }
+        self.world.step();
+        self.t += self.h;
+        let next = self.read_state();
+        if !next.iter().all(|v| v.is_finite()) {
+            return Err(ModelError::NonFinite);
+        }
+        if next[idx::PHI + 1].cos().abs() < model::PITCH_SINGULAR_COS {
+            return Err(ModelError::PitchSingular);
+        }
+        let l_ddot = (next[idx::L_DOT] - x[idx::L_DOT]) / self.h;
+        self.tension = self.prm.i_p / (self.prm.r * self.prm.r) * l_ddot - tau / self.prm.r;
+        self.last = next;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::AnalyticPlant;
+
+    fn hover_plant() -> (Params, RapierPlant) {
+        let prm = Params::paper();
+        let x0 = model::hanging_state([0.0, 0.0, 1.0], 1.0);
+        let p = RapierPlant::new(prm.clone(), &x0, [0.0; 3], 1e-3, [0.0, 1.0]);
+        (prm, p)
+    }
+
+    #[test]
+    fn hover_holds_still() {
+        let (prm, mut p) = hover_plant();
+        let x0 = p.measure();
+        assert!(
+            (x0[idx::L] - 1.0).abs() < 1e-12 && (x0[idx::P + 2] + 1.0).abs() < 1e-12,
+            "{x0:?}"
+        );
+        for _ in 0..2000 {
+            p.advance(&prm.hover_input(), &ExternalForces::default())
+                .unwrap();
+        }
+        let x = p.measure();
+        let drift = x
+            .iter()
+            .zip(&x0)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(drift < 1e-6, "drift {drift}: {x:?}");
+        assert!(
+            (p.tension() - prm.m_l * prm.g).abs() < 1e-3,
+            "tension {}",
+            p.tension()
+        );
+    }
+
+    #[test]
+    fn agrees_with_the_analytic_model_over_one_control_step() {
+        let (prm, mut p) = hover_plant();
+        let mut a = AnalyticPlant::new(prm.clone(), p.measure(), 1e-3);
+        // an aggressive input: tilt, extra thrust, reel in
+        let u = [23.0, 0.02, 0.03, 0.001, -0.06];
+        let mut worst: f64 = 0.0;
+        for _ in 0..40 {
+            p.advance(&u, &ExternalForces::default()).unwrap();
+            a.advance(&u, &ExternalForces::default()).unwrap();
+            let (xp, xa) = (p.measure(), a.measure());
+            worst = worst.max((0..3).map(|i| (xp[i] - xa[i]).powi(2)).sum::<f64>().sqrt());
+        }
+        assert!(
+            worst < 1e-3,
+            "load position differs by {worst} m over 40 ms"
+        );
+        let (xp, xa) = (p.measure(), a.measure());
+        assert!(
+            (xp[idx::L] - xa[idx::L]).abs() < 1e-4,
+            "L {} vs {}",
+            xp[idx::L],
+            xa[idx::L]
+        );
+        // rapier's symplectic Euler leads RK4 by about one step of rate: h |Omega| ~ 1.6e-4 rad here
+        for i in 6..9 {
+            assert!(
+                (xp[i] - xa[i]).abs() < 3e-4,
+                "attitude {i}: {} vs {}",
+                xp[i],
+                xa[i]
+            );
+        }
+    }
+}

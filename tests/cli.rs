@@ -233,3 +233,34 @@ fn model_command_matches_the_library() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("stdin:1"));
 }
+
+#[test]
+fn tunnel_too_low_for_the_bodies_fails_with_a_collision() {
+    let dir = tmp("low-tunnel");
+    let world = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/low-tunnel-must-fail.toml");
+    let out = bin()
+        .arg("run")
+        .arg(world)
+        .arg("--out")
+        .arg(&dir)
+        .arg("-q")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let rep: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(rep["verdict"], "fail");
+    let failed: Vec<&str> = rep["checks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["passed"] == false)
+        .map(|c| c["name"].as_str().unwrap())
+        .collect();
+    assert!(
+        failed.contains(&"collisions") || failed.contains(&"goal"),
+        "{failed:?}"
+    );
+    assert!(!rep["collisions"].as_array().unwrap().is_empty());
+    assert!(rep["clearance"]["min_m"].as_f64().unwrap() < 0.0);
+}

@@ -19,6 +19,8 @@ pub fn all(world: &World, r: &RunResult) -> Result<Vec<(&'static str, String)>, 
         ("side_view.svg", side_view(world, r)?),
         ("cable_length.svg", cable_length(world, r)?),
         ("inputs.svg", inputs(r)?),
+        ("clearance.svg", clearance(world, r)?),
+        ("mismatch.svg", mismatch(r)?),
     ])
 }
 
@@ -122,11 +124,140 @@ pub fn side_view(world: &World, r: &RunResult) -> PlotResult {
             .map_err(err)?
             .label("quadrotor")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
+        if !r.collisions.is_empty() {
+            c.draw_series(
+                r.collisions
+                    .iter()
+                    .map(|k| Cross::new((k.at[0], k.at[2]), 8, RED.stroke_width(3))),
+            )
+            .map_err(err)?
+            .label("collision")
+            .legend(|(x, y)| Cross::new((x + 10, y), 6, RED.stroke_width(3)));
+        }
         c.configure_series_labels()
             .border_style(BLACK)
             .background_style(WHITE.mix(0.9))
             .draw()
             .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(s)
+}
+
+/// True clearance of each body over time (per control interval), the paper's point clearance,
+/// and the gate's threshold. Values above 0.5 m are clipped to keep the near misses readable.
+pub fn clearance(world: &World, r: &RunResult) -> PlotResult {
+    let t1 = r.final_time.max(1e-3);
+    let cap = 0.5;
+    let body = |i: usize| -> Vec<(f64, f64)> {
+        r.samples
+            .iter()
+            .filter(|s| s.body_clearance_m[i].is_finite())
+            .map(|s| (s.t, s.body_clearance_m[i].min(cap)))
+            .collect()
+    };
+    let series: Vec<(&str, RGBColor, Vec<(f64, f64)>)> = vec![
+        ("quadrotor", RED, body(0)),
+        ("cable", RGBColor(120, 120, 120), body(1)),
+        ("load", BLUE, body(2)),
+        (
+            "point (paper)",
+            RGBColor(0, 150, 0),
+            r.samples
+                .iter()
+                .filter_map(|s| s.clearance_m.map(|c| (s.t, c.min(cap))))
+                .collect(),
+        ),
+    ];
+    let lo = series
+        .iter()
+        .flat_map(|(_, _, v)| v.iter().map(|p| p.1))
+        .fold(world.spec.gate.min_clearance_m, f64::min)
+        .min(0.0);
+    let mut s = String::new();
+    {
+        let root = SVGBackend::with_string(&mut s, (900, 400)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut c = ChartBuilder::on(&root)
+            .caption(
+                "clearance to the obstacles (clipped at 0.5 m)",
+                ("sans-serif", 20),
+            )
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..t1, (lo - 0.02)..(cap + 0.02))
+            .map_err(err)?;
+        c.configure_mesh()
+            .x_desc("t (s)")
+            .y_desc("clearance (m)")
+            .draw()
+            .map_err(err)?;
+        let th = world.spec.gate.min_clearance_m;
+        c.draw_series(LineSeries::new(
+            [(0.0, th), (t1, th)],
+            BLACK.stroke_width(2),
+        ))
+        .map_err(err)?
+        .label("threshold")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+        for (name, color, pts) in series {
+            if pts.is_empty() {
+                continue;
+            }
+            c.draw_series(LineSeries::new(pts, color.stroke_width(2)))
+                .map_err(err)?
+                .label(name)
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+        }
+        c.configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.9))
+            .draw()
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(s)
+}
+
+/// One-step model mismatch over time: load position, cable length, attitude.
+pub fn mismatch(r: &RunResult) -> PlotResult {
+    use crate::sim::mismatch::GROUPS;
+    let panels = [
+        ("load_position_m", "load position (m)"),
+        ("cable_length_m", "cable length (m)"),
+        ("attitude_rad", "attitude (rad)"),
+    ];
+    let t1 = r.final_time.max(1e-3);
+    let mut s = String::new();
+    {
+        let root = SVGBackend::with_string(&mut s, (900, 700)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let areas = root.split_evenly((3, 1));
+        for (area, (key, title)) in areas.iter().zip(panels) {
+            let g = GROUPS
+                .iter()
+                .position(|(n, _, _)| *n == key)
+                .expect("group");
+            let pts: Vec<(f64, f64)> = r
+                .samples
+                .iter()
+                .filter_map(|s| s.mismatch.map(|m| (s.t, m[g])))
+                .collect();
+            let hi = pts.iter().map(|p| p.1).fold(1e-9, f64::max);
+            let mut c = ChartBuilder::on(area)
+                .caption(format!("one-step mismatch: {title}"), ("sans-serif", 16))
+                .margin(8)
+                .x_label_area_size(25)
+                .y_label_area_size(70)
+                .build_cartesian_2d(0.0..t1, 0.0..hi * 1.1)
+                .map_err(err)?;
+            c.configure_mesh().draw().map_err(err)?;
+            c.draw_series(LineSeries::new(pts, BLUE.stroke_width(2)))
+                .map_err(err)?;
+        }
         root.present().map_err(err)?;
     }
     Ok(s)

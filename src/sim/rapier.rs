@@ -364,3 +364,28 @@ mod tests {
         }
     }
 }
+
+#[cfg(test)]
+mod offset_tests {
+    use super::*;
+
+    #[test]
+    fn offset_attachment_hangs_still_below_the_attachment() {
+        let prm = Params::paper();
+        let x0 = model::hanging_state([0.0, 0.0, 1.0], 1.0);
+        let mut p = RapierPlant::new(prm.clone(), &x0, [0.0, 0.0, -0.05], 1e-3, [0.0, 1.0]);
+        let b = p.bodies();
+        assert!((b.quad_position[2] - 2.05).abs() < 1e-12, "{b:?}");
+        for _ in 0..1000 {
+            p.advance(&prm.hover_input(), &ExternalForces::default())
+                .unwrap();
+        }
+        let x = p.measure();
+        let drift = x
+            .iter()
+            .zip(&x0)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(drift < 1e-6, "drift {drift}: {x:?}");
+    }
+}

@@ -13,4 +13,5 @@ pub mod ocp;
 pub mod report;
 pub mod sim;
 pub mod solver;
+pub mod sweep;
 pub mod world;

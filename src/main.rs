@@ -26,6 +26,12 @@ enum Command {
     Run {
         /// World file (TOML).
         world: Option<PathBuf>,
+        /// Take the world from a sweep's plan (with --id).
+        #[arg(long, conflicts_with = "world", requires = "id")]
+        from_sweep: Option<PathBuf>,
+        /// Run ID in the sweep's plan (see `quadpulley plan`).
+        #[arg(long, requires = "from_sweep")]
+        id: Option<String>,
         /// Output folder (default: out/<world name>/).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -67,9 +73,50 @@ enum Command {
         #[arg(long)]
         parallel_sensitivities: bool,
     },
-    /// Validate a world file without running it.
+    /// List the runs of a sweep with their stable IDs and parameters.
+    Plan {
+        /// Sweep file (TOML).
+        sweep: PathBuf,
+        /// Print JSON lines instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run a sweep (or one shard of it) in parallel.
+    Sweep {
+        /// Sweep file (TOML).
+        sweep: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Parallel runs (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Run shard K of N (1-based), e.g. 2/4.
+        #[arg(long, conflicts_with = "shard_from_env")]
+        shard: Option<String>,
+        /// Take the shard from Slurm (SLURM_ARRAY_TASK_ID, _MIN, _COUNT), a Kubernetes indexed
+        /// job (JOB_COMPLETION_INDEX with QUADPULLEY_SHARDS) or GitLab (CI_NODE_INDEX, CI_NODE_TOTAL).
+        #[arg(long)]
+        shard_from_env: bool,
+        /// Also write a Markdown summary here (for CI pages).
+        #[arg(long)]
+        summary: Option<PathBuf>,
+    },
+    /// Merge shard folders of one plan into one set of outputs.
+    Merge {
+        /// Shard output folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Also write a Markdown summary here.
+        #[arg(long)]
+        summary: Option<PathBuf>,
+    },
+    /// Validate a world or sweep file without running it.
     Check {
-        /// World file (TOML).
+        /// World or sweep file (TOML).
         world: PathBuf,
         /// Print the world with every default filled in.
         #[arg(long)]
@@ -133,11 +180,23 @@ fn load_world(path: Option<&PathBuf>) -> Result<World, CliError> {
 /// Runs a world; `Ok(true)` when the gate passed.
 fn cmd_run(
     world: Option<PathBuf>,
+    from_sweep: Option<(PathBuf, String)>,
     out: Option<PathBuf>,
     plant: Option<PlantArg>,
     quiet: bool,
 ) -> Result<bool, CliError> {
-    let mut w = load_world(world.as_ref())?;
+    let mut w = match &from_sweep {
+        Some((sweep, id)) => {
+            let plan = quadpulley::sweep::plan_file(sweep).map_err(CliError::World)?;
+            plan.run(id).map(|r| r.world.clone()).ok_or_else(|| {
+                CliError::Input(format!(
+                    "{}: no run with ID {id} in the plan (see `quadpulley plan`)",
+                    sweep.display()
+                ))
+            })?
+        }
+        None => load_world(world.as_ref())?,
+    };
     match plant {
         Some(PlantArg::Model) => w.spec.simulation.plant = PlantKind::Model,
         Some(PlantArg::Rapier) => w.spec.simulation.plant = PlantKind::Rapier,
@@ -274,7 +333,194 @@ fn cmd_bench(a: BenchArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+fn cmd_plan(sweep: PathBuf, json: bool) -> Result<(), CliError> {
+    let plan = quadpulley::sweep::plan_file(&sweep).map_err(CliError::World)?;
+    for r in &plan.runs {
+        let params: serde_json::Map<String, serde_json::Value> = r.params.iter().cloned().collect();
+        if json {
+            println!(
+                "{}",
+                serde_json::json!({ "index": r.index, "id": r.id, "seed": r.seed, "params": params })
+            );
+        } else {
+            println!(
+                "{:>5}  {}  {}",
+                r.index,
+                r.id,
+                r.params
+                    .iter()
+                    .map(|(k, v)| format!("{k}={v}"))
+                    .collect::<Vec<_>>()
+                    .join("  ")
+            );
+        }
+    }
+    if !json {
+        println!("{} runs, plan {}", plan.runs.len(), plan.hash);
+    }
+    Ok(())
+}
+
+/// Parses `K/N` (1-based).
+fn parse_shard(s: &str) -> Result<(usize, usize), CliError> {
+    let bad = || CliError::Input(format!("--shard `{s}`: expected K/N with 1 <= K <= N"));
+    let (k, n) = s.split_once('/').ok_or_else(bad)?;
+    let (k, n): (usize, usize) = (
+        k.trim().parse().map_err(|_| bad())?,
+        n.trim().parse().map_err(|_| bad())?,
+    );
+    if k == 0 || n == 0 || k > n {
+        return Err(bad());
+    }
+    Ok((k, n))
+}
+
+/// The shard from a cluster's environment.
+fn shard_from_env() -> Result<(usize, usize), CliError> {
+    let var = |k: &str| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.trim().parse::<usize>().ok())
+    };
+    if let (Some(id), Some(count)) = (var("SLURM_ARRAY_TASK_ID"), var("SLURM_ARRAY_TASK_COUNT")) {
+        let min = var("SLURM_ARRAY_TASK_MIN").unwrap_or(0);
+        return Ok((id - min + 1, count));
+    }
+    if let (Some(idx), Some(n)) = (var("JOB_COMPLETION_INDEX"), var("QUADPULLEY_SHARDS")) {
+        return Ok((idx + 1, n));
+    }
+    if let (Some(idx), Some(n)) = (var("CI_NODE_INDEX"), var("CI_NODE_TOTAL")) {
+        return Ok((idx, n));
+    }
+    Err(CliError::Input("--shard-from-env: found none of SLURM_ARRAY_TASK_ID + SLURM_ARRAY_TASK_COUNT, JOB_COMPLETION_INDEX + QUADPULLEY_SHARDS, CI_NODE_INDEX + CI_NODE_TOTAL".into()))
+}
+
+struct SweepArgs {
+    sweep: PathBuf,
+    out: PathBuf,
+    jobs: Option<usize>,
+    shard: Option<String>,
+    shard_from_env: bool,
+    summary: Option<PathBuf>,
+}
+
+fn cmd_sweep(a: SweepArgs) -> Result<bool, CliError> {
+    use quadpulley::sweep::exec;
+    let plan = quadpulley::sweep::plan_file(&a.sweep).map_err(CliError::World)?;
+    let (k, n) = match (&a.shard, a.shard_from_env) {
+        (Some(s), _) => parse_shard(s)?,
+        (None, true) => shard_from_env()?,
+        (None, false) => (1, 1),
+    };
+    if k > n || k == 0 {
+        return Err(CliError::Input(format!("shard {k}/{n} does not exist")));
+    }
+    let runs = exec::shard_runs(&plan, k, n);
+    if runs.is_empty() {
+        return Err(CliError::Input(format!(
+            "shard {k}/{n} of a {}-run plan has no runs",
+            plan.runs.len()
+        )));
+    }
+    // fail early, before any run, when the folder cannot be written
+    std::fs::create_dir_all(&a.out)
+        .and_then(|_| quadpulley::report::write_atomic(&a.out.join(".write-test"), b"ok"))
+        .and_then(|_| std::fs::remove_file(a.out.join(".write-test")))
+        .map_err(|e| {
+            CliError::Io(format!(
+                "{}: cannot write the output folder: {e}",
+                a.out.display()
+            ))
+        })?;
+    let jobs = a
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let start = std::time::Instant::now();
+    let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
+        let b = indicatif::ProgressBar::new(runs.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta} {msg}",
+            )
+            .expect("a valid template"),
+        );
+        b
+    });
+    let progress = |done: usize, total: usize, s: &exec::RunSummary| match &bar {
+        Some(b) => {
+            b.set_position(done as u64);
+            b.set_message(format!("last: {} {}", s.id, s.verdict));
+        }
+        None => eprintln!("[{done}/{total}] {} {}", exec::run_label(s), s.verdict),
+    };
+    let summaries = exec::run_all(&runs, &a.out, jobs, &progress)
+        .map_err(|e| CliError::Io(format!("{}: {e}", a.out.display())))?;
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let info = exec::ShardInfo {
+        sweep: plan.spec.name.clone(),
+        plan_hash: plan.hash.clone(),
+        shard: [k, n],
+        plan_ids: plan.runs.iter().map(|r| r.id.clone()).collect(),
+        run_ids: runs.iter().map(|r| r.id.clone()).collect(),
+        seed: plan.spec.seed,
+        gate: plan.spec.gate.clone(),
+        labels: plan.labels.clone(),
+    };
+    let ok = exec::write_outputs(&a.out, &info, &summaries, a.summary.as_deref()).map_err(|e| {
+        CliError::Io(format!(
+            "{}: cannot write the outputs: {e}",
+            a.out.display()
+        ))
+    })?;
+    let (_, rate) = exec::gate(&summaries, &info.gate);
+    let wall = start.elapsed().as_secs_f64();
+    println!(
+        "sweep {} shard {k}/{n}: {} runs in {:.1} s ({:.2} runs/s, {jobs} jobs), pass rate {:.1} %, gate {}; outputs in {}",
+        plan.spec.name,
+        summaries.len(),
+        wall,
+        summaries.len() as f64 / wall,
+        100.0 * rate,
+        if ok { "PASS" } else { "FAIL" },
+        a.out.display()
+    );
+    Ok(ok)
+}
+
+fn cmd_merge(dirs: Vec<PathBuf>, out: PathBuf, summary: Option<PathBuf>) -> Result<bool, CliError> {
+    let ok = quadpulley::sweep::merge::merge(&dirs, &out, summary.as_deref())
+        .map_err(CliError::Input)?;
+    println!(
+        "merged {} shard(s) into {}: gate {}",
+        dirs.len(),
+        out.display(),
+        if ok { "PASS" } else { "FAIL" }
+    );
+    Ok(ok)
+}
+
 fn cmd_check(world: PathBuf, resolved: bool) -> Result<(), CliError> {
+    let text = std::fs::read_to_string(&world)
+        .map_err(|e| CliError::Io(format!("{}: cannot read: {e}", world.display())))?;
+    if quadpulley::sweep::is_sweep(&text) {
+        let plan = quadpulley::sweep::plan_file(&world).map_err(CliError::World)?;
+        if resolved {
+            for r in &plan.runs {
+                println!("# run {} {}\n{}", r.index, r.id, r.world.resolved_toml());
+            }
+        } else {
+            println!(
+                "{}: ok (sweep `{}`, {} runs, plan {})",
+                world.display(),
+                plan.spec.name,
+                plan.runs.len(),
+                plan.hash
+            );
+        }
+        return Ok(());
+    }
     let w = World::from_path(&world).map_err(CliError::World)?;
     if resolved {
         print!("{}", w.resolved_toml());
@@ -289,10 +535,13 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run {
             world,
+            from_sweep,
+            id,
             out,
             plant,
             quiet,
-        } => cmd_run(world, out, plant, quiet).map(|pass| if pass { 0 } else { 1 }),
+        } => cmd_run(world, from_sweep.zip(id), out, plant, quiet)
+            .map(|pass| if pass { 0 } else { 1 }),
         Command::Model { world } => cmd_model(world).map(|_| 0),
         Command::Bench {
             world,
@@ -312,6 +561,26 @@ fn main() -> ExitCode {
             parallel_sensitivities,
         })
         .map(|_| 0),
+        Command::Plan { sweep, json } => cmd_plan(sweep, json).map(|_| 0),
+        Command::Sweep {
+            sweep,
+            out,
+            jobs,
+            shard,
+            shard_from_env,
+            summary,
+        } => cmd_sweep(SweepArgs {
+            sweep,
+            out,
+            jobs,
+            shard,
+            shard_from_env,
+            summary,
+        })
+        .map(|ok| if ok { 0 } else { 1 }),
+        Command::Merge { dirs, out, summary } => {
+            cmd_merge(dirs, out, summary).map(|ok| if ok { 0 } else { 1 })
+        }
         Command::Check { world, resolved } => cmd_check(world, resolved).map(|_| 0),
     };
     match result {

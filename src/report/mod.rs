@@ -5,6 +5,7 @@
 //! fields of `report.json` that differ between two runs of the same world.
 
 pub mod gate;
+pub mod html;
 pub mod plot;
 
 use crate::model::{NU, NX, idx};

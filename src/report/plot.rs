@@ -17,6 +17,7 @@ fn err<E: std::fmt::Debug>(e: E) -> String {
 pub fn all(world: &World, r: &RunResult) -> Result<Vec<(&'static str, String)>, String> {
     Ok(vec![
         ("side_view.svg", side_view(world, r)?),
+        ("top_view.svg", top_view(world, r)?),
         ("cable_length.svg", cable_length(world, r)?),
         ("inputs.svg", inputs(r)?),
         ("clearance.svg", clearance(world, r)?),
@@ -258,6 +259,105 @@ pub fn mismatch(r: &RunResult) -> PlotResult {
             c.draw_series(LineSeries::new(pts, BLUE.stroke_width(2)))
                 .map_err(err)?;
         }
+        root.present().map_err(err)?;
+    }
+    Ok(s)
+}
+
+/// Top view (x-y): plate footprints, load and quadrotor paths.
+pub fn top_view(world: &World, r: &RunResult) -> PlotResult {
+    let load: Vec<(f64, f64)> = r.samples.iter().map(|s| (s.x[0], s.x[1])).collect();
+    let quad: Vec<(f64, f64)> = r
+        .samples
+        .iter()
+        .map(|s| {
+            let q = quadrotor_position(&s.x);
+            (q[0], q[1])
+        })
+        .collect();
+    let mut xs: Vec<f64> = load.iter().chain(&quad).map(|p| p.0).collect();
+    let mut ys: Vec<f64> = load.iter().chain(&quad).map(|p| p.1).collect();
+    for p in &world.plates {
+        let sp = p.span_at(0.0);
+        let [a, b] = p.normal.in_plane();
+        for (j, ax) in [a, b].into_iter().enumerate() {
+            match ax {
+                0 => xs.extend(sp[j]),
+                1 => ys.extend(sp[j]),
+                _ => {}
+            }
+        }
+    }
+    let (x0, x1) = bounds(&xs, 0.1);
+    let (mut y0, mut y1) = bounds(&ys, 0.1);
+    // keep the aspect readable
+    let half = 0.5 * (x1 - x0) * 0.3;
+    let mid = 0.5 * (y0 + y1);
+    if y1 - y0 < 2.0 * half {
+        (y0, y1) = (mid - half, mid + half);
+    }
+    let mut s = String::new();
+    {
+        let root = SVGBackend::with_string(&mut s, (1000, 360)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut c = ChartBuilder::on(&root)
+            .caption(
+                format!("{}: top view (x-y)", world.spec.name),
+                ("sans-serif", 20),
+            )
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(err)?;
+        c.configure_mesh()
+            .x_desc("x (m)")
+            .y_desc("y (m)")
+            .draw()
+            .map_err(err)?;
+        for p in &world.plates {
+            let sp = p.span_at(0.0);
+            let style = ShapeStyle {
+                color: BLACK.mix(0.8),
+                filled: true,
+                stroke_width: 4,
+            };
+            match p.normal {
+                Axis::Z => c
+                    .draw_series([Rectangle::new(
+                        [(sp[0][0], sp[1][0]), (sp[0][1], sp[1][1])],
+                        BLACK.mix(0.12).filled(),
+                    )])
+                    .map_err(err)?,
+                Axis::X => c
+                    .draw_series(LineSeries::new([(p.at, sp[0][0]), (p.at, sp[0][1])], style))
+                    .map_err(err)?,
+                Axis::Y => c
+                    .draw_series(LineSeries::new([(sp[0][0], p.at), (sp[0][1], p.at)], style))
+                    .map_err(err)?,
+            };
+        }
+        c.draw_series(LineSeries::new(load, BLUE.stroke_width(2)))
+            .map_err(err)?
+            .label("load")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+        c.draw_series(LineSeries::new(quad, RED.stroke_width(2)))
+            .map_err(err)?
+            .label("quadrotor")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
+        if !r.collisions.is_empty() {
+            c.draw_series(
+                r.collisions
+                    .iter()
+                    .map(|k| Cross::new((k.at[0], k.at[1]), 8, RED.stroke_width(3))),
+            )
+            .map_err(err)?;
+        }
+        c.configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.9))
+            .draw()
+            .map_err(err)?;
         root.present().map_err(err)?;
     }
     Ok(s)

@@ -616,24 +616,7 @@ impl World {
 
     /// Parses and validates world-file text; `file` names it in errors.
     pub fn from_str(text: &str, file: &str) -> Result<Self, WorldError> {
-        let spec: WorldFile = toml::from_str(text).map_err(|e| {
-            let (line, column) = e.span().map_or((None, None), |s| {
-                let (l, c) = line_col(text, s.start);
-                (Some(l), Some(c))
-            });
-            let field = e
-                .span()
-                .and_then(|s| path_at(text, s.start))
-                .or_else(|| backticked(e.message()))
-                .unwrap_or_else(|| "<file>".into());
-            WorldError {
-                file: file.into(),
-                line,
-                column,
-                field,
-                message: e.message().to_string(),
-            }
-        })?;
+        let spec: WorldFile = toml::from_str(text).map_err(|e| parse_error(text, file, &e))?;
         Self::from_spec(spec, text, file)
     }
 
@@ -692,6 +675,31 @@ impl World {
     pub fn resolved_toml(&self) -> String {
         toml::to_string(&self.spec).expect("a world serializes")
     }
+}
+
+/// A TOML or schema error as a [`WorldError`] with its line, column and field.
+pub fn parse_error(text: &str, file: &str, e: &toml::de::Error) -> WorldError {
+    let (line, column) = e.span().map_or((None, None), |s| {
+        let (l, c) = line_col(text, s.start);
+        (Some(l), Some(c))
+    });
+    let field = e
+        .span()
+        .and_then(|s| path_at(text, s.start))
+        .or_else(|| backticked(e.message()))
+        .unwrap_or_else(|| "<file>".into());
+    WorldError {
+        file: file.into(),
+        line,
+        column,
+        field,
+        message: e.message().to_string(),
+    }
+}
+
+/// Line and column of a dotted field path in TOML text (or of its nearest ancestor present).
+pub fn locate_in(text: &str, field: &str) -> Option<(usize, usize)> {
+    locate(text, field)
 }
 
 type Invalid = (String, String);

@@ -1,0 +1,463 @@
+//! The collision audit report: one self-contained HTML file with inline SVG, for a run or a
+//! sweep. No scripts, no external assets: it opens from a CI artifact as it is.
+
+use super::Report;
+use super::plot;
+use crate::sim::RunResult;
+use crate::sim::audit::BODY_NAMES;
+use crate::sweep::exec::{RunSummary, ShardInfo, worst_key};
+use crate::world::World;
+
+const STYLE: &str = "body{font-family:sans-serif;margin:24px;color:#222;max-width:1100px}\
+h1{font-size:22px}h2{font-size:18px;margin-top:28px;border-bottom:1px solid #ccc}\
+table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;padding:3px 8px;font-size:13px;text-align:right}\
+th{background:#f2f2f2}td.l,th.l{text-align:left}.pass{color:#080;font-weight:bold}.fail{color:#b00;font-weight:bold}\
+.error{color:#a50;font-weight:bold}.banner{font-size:20px;padding:10px;border-radius:4px;display:inline-block}\
+.bp{background:#e6f6e6}.bf{background:#fbe9e9}svg{max-width:100%;height:auto}";
+
+/// Escapes text for HTML.
+pub fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+fn page(title: &str, body: &str) -> String {
+    format!(
+        "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{}</title><style>{STYLE}</style></head><body>\n{body}\n</body></html>\n",
+        esc(title)
+    )
+}
+
+fn svg_or_note(r: Result<String, String>) -> String {
+    match r {
+        Ok(s) => s
+            .trim_start_matches("<?xml version=\"1.0\" encoding=\"UTF-8\"?>")
+            .to_string(),
+        Err(e) => format!("<p>plot unavailable: {}</p>", esc(&e)),
+    }
+}
+
+fn f(v: Option<f64>, d: usize) -> String {
+    v.map_or("-".into(), |x| format!("{x:.d$}"))
+}
+
+/// The report of one run.
+pub fn run_page(world: &World, r: &RunResult, rep: &Report) -> String {
+    let j = &rep.json;
+    let mut b = String::new();
+    let verdict = if rep.passed { "pass" } else { "fail" };
+    b += &format!(
+        "<h1>quadpulley collision audit: {}</h1>\n",
+        esc(&world.spec.name)
+    );
+    b += &format!(
+        "<div class=\"banner {}\">verdict: <span class=\"{verdict}\">{}</span></div>\n<p>{}</p>\n",
+        if rep.passed { "bp" } else { "bf" },
+        verdict.to_uppercase(),
+        esc(&world.spec.description)
+    );
+    b += "<h2>Why</h2><table><tr><th class=l>check</th><th>result</th><th>value</th><th>threshold</th><th class=l>explanation</th></tr>\n";
+    for c in &rep.checks {
+        b += &format!(
+            "<tr><td class=l>{}</td><td class=\"{}\">{}</td><td>{}</td><td>{}</td><td class=l>{}</td></tr>\n",
+            c.name,
+            if c.passed { "pass" } else { "fail" },
+            if c.passed { "ok" } else { "FAIL" },
+            f(c.value, 4),
+            f(c.threshold, 4),
+            esc(&c.message)
+        );
+    }
+    b += "</table>\n<h2>Clearance per body (true geometry, parry)</h2>\n<table><tr><th class=l>body</th><th>min (m)</th><th>t (s)</th><th class=l>obstacle</th><th class=l>witness on body (m)</th><th class=l>witness on obstacle (m)</th></tr>\n";
+    for (i, m) in r.body_clearance.iter().enumerate() {
+        match m {
+            Some(m) => {
+                b += &format!(
+                    "<tr><td class=l>{}</td><td class=\"{}\">{:.4}</td><td>{:.3}</td><td class=l>{}</td><td class=l>{:.3?}</td><td class=l>{:.3?}</td></tr>\n",
+                    BODY_NAMES[i],
+                    if m.min_m >= world.spec.gate.min_clearance_m {
+                        "pass"
+                    } else {
+                        "fail"
+                    },
+                    m.min_m,
+                    m.t_s,
+                    esc(&m.obstacle),
+                    m.witness_body,
+                    m.witness_obstacle
+                )
+            }
+            None => {
+                b += &format!(
+                    "<tr><td class=l>{}</td><td colspan=5 class=l>no obstacles</td></tr>\n",
+                    BODY_NAMES[i]
+                )
+            }
+        }
+    }
+    b += "</table>\n";
+    if let Some(c) = &r.point_clearance {
+        b += &format!(
+            "<p>The paper's point clearance (cable points to the plate planes, inside the footprints): {:.4} m at t = {:.3} s ({}, cable point {}).</p>\n",
+            c.min_m,
+            c.t_s,
+            esc(&c.obstacle),
+            c.point
+        );
+    }
+    b += "<h2>Collisions</h2>\n";
+    if r.collisions.is_empty() {
+        b += "<p>None.</p>\n";
+    } else {
+        b += "<table><tr><th class=l>body</th><th class=l>obstacle</th><th>start (s)</th><th>duration (s)</th><th>deepest (m)</th><th class=l>where (m)</th></tr>\n";
+        for c in &r.collisions {
+            b += &format!(
+                "<tr><td class=l>{}</td><td class=l>{}</td><td>{:.3}</td><td>{:.3}</td><td class=fail>{:.4}</td><td class=l>{:.3?}</td></tr>\n",
+                c.body,
+                esc(&c.obstacle),
+                c.start_s,
+                c.duration_s,
+                c.max_penetration_m,
+                c.at
+            );
+        }
+        b += "</table>\n";
+    }
+    b += "<h2>Views</h2>\n";
+    b += &svg_or_note(plot::side_view(world, r));
+    b += &svg_or_note(plot::top_view(world, r));
+    b += &svg_or_note(plot::clearance(world, r));
+    b += "<h2>Cable and inputs</h2>\n";
+    b += &format!(
+        "<p>Cable length {:.3} m at the shortest; lowest tension {:.3} N; {} slack interval(s).</p>\n",
+        r.cable.min_length_m,
+        r.cable.min_tension_n,
+        r.cable.slack_events.len()
+    );
+    b += &svg_or_note(plot::cable_length(world, r));
+    b += &svg_or_note(plot::inputs(r));
+    b += "<h2>Solver</h2>\n<table><tr><th class=l>quantity</th><th>mean</th><th>median</th><th>p99</th><th>max</th></tr>\n";
+    let row = |name: &str, v: &serde_json::Value| {
+        format!(
+            "<tr><td class=l>{}</td><td>{:.3}</td><td>{:.3}</td><td>{:.3}</td><td>{:.3}</td></tr>\n",
+            name,
+            v["mean"].as_f64().unwrap_or(0.0),
+            v["median"].as_f64().unwrap_or(0.0),
+            v["p99"].as_f64().unwrap_or(0.0),
+            v["max"].as_f64().unwrap_or(0.0)
+        )
+    };
+    b += &row("step (ms)", &j["solver"]["step_ms"]);
+    for k in ["preparation", "feedback", "linearize", "qp"] {
+        b += &row(&format!("{k} (ms)"), &j["solver"]["phases_ms"][k]);
+    }
+    b += &row("QP iterations", &j["solver"]["qp_iterations"]);
+    b += &format!(
+        "</table><p>Mode {}, QP backend {}, {} failed QPs; plant {} at {} s steps; real-time factor {:.1}.</p>\n",
+        esc(j["solver"]["mode"].as_str().unwrap_or("?")),
+        esc(&r.qp_backend),
+        j["solver"]["qp_failures"],
+        esc(&r.plant_engine),
+        r.plant_step,
+        j["timing"]["real_time_factor"].as_f64().unwrap_or(0.0)
+    );
+    b += "<h2>Model mismatch</h2>\n<table><tr><th class=l>group</th><th>one step rms</th><th>one step max</th><th>0.4 s rms</th><th>1 s rms</th><th>horizon rms</th></tr>\n";
+    let mm = &r.mismatch;
+    for (g, _, _) in crate::sim::mismatch::GROUPS {
+        let v = |path: &[&str]| {
+            let mut x = mm;
+            for p in path {
+                x = &x[*p];
+            }
+            x.as_f64().map_or("-".into(), |v| format!("{v:.2e}"))
+        };
+        b += &format!(
+            "<tr><td class=l>{g}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
+            v(&["one_step", g, "rms"]),
+            v(&["one_step", g, "max"]),
+            v(&["horizon", "t_0.4s", g, "rms"]),
+            v(&["horizon", "t_1s", g, "rms"]),
+            v(&["horizon", "horizon_end", g, "rms"])
+        );
+    }
+    b += "</table>\n";
+    b += &svg_or_note(plot::mismatch(r));
+    b += &format!(
+        "<h2>Provenance</h2><p>seed {}, versions <code>{}</code></p>\n<pre>{}</pre>\n",
+        world.spec.simulation.seed,
+        esc(&j["versions"].to_string()),
+        esc(&world.resolved_toml())
+    );
+    page(&format!("quadpulley: {}", world.spec.name), &b)
+}
+
+fn color(c: f64, lo: f64, hi: f64) -> String {
+    // red (worst) to green (best)
+    let x = if hi > lo {
+        ((c - lo) / (hi - lo)).clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    let (r, g) = (255.0 * (1.0 - x), 180.0 * x + 40.0);
+    format!("rgb({},{},80)", r as u8, g as u8)
+}
+
+/// A histogram as inline SVG.
+fn histogram(title: &str, values: &[f64], unit: &str) -> String {
+    if values.is_empty() {
+        return format!("<p>{}: no values</p>", esc(title));
+    }
+    let (lo, hi) = values
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    let bins = 20usize;
+    let width = if hi > lo {
+        (hi - lo) / bins as f64
+    } else {
+        1.0
+    };
+    let mut counts = vec![0usize; bins];
+    for v in values {
+        let k = (((v - lo) / width) as usize).min(bins - 1);
+        counts[k] += 1;
+    }
+    let max = *counts.iter().max().unwrap_or(&1) as f64;
+    let (w, h) = (440.0, 180.0);
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{}\" height=\"{}\"><text x=\"10\" y=\"16\" font-size=\"13\">{}</text>",
+        w,
+        h + 50.0,
+        esc(title)
+    );
+    for (k, c) in counts.iter().enumerate() {
+        let bh = h * *c as f64 / max;
+        s += &format!(
+            "<rect x=\"{:.1}\" y=\"{:.1}\" width=\"{:.1}\" height=\"{:.1}\" fill=\"#4a7fc0\"><title>{:.4}..{:.4} {}: {}</title></rect>",
+            30.0 + k as f64 * (w - 40.0) / bins as f64,
+            25.0 + h - bh,
+            (w - 40.0) / bins as f64 - 1.0,
+            bh,
+            lo + k as f64 * width,
+            lo + (k + 1) as f64 * width,
+            unit,
+            c
+        );
+    }
+    s += &format!(
+        "<text x=\"30\" y=\"{:.0}\" font-size=\"11\">{:.4} {unit}</text><text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"end\">{:.4} {unit}</text><text x=\"4\" y=\"34\" font-size=\"11\">{}</text></svg>",
+        h + 42.0,
+        lo,
+        w - 10.0,
+        h + 42.0,
+        hi,
+        max as usize
+    );
+    s
+}
+
+/// A map of the minimum clearance over the first two parameters (the worst over the others).
+fn clearance_map(info: &ShardInfo, summaries: &[RunSummary]) -> String {
+    if info.labels.is_empty() {
+        return "<p>No swept parameters.</p>".into();
+    }
+    let key = |s: &RunSummary, i: usize| {
+        s.params
+            .get(i)
+            .map(|(_, v)| v.to_string())
+            .unwrap_or_default()
+    };
+    let mut xs: Vec<String> = Vec::new();
+    let mut ys: Vec<String> = Vec::new();
+    for s in summaries {
+        let (x, y) = (
+            key(s, 0),
+            if info.labels.len() > 1 {
+                key(s, 1)
+            } else {
+                String::new()
+            },
+        );
+        if !xs.contains(&x) {
+            xs.push(x);
+        }
+        if !ys.contains(&y) {
+            ys.push(y);
+        }
+    }
+    if xs.len() * ys.len() > 2500 {
+        return "<p>Too many distinct values for a map (random parameters?): see the table.</p>"
+            .into();
+    }
+    let mut cell: std::collections::HashMap<(usize, usize), (f64, usize, usize)> =
+        std::collections::HashMap::new();
+    for s in summaries {
+        let xi = xs.iter().position(|x| *x == key(s, 0)).expect("listed");
+        let yi = if info.labels.len() > 1 {
+            ys.iter().position(|y| *y == key(s, 1)).expect("listed")
+        } else {
+            0
+        };
+        let c = s
+            .metrics
+            .as_ref()
+            .and_then(|m| m.clearance_min_m)
+            .unwrap_or(f64::NEG_INFINITY);
+        let e = cell.entry((xi, yi)).or_insert((f64::INFINITY, 0, 0));
+        e.0 = e.0.min(c);
+        e.1 += (s.verdict == "pass") as usize;
+        e.2 += 1;
+    }
+    let finite: Vec<f64> = cell
+        .values()
+        .map(|v| v.0)
+        .filter(|v| v.is_finite())
+        .collect();
+    let (lo, hi) = finite
+        .iter()
+        .fold((0.0f64, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+    let (cw, ch) = (90.0, 40.0);
+    let (w, h) = (120.0 + cw * xs.len() as f64, 60.0 + ch * ys.len() as f64);
+    let mut s = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\">");
+    for (xi, x) in xs.iter().enumerate() {
+        s += &format!(
+            "<text x=\"{:.0}\" y=\"{:.0}\" font-size=\"12\" text-anchor=\"middle\">{}</text>",
+            120.0 + cw * (xi as f64 + 0.5),
+            h - 28.0,
+            esc(x)
+        );
+    }
+    s += &format!(
+        "<text x=\"{:.0}\" y=\"{:.0}\" font-size=\"12\" text-anchor=\"middle\">{}</text>",
+        120.0 + cw * xs.len() as f64 / 2.0,
+        h - 8.0,
+        esc(&info.labels[0])
+    );
+    for (yi, y) in ys.iter().enumerate() {
+        s += &format!(
+            "<text x=\"110\" y=\"{:.0}\" font-size=\"12\" text-anchor=\"end\">{}</text>",
+            10.0 + ch * (yi as f64 + 0.6),
+            esc(y)
+        );
+    }
+    if info.labels.len() > 1 {
+        s += &format!(
+            "<text x=\"10\" y=\"{:.0}\" font-size=\"12\">{}</text>",
+            h - 40.0,
+            esc(&info.labels[1])
+        );
+    }
+    for ((xi, yi), (c, pass, n)) in &cell {
+        let fill = if c.is_finite() {
+            color(*c, lo, hi.max(lo + 1e-9))
+        } else {
+            "#999".into()
+        };
+        let (x, y) = (120.0 + cw * *xi as f64, 10.0 + ch * *yi as f64);
+        s += &format!(
+            "<rect x=\"{x:.0}\" y=\"{y:.0}\" width=\"{:.0}\" height=\"{:.0}\" fill=\"{fill}\" stroke=\"#fff\"/><text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"middle\" fill=\"#fff\">{} {}/{}</text>",
+            cw - 2.0,
+            ch - 2.0,
+            x + cw / 2.0,
+            y + ch / 2.0 + 4.0,
+            if c.is_finite() {
+                format!("{c:.3}")
+            } else {
+                "err".into()
+            },
+            pass,
+            n
+        );
+    }
+    s + "</svg>"
+}
+
+/// The report of a sweep (or a merged set of shards).
+pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f64) -> String {
+    let mut b = String::new();
+    let pass = summaries.iter().filter(|s| s.verdict == "pass").count();
+    let errors = summaries.iter().filter(|s| s.verdict == "error").count();
+    b += &format!("<h1>quadpulley sweep: {}</h1>\n", esc(&info.sweep));
+    b += &format!(
+        "<div class=\"banner {}\">gate: <span class=\"{}\">{}</span> &mdash; {} of {} runs pass ({:.1} %), {} failed, {} broke</div>\n",
+        if ok { "bp" } else { "bf" },
+        if ok { "pass" } else { "fail" },
+        if ok { "PASS" } else { "FAIL" },
+        pass,
+        summaries.len(),
+        100.0 * rate,
+        summaries.len() - pass - errors,
+        errors
+    );
+    b += &format!(
+        "<p>Gate mode {:?}{}; plan {}, master seed {}, shard {}/{}.</p>\n",
+        info.gate.mode,
+        if info.gate.mode == crate::sweep::GateMode::PassRate {
+            format!(", at least {:.1} %", 100.0 * info.gate.min_pass_rate)
+        } else {
+            String::new()
+        },
+        esc(&info.plan_hash),
+        info.seed,
+        info.shard[0],
+        info.shard[1]
+    );
+    b += &format!(
+        "<h2>Minimum true clearance (m) over {}{}</h2>\n<p>Each cell: the worst clearance of its runs and how many of them pass.</p>\n",
+        esc(info.labels.first().map_or("-", |s| s.as_str())),
+        info.labels
+            .get(1)
+            .map_or(String::new(), |l| format!(" and {}", esc(l)))
+    );
+    b += &clearance_map(info, summaries);
+    b += "<h2>Distributions</h2>\n";
+    let clear: Vec<f64> = summaries
+        .iter()
+        .filter_map(|s| s.metrics.as_ref().and_then(|m| m.clearance_min_m))
+        .collect();
+    let steps: Vec<f64> = summaries
+        .iter()
+        .filter_map(|s| s.metrics.as_ref().map(|m| m.step_ms_median))
+        .collect();
+    b += &histogram("minimum true clearance", &clear, "m");
+    b += &histogram("median planner step time", &steps, "ms");
+    b += "<h2>Runs, worst first</h2>\n<table><tr><th class=l>run</th>";
+    for l in &info.labels {
+        b += &format!("<th>{}</th>", esc(l));
+    }
+    b += "<th>verdict</th><th>clearance (m)</th><th class=l>body</th><th>goal error (m)</th><th>min tension (N)</th><th>step median (ms)</th><th class=l>why</th></tr>\n";
+    let mut order: Vec<&RunSummary> = summaries.iter().collect();
+    order.sort_by(|a, b| worst_key(a).total_cmp(&worst_key(b)));
+    for s in order {
+        b += &format!(
+            "<tr><td class=l><a href=\"runs/{0}/report.html\">{0}</a></td>",
+            esc(&s.id)
+        );
+        for l in &info.labels {
+            b += &format!(
+                "<td>{}</td>",
+                s.params
+                    .iter()
+                    .find(|(k, _)| k == l)
+                    .map(|(_, v)| esc(&v.to_string()))
+                    .unwrap_or_default()
+            );
+        }
+        let m = s.metrics.as_ref();
+        b += &format!(
+            "<td class=\"{0}\">{0}</td><td>{1}</td><td class=l>{2}</td><td>{3}</td><td>{4}</td><td>{5}</td><td class=l>{6}</td></tr>\n",
+            s.verdict,
+            f(m.and_then(|m| m.clearance_min_m), 4),
+            m.and_then(|m| m.clearance_body.clone()).unwrap_or_default(),
+            f(m.map(|m| m.final_load_error_m), 4),
+            f(m.map(|m| m.min_tension_n), 3),
+            f(m.map(|m| m.step_ms_median), 2),
+            esc(&s.reasons.join("; "))
+        );
+    }
+    b += "</table>\n";
+    page(&format!("quadpulley sweep {}", info.sweep), &b)
+}

@@ -1,0 +1,449 @@
+//! Running a plan (or a shard of it) in parallel and writing its outputs.
+//!
+//! Each run's small summary streams to `runs.jsonl.partial` as it finishes and its own pages go
+//! to `runs/<id>/`; trajectories are never held for more than the run that made them. At the end
+//! the outputs are written under temporary names and renamed into place: `runs.jsonl` (plan
+//! order), `summary.csv`, `junit.xml`, `report.html`, `shard.json`, and the Markdown summary if
+//! asked for. A run that panics or fails numerically is recorded as an error and the sweep goes on.
+
+use super::{GateMode, Plan, PlannedRun};
+use crate::report::{self, write_atomic};
+use crate::sim;
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// One run's line in `runs.jsonl`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct RunSummary {
+    /// Position in the plan.
+    pub index: usize,
+    /// Stable ID.
+    pub id: String,
+    /// Seed.
+    pub seed: u64,
+    /// Parameter labels and values, in file order.
+    pub params: Vec<(String, serde_json::Value)>,
+    /// `"pass"`, `"fail"` or `"error"`.
+    pub verdict: String,
+    /// Failed checks with their messages (or the error).
+    pub reasons: Vec<String>,
+    /// Names of the failed checks.
+    pub failed_checks: Vec<String>,
+    /// Key metrics (absent when the run broke).
+    pub metrics: Option<Metrics>,
+}
+
+/// Key metrics of a run.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Metrics {
+    /// Smallest true clearance (m), if there are obstacles.
+    pub clearance_min_m: Option<f64>,
+    /// The body it belongs to.
+    pub clearance_body: Option<String>,
+    /// The paper's point clearance (m).
+    pub point_clearance_min_m: Option<f64>,
+    /// Final load-position error (m).
+    pub final_load_error_m: f64,
+    /// Lowest cable tension (N).
+    pub min_tension_n: f64,
+    /// Collision events.
+    pub collisions: usize,
+    /// Slack events.
+    pub slack_events: usize,
+    /// Failed QPs.
+    pub qp_failures: usize,
+    /// Median planner step (ms).
+    pub step_ms_median: f64,
+    /// Slowest planner step (ms).
+    pub step_ms_max: f64,
+    /// One-step load-position mismatch, RMS (m).
+    pub mismatch_load_position_rms_m: f64,
+    /// Simulated over wall time.
+    pub real_time_factor: f64,
+}
+
+/// The shard description written beside the outputs, read by `merge`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct ShardInfo {
+    /// Sweep name.
+    pub sweep: String,
+    /// Plan hash.
+    pub plan_hash: String,
+    /// `[K, N]`, 1-based.
+    pub shard: [usize; 2],
+    /// Every run ID of the plan, in order.
+    pub plan_ids: Vec<String>,
+    /// The IDs this shard ran.
+    pub run_ids: Vec<String>,
+    /// Master seed.
+    pub seed: u64,
+    /// Gate.
+    pub gate: super::SweepGate,
+    /// Parameter labels.
+    pub labels: Vec<String>,
+}
+
+/// Runs one planned run; writes its pages to `dir/runs/<id>/`.
+pub fn run_one(run: &PlannedRun, dir: &Path) -> RunSummary {
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let w = &run.world;
+        let mut mpc = sim::controller(w);
+        let mut plant = sim::plant(w);
+        let r = sim::run(w, plant.as_mut(), &mut mpc);
+        let rep = report::build(w, &r);
+        let page_dir = dir.join("runs").join(&run.id);
+        let pages = std::fs::create_dir_all(&page_dir)
+            .and_then(|_| {
+                let mut text =
+                    serde_json::to_string_pretty(&rep.json).map_err(std::io::Error::other)?;
+                text.push('\n');
+                write_atomic(&page_dir.join("report.json"), text.as_bytes())?;
+                write_atomic(
+                    &page_dir.join("report.html"),
+                    report::html::run_page(w, &r, &rep).as_bytes(),
+                )
+            })
+            .err();
+        (r, rep, pages)
+    }));
+    let base = |verdict: &str, reasons: Vec<String>| RunSummary {
+        index: run.index,
+        id: run.id.clone(),
+        seed: run.seed,
+        params: run.params.clone(),
+        verdict: verdict.into(),
+        reasons,
+        failed_checks: Vec::new(),
+        metrics: None,
+    };
+    match outcome {
+        Err(p) => {
+            let msg = p
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_else(|| "panic".into());
+            base("error", vec![format!("the run crashed: {msg}")])
+        }
+        Ok((r, rep, pages)) => {
+            let mut s = base(if rep.passed { "pass" } else { "fail" }, Vec::new());
+            if let sim::RunOutcome::PlantFailed { t_s, error } = &r.outcome {
+                s.verdict = "error".into();
+                s.reasons.push(format!(
+                    "numerical failure: the plant failed at t = {t_s:.3} s: {error}"
+                ));
+            }
+            if let Some(e) = pages {
+                s.reasons
+                    .push(format!("could not write the run's pages: {e}"));
+            }
+            for c in rep.checks.iter().filter(|c| !c.passed) {
+                s.failed_checks.push(c.name.into());
+                s.reasons.push(c.message.clone());
+            }
+            let overall = r
+                .body_clearance
+                .iter()
+                .enumerate()
+                .filter_map(|(i, m)| m.as_ref().map(|m| (i, m)))
+                .min_by(|a, b| a.1.min_m.total_cmp(&b.1.min_m));
+            let step: Vec<f64> = r.samples.iter().map(|x| x.info.time_ms).collect();
+            let st = report::Stats::of(&step);
+            s.metrics = Some(Metrics {
+                clearance_min_m: overall.map(|(_, m)| m.min_m),
+                clearance_body: overall.map(|(b, _)| sim::audit::BODY_NAMES[b].to_string()),
+                point_clearance_min_m: r.point_clearance.as_ref().map(|c| c.min_m),
+                final_load_error_m: report::final_load_error(&run.world, &r),
+                min_tension_n: r.cable.min_tension_n,
+                collisions: r.collisions.len(),
+                slack_events: r.cable.slack_events.len(),
+                qp_failures: r.samples.iter().map(|x| x.info.qp_failures).sum(),
+                step_ms_median: st.median,
+                step_ms_max: st.max,
+                mismatch_load_position_rms_m: r.mismatch["one_step"]["load_position_m"]["rms"]
+                    .as_f64()
+                    .unwrap_or(0.0),
+                real_time_factor: r.final_time / r.total_wall_s.max(1e-9),
+            });
+            s
+        }
+    }
+}
+
+/// Selects shard `k` of `n` (1-based): runs with `index % n == k - 1`.
+pub fn shard_runs(plan: &Plan, k: usize, n: usize) -> Vec<&PlannedRun> {
+    plan.runs.iter().filter(|r| r.index % n == k - 1).collect()
+}
+
+/// Verdict of a set of runs under the sweep's gate: (passed, pass rate).
+pub fn gate(summaries: &[RunSummary], g: &super::SweepGate) -> (bool, f64) {
+    let n = summaries.len().max(1);
+    let pass = summaries.iter().filter(|s| s.verdict == "pass").count();
+    let rate = pass as f64 / n as f64;
+    let ok = match g.mode {
+        GateMode::Every => pass == summaries.len(),
+        GateMode::PassRate => rate >= g.min_pass_rate,
+    };
+    (ok, rate)
+}
+
+/// Runs `runs` on `jobs` threads into `dir`; `progress` reports each finished run.
+pub fn run_all(
+    runs: &[&PlannedRun],
+    dir: &Path,
+    jobs: usize,
+    progress: &(dyn Fn(usize, usize, &RunSummary) + Sync),
+) -> std::io::Result<Vec<RunSummary>> {
+    std::fs::create_dir_all(dir)?;
+    let partial = dir.join("runs.jsonl.partial");
+    let file = Mutex::new(std::io::BufWriter::new(std::fs::File::create(&partial)?));
+    let done = Mutex::new(Vec::with_capacity(runs.len()));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs.max(1))
+        .build()
+        .map_err(std::io::Error::other)?;
+    let total = runs.len();
+    pool.install(|| {
+        use rayon::prelude::*;
+        runs.par_iter().for_each(|r| {
+            let s = run_one(r, dir);
+            let line = serde_json::to_string(&s).expect("serializable");
+            if let Ok(mut f) = file.lock() {
+                let _ = writeln!(f, "{line}");
+                let _ = f.flush();
+            }
+            let mut d = done.lock().expect("no panics while holding it");
+            d.push(s);
+            progress(d.len(), total, d.last().expect("just pushed"));
+        });
+    });
+    drop(file);
+    let mut out = done.into_inner().expect("no poisoning");
+    out.sort_by_key(|s| s.index);
+    let _ = std::fs::remove_file(&partial);
+    Ok(out)
+}
+
+/// Writes the combined outputs of `summaries` (plan order) into `dir`.
+pub fn write_outputs(
+    dir: &Path,
+    info: &ShardInfo,
+    summaries: &[RunSummary],
+    summary_md: Option<&Path>,
+) -> std::io::Result<bool> {
+    std::fs::create_dir_all(dir)?;
+    let mut jsonl = String::new();
+    for s in summaries {
+        jsonl += &serde_json::to_string(s).map_err(std::io::Error::other)?;
+        jsonl.push('\n');
+    }
+    write_atomic(&dir.join("runs.jsonl"), jsonl.as_bytes())?;
+    write_atomic(&dir.join("summary.csv"), &summary_csv(info, summaries)?)?;
+    write_atomic(&dir.join("junit.xml"), junit(info, summaries)?.as_bytes())?;
+    let (ok, rate) = gate(summaries, &info.gate);
+    write_atomic(
+        &dir.join("report.html"),
+        report::html::sweep_page(info, summaries, ok, rate).as_bytes(),
+    )?;
+    if let Some(p) = summary_md {
+        write_markdown(p, info, summaries)?;
+    }
+    let mut text = serde_json::to_string_pretty(info).map_err(std::io::Error::other)?;
+    text.push('\n');
+    write_atomic(&dir.join("shard.json"), text.as_bytes())?;
+    Ok(ok)
+}
+
+fn summary_csv(info: &ShardInfo, summaries: &[RunSummary]) -> std::io::Result<Vec<u8>> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let mut head: Vec<String> = vec!["index".into(), "id".into(), "seed".into()];
+    head.extend(info.labels.iter().cloned());
+    head.extend(
+        [
+            "verdict",
+            "failed_checks",
+            "clearance_min_m",
+            "clearance_body",
+            "point_clearance_min_m",
+            "final_load_error_m",
+            "min_tension_n",
+            "collisions",
+            "slack_events",
+            "qp_failures",
+            "step_ms_median",
+            "step_ms_max",
+            "mismatch_load_position_rms_m",
+        ]
+        .iter()
+        .map(|s| s.to_string()),
+    );
+    w.write_record(&head).map_err(std::io::Error::other)?;
+    let opt = |v: Option<f64>| v.map(|x| format!("{x:.6}")).unwrap_or_default();
+    for s in summaries {
+        let mut row = vec![s.index.to_string(), s.id.clone(), s.seed.to_string()];
+        for l in &info.labels {
+            row.push(
+                s.params
+                    .iter()
+                    .find(|(k, _)| k == l)
+                    .map(|(_, v)| v.to_string())
+                    .unwrap_or_default(),
+            );
+        }
+        row.push(s.verdict.clone());
+        row.push(s.failed_checks.join(";"));
+        match &s.metrics {
+            Some(m) => row.extend([
+                opt(m.clearance_min_m),
+                m.clearance_body.clone().unwrap_or_default(),
+                opt(m.point_clearance_min_m),
+                format!("{:.6}", m.final_load_error_m),
+                format!("{:.6}", m.min_tension_n),
+                m.collisions.to_string(),
+                m.slack_events.to_string(),
+                m.qp_failures.to_string(),
+                format!("{:.4}", m.step_ms_median),
+                format!("{:.4}", m.step_ms_max),
+                format!("{:.3e}", m.mismatch_load_position_rms_m),
+            ]),
+            None => row.extend(std::iter::repeat_n(String::new(), 11)),
+        }
+        w.write_record(&row).map_err(std::io::Error::other)?;
+    }
+    w.into_inner()
+        .map_err(|e| std::io::Error::other(e.to_string()))
+}
+
+/// Label of a run in tables and JUnit: its ID and parameters.
+pub fn run_label(s: &RunSummary) -> String {
+    let p: Vec<String> = s.params.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    if p.is_empty() {
+        s.id.clone()
+    } else {
+        format!("{} ({})", s.id, p.join(", "))
+    }
+}
+
+fn junit(info: &ShardInfo, summaries: &[RunSummary]) -> std::io::Result<String> {
+    use quick_junit::{NonSuccessKind, Report, TestCase, TestCaseStatus, TestSuite};
+    let mut suite = TestSuite::new(info.sweep.clone());
+    suite.add_property(("seed", info.seed.to_string().as_str()));
+    suite.add_property(("plan_hash", info.plan_hash.as_str()));
+    suite.add_property((
+        "shard",
+        format!("{}/{}", info.shard[0], info.shard[1]).as_str(),
+    ));
+    if let serde_json::Value::Object(m) = report::versions() {
+        for (k, v) in m {
+            suite.add_property((format!("version.{k}").as_str(), v.as_str().unwrap_or("")));
+        }
+    }
+    for s in summaries {
+        let status = match s.verdict.as_str() {
+            "pass" => TestCaseStatus::success(),
+            v => {
+                let mut st = TestCaseStatus::non_success(if v == "error" {
+                    NonSuccessKind::Error
+                } else {
+                    NonSuccessKind::Failure
+                });
+                st.set_message(s.reasons.first().cloned().unwrap_or_default());
+                st.set_description(s.reasons.join("\n"));
+                st
+            }
+        };
+        let mut tc = TestCase::new(run_label(s), status);
+        tc.set_classname(info.sweep.clone());
+        suite.add_test_case(tc);
+    }
+    let mut rep = Report::new(format!("quadpulley sweep {}", info.sweep));
+    rep.add_test_suite(suite);
+    rep.to_string().map_err(std::io::Error::other)
+}
+
+/// Writes the Markdown summary (for CI pages such as GitHub's step summary).
+pub fn write_markdown(
+    path: &Path,
+    info: &ShardInfo,
+    summaries: &[RunSummary],
+) -> std::io::Result<()> {
+    let (ok, rate) = gate(summaries, &info.gate);
+    write_atomic(path, markdown(info, summaries, ok, rate).as_bytes())
+}
+
+fn markdown(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f64) -> String {
+    let pass = summaries.iter().filter(|s| s.verdict == "pass").count();
+    let mut s = format!(
+        "## quadpulley sweep `{}`: {}\n\n{} of {} runs pass ({:.1} %), gate `{:?}`{}; plan `{}`, seed {}.\n\n",
+        info.sweep,
+        if ok { "PASS" } else { "FAIL" },
+        pass,
+        summaries.len(),
+        100.0 * rate,
+        info.gate.mode,
+        if info.gate.mode == GateMode::PassRate {
+            format!(" (at least {:.1} %)", 100.0 * info.gate.min_pass_rate)
+        } else {
+            String::new()
+        },
+        info.plan_hash,
+        info.seed
+    );
+    let mut worst: Vec<&RunSummary> = summaries.iter().collect();
+    worst.sort_by(|a, b| worst_key(a).total_cmp(&worst_key(b)));
+    s += "| run | verdict | min clearance (m) | why |\n|---|---|---|---|\n";
+    for r in worst.iter().take(10) {
+        let c = r
+            .metrics
+            .as_ref()
+            .and_then(|m| m.clearance_min_m)
+            .map_or("-".into(), |c| format!("{c:.4}"));
+        s += &format!(
+            "| {} | {} | {} | {} |\n",
+            run_label(r),
+            r.verdict,
+            c,
+            r.reasons
+                .first()
+                .cloned()
+                .unwrap_or_default()
+                .replace('|', "/")
+        );
+    }
+    s
+}
+
+/// Sort key, worst first: errors, then failures, then by clearance.
+pub fn worst_key(s: &RunSummary) -> f64 {
+    let c = s
+        .metrics
+        .as_ref()
+        .and_then(|m| m.clearance_min_m)
+        .unwrap_or(1e9);
+    match s.verdict.as_str() {
+        "error" => -2e9,
+        "fail" => -1e9 + c,
+        _ => c,
+    }
+}
+
+/// Reads a `runs.jsonl`; an unreadable or corrupt line is an error naming file and line.
+pub fn read_jsonl(path: &Path) -> Result<Vec<RunSummary>, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            serde_json::from_str(l)
+                .map_err(|e| format!("{}:{}: corrupt run line: {e}", path.display(), i + 1))
+        })
+        .collect()
+}
+
+/// The output directory's run pages for a run.
+pub fn run_page_path(dir: &Path, id: &str) -> PathBuf {
+    dir.join("runs").join(id).join("report.html")
+}

@@ -1,0 +1,605 @@
+//! Sweeps: a base world and parameters varied by dotted path, planned into runs with stable IDs.
+//!
+//! ```toml
+//! name = "paper-figures"
+//! base = "../paper-fig2.toml"       # relative to the sweep file, or "builtin"
+//! seed = 7                          # master seed
+//! random_draws = 1                  # draws of the random parameters per grid point
+//! [gate]
+//! mode = "every"                    # or "pass_rate" with min_pass_rate
+//! [[parameters]]
+//! name = "gap_m"                    # label (default: the path)
+//! paths = ["obstacles.plates[1].at"]  # or path = "..."; several paths get the same value
+//! values = [1.7, 1.8]               # or range = {start, stop, step}, uniform = [lo, hi],
+//!                                   # normal = {mean, std, min, max}
+//! ```
+//! The grid is the Cartesian product of the listed values and ranges, in file order; each grid
+//! point is combined with `random_draws` draws of the random parameters. A run's ID is a hash
+//! (FNV-1a, 64 bit) of its resolved world with the seed zeroed, so it names the world itself; its
+//! seed derives from the master seed and the ID, so any run replays alone.
+
+pub mod exec;
+pub mod merge;
+
+use crate::sim::disturbance::stream_seed;
+use crate::world::{World, WorldError, WorldFile};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// An error in a sweep file (or in a world it builds): file, line, field and why.
+pub type SweepError = WorldError;
+
+/// How the sweep's verdict follows from its runs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SweepGate {
+    /// `"every"` (every run must pass) or `"pass_rate"`.
+    pub mode: GateMode,
+    /// With `pass_rate`: the smallest admissible fraction of passing runs.
+    pub min_pass_rate: f64,
+}
+
+impl Default for SweepGate {
+    fn default() -> Self {
+        Self {
+            mode: GateMode::Every,
+            min_pass_rate: 1.0,
+        }
+    }
+}
+
+/// Gate modes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GateMode {
+    /// Every run passes.
+    Every,
+    /// The pass rate reaches `min_pass_rate`.
+    PassRate,
+}
+
+/// An inclusive range of values.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RangeSpec {
+    /// First value.
+    pub start: f64,
+    /// Last value (included when on the grid).
+    pub stop: f64,
+    /// Step (> 0).
+    pub step: f64,
+}
+
+/// A bounded normal distribution (rejection-sampled).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NormalSpec {
+    /// Mean.
+    pub mean: f64,
+    /// Standard deviation.
+    pub std: f64,
+    /// Lower bound.
+    pub min: f64,
+    /// Upper bound.
+    pub max: f64,
+}
+
+/// One varied parameter.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParamSpec {
+    /// Label in tables (default: the first path).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// A dotted path into the resolved world (`plant_vehicle.mass_load`,
+    /// `obstacles.plates[1].at`, `disturbances.wind_force_n[0]`).
+    #[serde(default)]
+    pub path: Option<String>,
+    /// Several paths set to the same value.
+    #[serde(default)]
+    pub paths: Option<Vec<String>>,
+    /// Grid values.
+    #[serde(default)]
+    pub values: Option<Vec<toml::Value>>,
+    /// Grid range.
+    #[serde(default)]
+    pub range: Option<RangeSpec>,
+    /// Random: uniform on `[lo, hi]`.
+    #[serde(default)]
+    pub uniform: Option<[f64; 2]>,
+    /// Random: bounded normal.
+    #[serde(default)]
+    pub normal: Option<NormalSpec>,
+}
+
+/// A sweep file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepFile {
+    /// Sweep name.
+    pub name: String,
+    /// Base world: a path relative to the sweep file, or `"builtin"`.
+    pub base: String,
+    /// Master seed.
+    #[serde(default)]
+    pub seed: u64,
+    /// Draws of the random parameters per grid point.
+    #[serde(default = "one")]
+    pub random_draws: usize,
+    /// Gate.
+    #[serde(default)]
+    pub gate: SweepGate,
+    /// Varied parameters.
+    #[serde(default)]
+    pub parameters: Vec<ParamSpec>,
+}
+
+fn one() -> usize {
+    1
+}
+
+/// One planned run.
+#[derive(Clone, Debug)]
+pub struct PlannedRun {
+    /// Position in the plan.
+    pub index: usize,
+    /// Stable ID (16 hex digits).
+    pub id: String,
+    /// Its seed.
+    pub seed: u64,
+    /// Parameter labels and values.
+    pub params: Vec<(String, serde_json::Value)>,
+    /// The resolved, validated world (seed set).
+    pub world: World,
+}
+
+/// A planned sweep.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    /// The sweep file as parsed.
+    pub spec: SweepFile,
+    /// Where it came from.
+    pub source: String,
+    /// The runs, in plan order.
+    pub runs: Vec<PlannedRun>,
+    /// Hash of the ordered run IDs.
+    pub hash: String,
+    /// Labels of the parameters, in file order.
+    pub labels: Vec<String>,
+}
+
+/// FNV-1a, 64 bit, as 16 hex digits: stable across versions and platforms.
+pub fn fnv_hex(bytes: &[u8]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// Whether a TOML text is a sweep file (it has a top-level `base`).
+pub fn is_sweep(text: &str) -> bool {
+    toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key("base"))
+}
+
+enum Seg {
+    Key(String),
+    Index(usize),
+}
+
+fn segments(path: &str) -> Option<Vec<Seg>> {
+    let mut out = Vec::new();
+    for part in path.split('.') {
+        let (name, rest) = part.split_once('[').map_or((part, ""), |(n, r)| (n, r));
+        if name.is_empty() {
+            return None;
+        }
+        out.push(Seg::Key(name.to_string()));
+        if !rest.is_empty() {
+            for idx in rest.split('[') {
+                out.push(Seg::Index(idx.strip_suffix(']')?.parse().ok()?));
+            }
+        }
+    }
+    Some(out)
+}
+
+/// Sets `path` in a TOML value; `Err` says why the path does not exist.
+fn set_path(root: &mut toml::Value, path: &str, value: toml::Value) -> Result<(), String> {
+    let segs = segments(path).ok_or_else(|| format!("`{path}` is not a dotted path (a.b[1].c)"))?;
+    let mut cur = root;
+    let n = segs.len();
+    for (i, seg) in segs.into_iter().enumerate() {
+        let last = i + 1 == n;
+        cur = match (cur, seg) {
+            (toml::Value::Table(t), Seg::Key(k)) => {
+                if !t.contains_key(&k) {
+                    if !last {
+                        return Err(format!("`{path}`: the world has no field `{k}` there"));
+                    }
+                    // an optional field left unset: the world's schema decides below
+                    t.insert(k.clone(), toml::Value::Float(0.0));
+                }
+                t.get_mut(&k).expect("present")
+            }
+            (toml::Value::Array(a), Seg::Index(j)) => {
+                let len = a.len();
+                a.get_mut(j)
+                    .ok_or_else(|| format!("`{path}`: index {j} is out of range (length {len})"))?
+            }
+            (_, Seg::Key(k)) => return Err(format!("`{path}`: `{k}` is not inside a table")),
+            (_, Seg::Index(j)) => return Err(format!("`{path}`: [{j}] is not inside an array")),
+        };
+        if last {
+            *cur = value;
+            return Ok(());
+        }
+    }
+    Ok(())
+}
+
+fn err(file: &str, text: &str, field: &str, message: String) -> SweepError {
+    let (line, column) =
+        crate::world::locate_in(text, field).map_or((None, None), |(l, c)| (Some(l), Some(c)));
+    WorldError {
+        file: file.into(),
+        line,
+        column,
+        field: field.into(),
+        message,
+    }
+}
+
+fn json_of(v: &toml::Value) -> serde_json::Value {
+    serde_json::to_value(v).unwrap_or(serde_json::Value::Null)
+}
+
+/// Reads and plans a sweep file.
+pub fn plan_file(path: &Path) -> Result<Plan, SweepError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| err(&file, "", "<file>", format!("cannot read: {e}")))?;
+    plan_str(&text, &file, path.parent().unwrap_or(Path::new(".")))
+}
+
+/// Plans sweep text; `dir` resolves the base world's relative path.
+pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> {
+    let spec: SweepFile =
+        toml::from_str(text).map_err(|e| crate::world::parse_error(text, file, &e))?;
+    if spec.random_draws == 0 {
+        return Err(err(file, text, "random_draws", "must be at least 1".into()));
+    }
+    if spec.gate.mode == GateMode::PassRate && !(0.0..=1.0).contains(&spec.gate.min_pass_rate) {
+        return Err(err(
+            file,
+            text,
+            "gate.min_pass_rate",
+            "must be in [0, 1]".into(),
+        ));
+    }
+    let base = if spec.base == "builtin" {
+        World::default_world()
+    } else {
+        let p: PathBuf = dir.join(&spec.base);
+        World::from_path(&p).map_err(|e| {
+            if e.field == "<file>" {
+                err(
+                    file,
+                    text,
+                    "base",
+                    format!("{}: {}", p.display(), e.message),
+                )
+            } else {
+                e
+            }
+        })?
+    };
+    let base_value =
+        toml::Value::try_from(&base.spec).map_err(|e| err(file, text, "base", e.to_string()))?;
+
+    // each parameter: its paths, and either grid values or a sampler
+    let mut grid: Vec<(usize, Vec<toml::Value>)> = Vec::new();
+    let mut random: Vec<usize> = Vec::new();
+    let mut labels = Vec::new();
+    for (i, p) in spec.parameters.iter().enumerate() {
+        let f = |k: &str| format!("parameters[{i}].{k}");
+        let paths = param_paths(p).ok_or_else(|| {
+            err(
+                file,
+                text,
+                &format!("parameters[{i}]"),
+                "needs `path` or `paths`".into(),
+            )
+        })?;
+        labels.push(p.name.clone().unwrap_or_else(|| paths[0].clone()));
+        // every path must exist in the resolved base world
+        let pf = f(if p.path.is_some() { "path" } else { "paths" });
+        for path in &paths {
+            let mut probe = base_value.clone();
+            let current = get_path(&base_value, path);
+            let probe_value = current.unwrap_or(toml::Value::Float(1.0));
+            set_path(&mut probe, path, probe_value).map_err(|m| err(file, text, &pf, m))?;
+            // the schema rejects fields that do not exist (deny_unknown_fields)
+            if let Err(e) = probe.try_into::<WorldFile>() {
+                if e.message().contains("unknown field") {
+                    return Err(err(
+                        file,
+                        text,
+                        &pf,
+                        format!("`{path}` is not a world field: {}", e.message()),
+                    ));
+                }
+            }
+        }
+        let kinds = [
+            p.values.is_some(),
+            p.range.is_some(),
+            p.uniform.is_some(),
+            p.normal.is_some(),
+        ];
+        if kinds.iter().filter(|k| **k).count() != 1 {
+            return Err(err(
+                file,
+                text,
+                &format!("parameters[{i}]"),
+                "needs exactly one of `values`, `range`, `uniform`, `normal`".into(),
+            ));
+        }
+        if let Some(v) = &p.values {
+            if v.is_empty() {
+                return Err(err(
+                    file,
+                    text,
+                    &f("values"),
+                    "is empty: the sweep would have no runs".into(),
+                ));
+            }
+            grid.push((i, v.clone()));
+        } else if let Some(r) = &p.range {
+            if !(r.step > 0.0 && r.step.is_finite() && r.start.is_finite() && r.stop.is_finite())
+                || r.stop < r.start
+            {
+                return Err(err(
+                    file,
+                    text,
+                    &f("range"),
+                    "needs finite start <= stop and step > 0".into(),
+                ));
+            }
+            let n = ((r.stop - r.start) / r.step + 1e-9).floor() as usize + 1;
+            if n > 100_000 {
+                return Err(err(
+                    file,
+                    text,
+                    &f("range"),
+                    format!("{n} values is too many"),
+                ));
+            }
+            grid.push((
+                i,
+                (0..n)
+                    .map(|k| toml::Value::Float(r.start + k as f64 * r.step))
+                    .collect(),
+            ));
+        } else if let Some(u) = p.uniform {
+            if !(u[0].is_finite() && u[1].is_finite() && u[1] >= u[0]) {
+                return Err(err(
+                    file,
+                    text,
+                    &f("uniform"),
+                    "needs finite [lo, hi] with hi >= lo".into(),
+                ));
+            }
+            random.push(i);
+        } else if let Some(nm) = &p.normal {
+            if !(nm.std >= 0.0 && nm.min <= nm.max && nm.mean.is_finite() && nm.std.is_finite()) {
+                return Err(err(
+                    file,
+                    text,
+                    &f("normal"),
+                    "needs std >= 0 and min <= max".into(),
+                ));
+            }
+            random.push(i);
+        }
+    }
+    let grid_points: usize = grid.iter().map(|(_, v)| v.len()).product();
+    let total = grid_points * spec.random_draws;
+    if total > 1_000_000 {
+        return Err(err(
+            file,
+            text,
+            "parameters",
+            format!("{total} runs is beyond what one plan holds"),
+        ));
+    }
+
+    let mut runs = Vec::with_capacity(total);
+    let mut ids = std::collections::HashSet::new();
+    for g in 0..grid_points {
+        // mixed-radix digits, first parameter slowest
+        let mut rem = g;
+        let mut choice = vec![0usize; grid.len()];
+        for (slot, (_, vals)) in grid.iter().enumerate().rev() {
+            choice[slot] = rem % vals.len();
+            rem /= vals.len();
+        }
+        for d in 0..spec.random_draws {
+            let mut value = base_value.clone();
+            let mut params = Vec::new();
+            let mut assigned: Vec<(usize, toml::Value)> = grid
+                .iter()
+                .zip(&choice)
+                .map(|((i, vals), c)| (*i, vals[*c].clone()))
+                .collect();
+            for &i in &random {
+                let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(
+                    spec.seed,
+                    1_000 + (g * spec.random_draws + d) as u64 * 1_000 + i as u64,
+                ));
+                assigned.push((i, toml::Value::Float(sample(&spec.parameters[i], &mut rng))));
+            }
+            assigned.sort_by_key(|a| a.0);
+            for (i, v) in assigned {
+                for path in param_paths(&spec.parameters[i]).expect("checked") {
+                    set_path(&mut value, &path, v.clone())
+                        .map_err(|m| err(file, text, &format!("parameters[{i}]"), m))?;
+                }
+                params.push((labels[i].clone(), json_of(&v)));
+            }
+            let index = runs.len();
+            let field = format!(
+                "parameters (run {index}: {})",
+                params
+                    .iter()
+                    .map(|(k, v)| format!("{k} = {v}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+            let mut wf: WorldFile = value
+                .try_into()
+                .map_err(|e: toml::de::Error| err(file, text, &field, e.message().to_string()))?;
+            wf.simulation.seed = 0;
+            let world = World::from_spec(wf, "", &format!("{file} run {index}"))
+                .map_err(|e| err(file, text, &field, format!("`{}`: {}", e.field, e.message)))?;
+            let id = fnv_hex(world.resolved_toml().as_bytes());
+            if !ids.insert(id.clone()) {
+                return Err(err(
+                    file,
+                    text,
+                    "parameters",
+                    format!("run {index} repeats another run's world (ID {id})"),
+                ));
+            }
+            let seed = stream_seed(spec.seed, u64::from_str_radix(&id, 16).expect("hex"));
+            let mut world = world;
+            world.spec.simulation.seed = seed;
+            runs.push(PlannedRun {
+                index,
+                id,
+                seed,
+                params,
+                world,
+            });
+        }
+    }
+    if runs.is_empty() {
+        return Err(err(
+            file,
+            text,
+            "parameters",
+            "the sweep has no runs".into(),
+        ));
+    }
+    let hash = fnv_hex(
+        runs.iter()
+            .map(|r| r.id.as_str())
+            .collect::<Vec<_>>()
+            .join(",")
+            .as_bytes(),
+    );
+    Ok(Plan {
+        spec,
+        source: file.into(),
+        runs,
+        hash,
+        labels,
+    })
+}
+
+fn param_paths(p: &ParamSpec) -> Option<Vec<String>> {
+    match (&p.path, &p.paths) {
+        (Some(a), None) => Some(vec![a.clone()]),
+        (None, Some(v)) if !v.is_empty() => Some(v.clone()),
+        _ => None,
+    }
+}
+
+fn get_path(root: &toml::Value, path: &str) -> Option<toml::Value> {
+    let mut cur = root;
+    for seg in segments(path)? {
+        cur = match (cur, seg) {
+            (toml::Value::Table(t), Seg::Key(k)) => t.get(&k)?,
+            (toml::Value::Array(a), Seg::Index(j)) => a.get(j)?,
+            _ => return None,
+        };
+    }
+    Some(cur.clone())
+}
+
+fn sample(p: &ParamSpec, rng: &mut ChaCha8Rng) -> f64 {
+    if let Some([lo, hi]) = p.uniform {
+        return lo + (hi - lo) * rng.random::<f64>();
+    }
+    let n = p.normal.as_ref().expect("a random parameter");
+    for _ in 0..1000 {
+        let u1: f64 = 1.0 - rng.random::<f64>();
+        let u2: f64 = rng.random::<f64>();
+        let z = (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos();
+        let v = n.mean + n.std * z;
+        if (n.min..=n.max).contains(&v) {
+            return v;
+        }
+    }
+    n.mean.clamp(n.min, n.max)
+}
+
+impl Plan {
+    /// Finds a run by ID.
+    pub fn run(&self, id: &str) -> Option<&PlannedRun> {
+        self.runs.iter().find(|r| r.id == id)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SWEEP: &str = "name = \"t\"\nbase = \"builtin\"\nseed = 3\nrandom_draws = 2\n[[parameters]]\nname = \"gap\"\npath = \"obstacles.plates[1].at\"\nvalues = [1.7, 1.8]\n[[parameters]]\npath = \"plant_vehicle.mass_load\"\nuniform = [0.08, 0.12]\n";
+
+    #[test]
+    fn plan_is_deterministic_and_ids_are_stable() {
+        let a = plan_str(SWEEP, "t.toml", Path::new(".")).unwrap();
+        let b = plan_str(SWEEP, "t.toml", Path::new(".")).unwrap();
+        assert_eq!(a.runs.len(), 4);
+        assert_eq!(a.hash, b.hash);
+        let ids: Vec<_> = a.runs.iter().map(|r| (&r.id, r.seed)).collect();
+        assert_eq!(
+            ids,
+            b.runs.iter().map(|r| (&r.id, r.seed)).collect::<Vec<_>>()
+        );
+        assert_eq!(a.runs[0].world.plates[1].at, 1.7);
+        assert_eq!(a.runs[2].world.plates[1].at, 1.8);
+        let m = a.runs[0].world.spec.plant_vehicle.mass_load.unwrap();
+        assert!((0.08..=0.12).contains(&m));
+        // a different master seed draws other masses, so other IDs
+        let c = plan_str(
+            &SWEEP.replace("seed = 3", "seed = 4"),
+            "t.toml",
+            Path::new("."),
+        )
+        .unwrap();
+        assert_ne!(c.hash, a.hash);
+    }
+
+    #[test]
+    fn bad_parameter_paths_are_located() {
+        let bad = SWEEP.replace("obstacles.plates[1].at", "obstacles.plates[5].at");
+        let e = plan_str(&bad, "t.toml", Path::new(".")).unwrap_err();
+        assert_eq!(e.field, "parameters[0].path", "{e}");
+        assert_eq!(e.line, Some(7), "{e}");
+        let bad = SWEEP.replace("plant_vehicle.mass_load", "plant_vehicle.mass_lod");
+        let e = plan_str(&bad, "t.toml", Path::new(".")).unwrap_err();
+        assert!(e.message.contains("mass_lod"), "{e}");
+        let empty = SWEEP.replace("values = [1.7, 1.8]", "values = []");
+        let e = plan_str(&empty, "t.toml", Path::new(".")).unwrap_err();
+        assert!(e.message.contains("no runs"), "{e}");
+        // a value the world rejects names the run and the field
+        let neg = SWEEP.replace("uniform = [0.08, 0.12]", "values = [-1.0]");
+        let e = plan_str(&neg, "t.toml", Path::new(".")).unwrap_err();
+        assert!(e.message.contains("plant_vehicle.mass_load"), "{e}");
+    }
+}

@@ -193,15 +193,16 @@ pub fn run_page(world: &World, r: &RunResult, rep: &Report) -> String {
     page(&format!("quadpulley: {}", world.spec.name), &b)
 }
 
+/// Cell colour: green shades for clearance at or above zero (darker with more margin), red
+/// shades below (darker when deeper), so that a failing cell never looks green.
 fn color(c: f64, lo: f64, hi: f64) -> String {
-    // red (worst) to green (best)
-    let x = if hi > lo {
-        ((c - lo) / (hi - lo)).clamp(0.0, 1.0)
+    if c >= 0.0 {
+        let x = if hi > 0.0 { (c / hi).clamp(0.0, 1.0) } else { 1.0 };
+        format!("rgb({},{},{})", (120.0 - 100.0 * x) as u8, (190.0 - 60.0 * x) as u8, (120.0 - 90.0 * x) as u8)
     } else {
-        1.0
-    };
-    let (r, g) = (255.0 * (1.0 - x), 180.0 * x + 40.0);
-    format!("rgb({},{},80)", r as u8, g as u8)
+        let x = if lo < 0.0 { (c / lo).clamp(0.0, 1.0) } else { 1.0 };
+        format!("rgb({},{},{})", (230.0 - 90.0 * x) as u8, (110.0 - 90.0 * x) as u8, (110.0 - 90.0 * x) as u8)
+    }
 }
 
 /// A histogram as inline SVG.
@@ -406,7 +407,7 @@ pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f6
         info.shard[1]
     );
     b += &format!(
-        "<h2>Minimum true clearance (m) over {}{}</h2>\n<p>Each cell: the worst clearance of its runs and how many of them pass.</p>\n",
+        "<h2>Minimum true clearance (m) over {}{}</h2>\n<p>Each cell: the worst true clearance (m) of its runs and how many of them pass; green at or above zero, red below (darker = more margin, or deeper).</p>\n",
         esc(info.labels.first().map_or("-", |s| s.as_str())),
         info.labels
             .get(1)

@@ -197,11 +197,29 @@ pub fn run_page(world: &World, r: &RunResult, rep: &Report) -> String {
 /// shades below (darker when deeper), so that a failing cell never looks green.
 fn color(c: f64, lo: f64, hi: f64) -> String {
     if c >= 0.0 {
-        let x = if hi > 0.0 { (c / hi).clamp(0.0, 1.0) } else { 1.0 };
-        format!("rgb({},{},{})", (120.0 - 100.0 * x) as u8, (190.0 - 60.0 * x) as u8, (120.0 - 90.0 * x) as u8)
+        let x = if hi > 0.0 {
+            (c / hi).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        format!(
+            "rgb({},{},{})",
+            (120.0 - 100.0 * x) as u8,
+            (190.0 - 60.0 * x) as u8,
+            (120.0 - 90.0 * x) as u8
+        )
     } else {
-        let x = if lo < 0.0 { (c / lo).clamp(0.0, 1.0) } else { 1.0 };
-        format!("rgb({},{},{})", (230.0 - 90.0 * x) as u8, (110.0 - 90.0 * x) as u8, (110.0 - 90.0 * x) as u8)
+        let x = if lo < 0.0 {
+            (c / lo).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        format!(
+            "rgb({},{},{})",
+            (230.0 - 90.0 * x) as u8,
+            (110.0 - 90.0 * x) as u8,
+            (110.0 - 90.0 * x) as u8
+        )
     }
 }
 

@@ -479,7 +479,15 @@ pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> 
             world.spec.simulation.seed = seed;
             // name the run after the sweep (set after the ID: the ID names the physics only)
             world.spec.name = format!("{}-{}", spec.name, id);
-            world.spec.description = format!("sweep {} run {index}: {}", spec.name, params.iter().map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", "));
+            world.spec.description = format!(
+                "sweep {} run {index}: {}",
+                spec.name,
+                params
+                    .iter()
+                    .map(|(k, v)| format!("{k} = {v}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
             runs.push(PlannedRun {
                 index,
                 id,

@@ -27,7 +27,9 @@ type Vu = SVector<f64, NU>;
 pub struct RiccatiSettings {
     /// Iteration cap.
     pub max_iter: u32,
-    /// Tolerance on the stationarity residual (scaled by `1 + |g|_inf`).
+    /// Tolerance on the stationarity residual (scaled by `1 + |g|_inf`). The defaults suit the
+    /// RTI, whose QP need not be exact (one Newton step of the NLP): they save about one
+    /// interior-point iteration in six against 1e-9 / 1e-10 / 1e-10, same closed-loop results.
     pub tol_stat: f64,
     /// Tolerance on the equality residual.
     pub tol_eq: f64,
@@ -41,9 +43,9 @@ impl Default for RiccatiSettings {
     fn default() -> Self {
         Self {
             max_iter: 60,
-            tol_stat: 1e-9,
-            tol_eq: 1e-10,
-            tol_comp: 1e-10,
+            tol_stat: 1e-7,
+            tol_eq: 1e-9,
+            tol_comp: 1e-9,
             step_fraction: 0.995,
         }
     }

@@ -50,29 +50,7 @@ enum Command {
         world: Option<PathBuf>,
     },
     /// Benchmark the planner: the world's closed loop per backend, mode and horizon.
-    Bench {
-        /// World (default: the built-in paper world).
-        #[arg(long)]
-        world: Option<PathBuf>,
-        /// QP backends.
-        #[arg(long, value_delimiter = ',', default_value = "clarabel,riccati")]
-        backends: Vec<BackendArg>,
-        /// Solver modes.
-        #[arg(long, value_delimiter = ',', default_value = "rti,converged")]
-        modes: Vec<ModeArg>,
-        /// Horizons N (the world's dt is kept).
-        #[arg(long, value_delimiter = ',', default_value = "30,60,120")]
-        horizons: Vec<usize>,
-        /// Simulated seconds per case (default: the world's t_final).
-        #[arg(long)]
-        duration: Option<f64>,
-        /// Print {"cases": [...]} as JSON instead of the table.
-        #[arg(long)]
-        json: bool,
-        /// Compute the stage sensitivities on two threads.
-        #[arg(long)]
-        parallel_sensitivities: bool,
-    },
+    Bench(BenchArgs),
     /// List the runs of a sweep with their stable IDs and parameters.
     Plan {
         /// Sweep file (TOML).
@@ -82,26 +60,7 @@ enum Command {
         json: bool,
     },
     /// Run a sweep (or one shard of it) in parallel.
-    Sweep {
-        /// Sweep file (TOML).
-        sweep: PathBuf,
-        /// Output folder.
-        #[arg(long)]
-        out: PathBuf,
-        /// Parallel runs (default: the number of cores).
-        #[arg(long)]
-        jobs: Option<usize>,
-        /// Run shard K of N (1-based), e.g. 2/4.
-        #[arg(long, conflicts_with = "shard_from_env")]
-        shard: Option<String>,
-        /// Take the shard from Slurm (SLURM_ARRAY_TASK_ID, _MIN, _COUNT), a Kubernetes indexed
-        /// job (JOB_COMPLETION_INDEX with QUADPULLEY_SHARDS) or GitLab (CI_NODE_INDEX, CI_NODE_TOTAL).
-        #[arg(long)]
-        shard_from_env: bool,
-        /// Also write a Markdown summary here (for CI pages).
-        #[arg(long)]
-        summary: Option<PathBuf>,
-    },
+    Sweep(SweepArgs),
     /// Merge shard folders of one plan into one set of outputs.
     Merge {
         /// Shard output folders.
@@ -270,13 +229,28 @@ fn cmd_model(world: Option<PathBuf>) -> Result<(), CliError> {
 }
 
 /// Arguments of `bench`.
+#[derive(clap::Args)]
 struct BenchArgs {
+    /// World (default: the built-in paper world).
+    #[arg(long)]
     world: Option<PathBuf>,
+    /// QP backends.
+    #[arg(long, value_delimiter = ',', default_value = "clarabel,riccati")]
     backends: Vec<BackendArg>,
+    /// Solver modes.
+    #[arg(long, value_delimiter = ',', default_value = "rti,converged")]
     modes: Vec<ModeArg>,
+    /// Horizons N (the world's dt is kept).
+    #[arg(long, value_delimiter = ',', default_value = "30,60,120")]
     horizons: Vec<usize>,
+    /// Simulated seconds per case (default: the world's t_final).
+    #[arg(long)]
     duration: Option<f64>,
+    /// Print {"cases": [...]} as JSON instead of the table.
+    #[arg(long)]
     json: bool,
+    /// Compute the stage sensitivities on two threads.
+    #[arg(long)]
     parallel_sensitivities: bool,
 }
 
@@ -395,12 +369,26 @@ fn shard_from_env() -> Result<(usize, usize), CliError> {
     Err(CliError::Input("--shard-from-env: found none of SLURM_ARRAY_TASK_ID + SLURM_ARRAY_TASK_COUNT, JOB_COMPLETION_INDEX + QUADPULLEY_SHARDS, CI_NODE_INDEX + CI_NODE_TOTAL".into()))
 }
 
+/// Arguments of `sweep`.
+#[derive(clap::Args)]
 struct SweepArgs {
+    /// Sweep file (TOML).
     sweep: PathBuf,
+    /// Output folder.
+    #[arg(long)]
     out: PathBuf,
+    /// Parallel runs (default: the number of cores).
+    #[arg(long)]
     jobs: Option<usize>,
+    /// Run shard K of N (1-based), e.g. 2/4.
+    #[arg(long, conflicts_with = "shard_from_env")]
     shard: Option<String>,
+    /// Take the shard from Slurm (SLURM_ARRAY_TASK_ID, _MIN, _COUNT), a Kubernetes indexed
+    /// job (JOB_COMPLETION_INDEX with QUADPULLEY_SHARDS) or GitLab (CI_NODE_INDEX, CI_NODE_TOTAL).
+    #[arg(long)]
     shard_from_env: bool,
+    /// Also write a Markdown summary here (for CI pages).
+    #[arg(long)]
     summary: Option<PathBuf>,
 }
 
@@ -543,41 +531,9 @@ fn main() -> ExitCode {
         } => cmd_run(world, from_sweep.zip(id), out, plant, quiet)
             .map(|pass| if pass { 0 } else { 1 }),
         Command::Model { world } => cmd_model(world).map(|_| 0),
-        Command::Bench {
-            world,
-            backends,
-            modes,
-            horizons,
-            duration,
-            json,
-            parallel_sensitivities,
-        } => cmd_bench(BenchArgs {
-            world,
-            backends,
-            modes,
-            horizons,
-            duration,
-            json,
-            parallel_sensitivities,
-        })
-        .map(|_| 0),
+        Command::Bench(a) => cmd_bench(a).map(|_| 0),
         Command::Plan { sweep, json } => cmd_plan(sweep, json).map(|_| 0),
-        Command::Sweep {
-            sweep,
-            out,
-            jobs,
-            shard,
-            shard_from_env,
-            summary,
-        } => cmd_sweep(SweepArgs {
-            sweep,
-            out,
-            jobs,
-            shard,
-            shard_from_env,
-            summary,
-        })
-        .map(|ok| if ok { 0 } else { 1 }),
+        Command::Sweep(a) => cmd_sweep(a).map(|ok| if ok { 0 } else { 1 }),
         Command::Merge { dirs, out, summary } => {
             cmd_merge(dirs, out, summary).map(|ok| if ok { 0 } else { 1 })
         }

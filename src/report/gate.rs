@@ -40,12 +40,7 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
             message: format!("the plant failed at t = {t_s:.3} s: {error}"),
         },
     });
-    let true_min = r
-        .body_clearance
-        .iter()
-        .enumerate()
-        .filter_map(|(i, m)| m.as_ref().map(|m| (i, m)))
-        .min_by(|a, b| a.1.min_m.total_cmp(&b.1.min_m));
+    let true_min = r.true_clearance();
     out.push(match true_min {
         Some((b, m)) => Check {
             name: "clearance",

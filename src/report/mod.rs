@@ -121,12 +121,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
     let sim_time = r.final_time;
     let wall = r.total_wall_s;
     let world_json = serde_json::to_value(&world.spec).expect("world serializes");
-    let overall = r
-        .body_clearance
-        .iter()
-        .enumerate()
-        .filter_map(|(i, m)| m.as_ref().map(|m| (i, m)))
-        .min_by(|a, b| a.1.min_m.total_cmp(&b.1.min_m));
+    let overall = r.true_clearance();
     let mut bodies = serde_json::Map::new();
     for (i, m) in r.body_clearance.iter().enumerate() {
         bodies.insert(

@@ -195,15 +195,15 @@ impl Audit {
     pub fn take_interval(&mut self) -> [f64; 3] {
         std::mem::replace(&mut self.interval, [f64::INFINITY; 3])
     }
+}
 
-    /// The smallest clearance over all bodies.
-    pub fn overall_min(&self) -> Option<(usize, &BodyMin)> {
-        self.minima
-            .iter()
-            .enumerate()
-            .filter_map(|(i, m)| m.as_ref().map(|m| (i, m)))
-            .min_by(|a, b| a.1.min_m.total_cmp(&b.1.min_m))
-    }
+/// The smallest of the per-body minima, with the body's index into [`BODY_NAMES`].
+pub fn smallest(minima: &[Option<BodyMin>; 3]) -> Option<(usize, &BodyMin)> {
+    minima
+        .iter()
+        .enumerate()
+        .filter_map(|(i, m)| m.as_ref().map(|m| (i, m)))
+        .min_by(|a, b| a.1.min_m.total_cmp(&b.1.min_m))
 }
 
 #[cfg(test)]

@@ -231,6 +231,14 @@ pub struct RunResult {
     pub total_wall_s: f64,
 }
 
+impl RunResult {
+    /// The smallest true clearance of any body, with the body's index into
+    /// [`audit::BODY_NAMES`]; `None` without obstacles.
+    pub fn true_clearance(&self) -> Option<(usize, &BodyMin)> {
+        audit::smallest(&self.body_clearance)
+    }
+}
+
 /// A controller set up from a world.
 pub fn controller(world: &World) -> Mpc {
     let ocp = Ocp::from_world(world);

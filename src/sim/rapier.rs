@@ -11,9 +11,10 @@
 //! to zero (rapier's default 0.1 per dof dissipates the swing). The bodies carry no colliders:
 //! contacts do not push back; the clearance audit measures the true geometry with parry instead.
 //!
-//! The cable tension follows from the reel: `T = (I_p / r^2) L'' - tau / r`, with `L''` from the
-//! change of `Ldot` over the step; `T <= 0` is a slack cable, where the taut-cable model no longer
-//! holds.
+//! The cable tension is the force the cable exerts on the load, from the load's acceleration over
+//! the step: `T = -p . (m_L (a_L + g e3) - F_ext)`; `T <= 0` is a slack cable, where the
+//! taut-cable model no longer holds. (The reel's balance `T = (I_p / r^2) L'' - tau / r` would
+//! read the cable-length stop's impulse as tension.)
 
 use super::{Bodies, ExternalForces, Plant};
 use crate::model::{self, Input, ModelError, Params, State, idx};
@@ -284,8 +285,17 @@ impl Plant for RapierPlant {
         if next[idx::PHI + 1].cos().abs() < model::PITCH_SINGULAR_COS {
             return Err(ModelError::PitchSingular);
         }
-        let l_ddot = (next[idx::L_DOT] - x[idx::L_DOT]) / self.h;
-        self.tension = self.prm.i_p / (self.prm.r * self.prm.r) * l_ddot - tau / self.prm.r;
+        // the force the cable exerts on the load, from the load's own acceleration:
+        // m_L (a_L + g e3) = -T p + F_ext (independent of the reel, so a reel at its stop
+        // does not read as tension)
+        let pn = [next[idx::P], next[idx::P + 1], next[idx::P + 2]];
+        let mut t = 0.0;
+        for i in 0..3 {
+            let a = (next[idx::V_L + i] - x[idx::V_L + i]) / self.h
+                + if i == 2 { self.prm.g } else { 0.0 };
+            t -= pn[i] * (self.prm.m_l * a - ext.load[i]);
+        }
+        self.tension = t;
         self.last = next;
         Ok(())
     }

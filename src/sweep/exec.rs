@@ -143,12 +143,7 @@ pub fn run_one(run: &PlannedRun, dir: &Path) -> RunSummary {
                 s.failed_checks.push(c.name.into());
                 s.reasons.push(c.message.clone());
             }
-            let overall = r
-                .body_clearance
-                .iter()
-                .enumerate()
-                .filter_map(|(i, m)| m.as_ref().map(|m| (i, m)))
-                .min_by(|a, b| a.1.min_m.total_cmp(&b.1.min_m));
+            let overall = r.true_clearance();
             let step: Vec<f64> = r.samples.iter().map(|x| x.info.time_ms).collect();
             let st = report::Stats::of(&step);
             s.metrics = Some(Metrics {

@@ -199,6 +199,7 @@ impl Mpc {
         let u0 = self.clamped_first_input();
         let t_shift = Instant::now();
         self.shift();
+        self.backend.shift();
         info.preparation_ms += t_shift.elapsed().as_secs_f64() * 1e3;
         info.time_ms = start.elapsed().as_secs_f64() * 1e3;
         if self.settings.mode == SolverMode::Converged {

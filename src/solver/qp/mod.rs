@@ -164,6 +164,9 @@ pub trait QpSolver {
     fn name(&self) -> &'static str;
     /// Solves `qp` into `sol`. A failure is reported in the returned status, never by panicking.
     fn solve(&mut self, qp: &OcpQp, sol: &mut QpSolution) -> QpInfo;
+    /// The controller shifted its plan by one stage: a backend that warm starts shifts what it
+    /// kept of the last solution. Default: nothing.
+    fn shift(&mut self) {}
 }
 
 /// Residuals of the KKT conditions of a QP solution (infinity norms).

@@ -37,6 +37,11 @@ pub struct RiccatiSettings {
     pub tol_comp: f64,
     /// Fraction of the step to the boundary.
     pub step_fraction: f64,
+    /// Start from the last solution's multipliers (shifted by one stage after the controller's
+    /// shift), with slacks and bound multipliers floored at `warm_floor`.
+    pub warm_start: bool,
+    /// Floor of warm-started slacks and bound multipliers.
+    pub warm_floor: f64,
 }
 
 impl Default for RiccatiSettings {
@@ -47,9 +52,14 @@ impl Default for RiccatiSettings {
             tol_eq: 1e-9,
             tol_comp: 1e-9,
             step_fraction: 0.995,
+            warm_start: WARM_START_DEFAULT,
+            warm_floor: 1e-2,
         }
     }
 }
+
+/// Whether the backend warm starts by default (see the README's benchmark for the measurement).
+const WARM_START_DEFAULT: bool = true;
 
 /// Slacks, multipliers and their steps for the bounds of one kind (states or inputs).
 #[derive(Clone, Debug)]
@@ -113,6 +123,8 @@ struct Work {
     // barrier diagonals
     sig_x: Vec<Vx>,
     sig_u: Vec<Vu>,
+    // whether the iterate holds a usable previous solution
+    warm: bool,
 }
 
 impl Work {
@@ -139,6 +151,7 @@ impl Work {
             kff: vec![Vu::zeros(); n],
             sig_x: vec![Vx::zeros(); n + 1],
             sig_u: vec![Vu::zeros(); n],
+            warm: false,
         }
     }
 }
@@ -497,6 +510,52 @@ impl Work {
         }
     }
 
+    /// Shifts the stored multipliers by one stage (the last stage keeps its value).
+    fn shift(&mut self) {
+        fn rot<T: Copy>(v: &mut [T]) {
+            if v.len() > 1 {
+                v.rotate_left(1);
+                let last = v.len() - 1;
+                v[last] = v[last - 1];
+            }
+        }
+        rot(&mut self.lam);
+        rot(&mut self.xb.l_lo);
+        rot(&mut self.xb.l_hi);
+        rot(&mut self.ub.l_lo);
+        rot(&mut self.ub.l_hi);
+    }
+
+    /// Warm start: zero primal step (the plan already holds the last step), the stored equality
+    /// multipliers, slacks at the bounds' distances and stored bound multipliers, both floored.
+    fn warm_start(&mut self, qp: &OcpQp, floor: f64) {
+        let n = self.n;
+        for k in 0..=n {
+            self.dx[k].fill(0.0);
+            if k < n {
+                self.du[k].fill(0.0);
+            }
+        }
+        for k in 1..=n {
+            for &i in &qp.x_bounded {
+                let b = &mut self.xb;
+                b.s_lo[k][i] = (-qp.x_lo[k][i]).max(floor);
+                b.s_hi[k][i] = qp.x_hi[k][i].max(floor);
+                b.l_lo[k][i] = b.l_lo[k][i].max(floor);
+                b.l_hi[k][i] = b.l_hi[k][i].max(floor);
+            }
+        }
+        for k in 0..n {
+            for &j in &qp.u_bounded {
+                let b = &mut self.ub;
+                b.s_lo[k][j] = (-qp.u_lo[k][j]).max(floor);
+                b.s_hi[k][j] = qp.u_hi[k][j].max(floor);
+                b.l_lo[k][j] = b.l_lo[k][j].max(floor);
+                b.l_hi[k][j] = b.l_hi[k][j].max(floor);
+            }
+        }
+    }
+
     /// Cold start: zero primal and equality multipliers, unit-scale slacks and multipliers.
     fn cold_start(&mut self, qp: &OcpQp) {
         let n = self.n;
@@ -558,13 +617,23 @@ impl QpSolver for RiccatiQp {
         "riccati"
     }
 
+    fn shift(&mut self) {
+        if let Some(w) = self.w.as_mut() {
+            w.shift();
+        }
+    }
+
     fn solve(&mut self, qp: &OcpQp, sol: &mut QpSolution) -> QpInfo {
         if self.w.as_ref().is_none_or(|w| w.n != qp.horizon) {
             self.w = Some(Work::new(qp.horizon));
         }
         let st = self.settings.clone();
         let w = self.w.as_mut().expect("allocated above");
-        w.cold_start(qp);
+        if st.warm_start && w.warm {
+            w.warm_start(qp, st.warm_floor);
+        } else {
+            w.cold_start(qp);
+        }
         let gscale = 1.0 + qp.g.iter().map(|g| g.amax()).fold(qp.g_n.amax(), f64::max);
         let mut status = QpStatus::MaxIterations;
         let mut iterations = 0;
@@ -601,6 +670,7 @@ impl QpSolver for RiccatiQp {
             w.take_step(qp, a);
         }
         w.export(qp, sol);
+        w.warm = status.is_usable();
         let status = if status.is_usable() && !sol.is_finite() {
             QpStatus::NumericalError
         } else {
@@ -615,6 +685,47 @@ mod tests {
     use super::*;
     use crate::solver::qp::clarabel::{ClarabelQp, tests::random_qp};
     use crate::solver::qp::kkt_residual;
+
+    #[test]
+    fn warm_start_reaches_the_same_solution_in_fewer_iterations() {
+        let n = 15;
+        let qp = random_qp(n, 11);
+        let mut rq = RiccatiQp::new();
+        rq.settings.tol_comp = 1e-12;
+        let (mut a, mut b) = (QpSolution::new(n), QpSolution::new(n));
+        let cold = rq.solve(&qp, &mut a);
+        // the same QP again (a converged SQP's last iterations look like this): warm
+        let mut qp2 = qp.clone();
+        // the plan moved by the step just taken: bounds and x0 are relative to it
+        for k in 1..=n {
+            qp2.x_lo[k][18] -= a.dx[k][18];
+            qp2.x_hi[k][18] -= a.dx[k][18];
+        }
+        for k in 0..n {
+            for j in [0, 4] {
+                qp2.u_lo[k][j] -= a.du[k][j];
+                qp2.u_hi[k][j] -= a.du[k][j];
+            }
+        }
+        let warm = rq.solve(&qp2, &mut b);
+        let mut cold_rq = RiccatiQp::new();
+        cold_rq.settings.tol_comp = 1e-12;
+        let mut c = QpSolution::new(n);
+        let cold2 = cold_rq.solve(&qp2, &mut c);
+        assert_eq!(
+            (cold.status, warm.status, cold2.status),
+            (QpStatus::Solved, QpStatus::Solved, QpStatus::Solved)
+        );
+        for k in 0..n {
+            assert!((b.du[k] - c.du[k]).amax() < 1e-6, "du[{k}]");
+        }
+        assert!(
+            warm.iterations <= cold2.iterations,
+            "warm {} vs cold {}",
+            warm.iterations,
+            cold2.iterations
+        );
+    }
 
     #[test]
     fn matches_clarabel_on_random_ocp_qps() {

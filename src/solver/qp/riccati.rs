@@ -339,14 +339,29 @@ impl Work {
             let (a, b) = (&qp.a[k], &qp.b[k]);
             let pa = self.p[k + 1] * a;
             let pb = self.p[k + 1] * b;
-            let mut qxx: Mx = h.fixed_view::<NX, NX>(0, 0) + a.tr_mul(&pa);
-            let qux: SMatrix<f64, NU, NX> =
-                h.fixed_view::<NX, NU>(0, NX).transpose() + b.tr_mul(&pa);
-            let mut quu: SMatrix<f64, NU, NU> = h.fixed_view::<NU, NU>(NX, NX) + b.tr_mul(&pb);
-            for i in 0..NX {
-                qxx[(i, i)] += self.sig_x[k][i];
+            // symmetric products: only the upper triangles, as column dot products
+            let p_next = &mut self.p[k];
+            for j in 0..NX {
+                for i in 0..=j {
+                    let v = h[(i, j)] + a.column(i).dot(&pa.column(j));
+                    p_next[(i, j)] = v;
+                    p_next[(j, i)] = v;
+                }
+                p_next[(j, j)] += self.sig_x[k][j];
             }
+            let mut qux = SMatrix::<f64, NU, NX>::zeros();
+            for j in 0..NX {
+                for i in 0..NU {
+                    qux[(i, j)] = h[(NX + i, j)] + b.column(i).dot(&pa.column(j));
+                }
+            }
+            let mut quu = SMatrix::<f64, NU, NU>::zeros();
             for j in 0..NU {
+                for i in 0..=j {
+                    let v = h[(NX + i, NX + j)] + b.column(i).dot(&pb.column(j));
+                    quu[(i, j)] = v;
+                    quu[(j, i)] = v;
+                }
                 quu[(j, j)] += self.sig_u[k][j];
             }
             if !cholesky(&mut quu) {
@@ -354,9 +369,14 @@ impl Work {
             }
             let mut kk = -qux;
             chol_solve(&quu, &mut kk);
-            let mut pk = qxx + qux.tr_mul(&kk);
-            pk = (pk + pk.transpose()) * 0.5;
-            self.p[k] = pk;
+            // P_k = Q_xx + Q_ux' K, symmetric
+            for j in 0..NX {
+                for i in 0..=j {
+                    let v = p_next[(i, j)] + qux.column(i).dot(&kk.column(j));
+                    p_next[(i, j)] = v;
+                    p_next[(j, i)] = v;
+                }
+            }
             self.k[k] = kk;
             self.quu_l[k] = quu;
         }
@@ -764,6 +784,16 @@ mod tests {
                     "seed {seed} dx[{k}]"
                 );
             }
+        }
+    }
+}
+
+#[doc(hidden)]
+impl RiccatiQp {
+    /// Profiling hook for examples: one Riccati factorization of the last QP's iterate.
+    pub fn profile_factorize(&mut self, qp: &OcpQp) {
+        if let Some(w) = self.w.as_mut() {
+            std::hint::black_box(w.factorize(qp));
         }
     }
 }

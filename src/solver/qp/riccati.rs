@@ -787,13 +787,3 @@ mod tests {
         }
     }
 }
-
-#[doc(hidden)]
-impl RiccatiQp {
-    /// Profiling hook for examples: one Riccati factorization of the last QP's iterate.
-    pub fn profile_factorize(&mut self, qp: &OcpQp) {
-        if let Some(w) = self.w.as_mut() {
-            std::hint::black_box(w.factorize(qp));
-        }
-    }
-}

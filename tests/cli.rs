@@ -1,23 +1,10 @@
 //! The binary: exit codes, error messages, outputs and determinism.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+mod common;
+use common::{bin, fixture, tmp};
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_quadpulley"))
-}
-
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
-        .join(name)
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("quadpulley-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
+use std::path::Path;
+use std::process::Stdio;
 
 #[test]
 fn bad_world_files_exit_2_naming_file_line_and_field() {

@@ -1,23 +1,9 @@
 //! Sweeps: plan, run, shard, merge, JUnit, and bad input.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
+use common::{bin, fixture, tmp};
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_quadpulley"))
-}
-
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
-        .join(name)
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("quadpulley-sweep-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
+use std::path::Path;
 
 fn ids_and_verdicts(dir: &Path) -> Vec<(String, String)> {
     std::fs::read_to_string(dir.join("runs.jsonl"))

@@ -25,35 +25,48 @@ pub fn all(world: &World, r: &RunResult) -> Result<Vec<(&'static str, String)>, 
     ])
 }
 
-/// Side view (x-z): plates, load and quadrotor paths, the cable every 0.4 s.
-pub fn side_view(world: &World, r: &RunResult) -> PlotResult {
-    let load: Vec<(f64, f64)> = r.samples.iter().map(|s| (s.x[0], s.x[2])).collect();
+/// Load and quadrotor paths projected on axes `h` (horizontal) and `v` (vertical), and the values
+/// along each axis that a view must show (paths and plate extents).
+fn projected(
+    world: &World,
+    r: &RunResult,
+    h: usize,
+    v: usize,
+) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<f64>, Vec<f64>) {
+    let load: Vec<(f64, f64)> = r.samples.iter().map(|s| (s.x[h], s.x[v])).collect();
     let quad: Vec<(f64, f64)> = r
         .samples
         .iter()
         .map(|s| {
             let q = quadrotor_position(&s.x);
-            (q[0], q[2])
+            (q[h], q[v])
         })
         .collect();
-    let mut xs: Vec<f64> = load.iter().chain(&quad).map(|p| p.0).collect();
-    let mut zs: Vec<f64> = load.iter().chain(&quad).map(|p| p.1).collect();
+    let mut hs: Vec<f64> = load.iter().chain(&quad).map(|p| p.0).collect();
+    let mut vs: Vec<f64> = load.iter().chain(&quad).map(|p| p.1).collect();
     for p in &world.plates {
         let sp = p.span_at(0.0);
         let [a, b] = p.normal.in_plane();
         for (j, ax) in [a, b].into_iter().enumerate() {
-            match ax {
-                0 => xs.extend(sp[j]),
-                2 => zs.extend(sp[j]),
-                _ => {}
+            if ax == h {
+                hs.extend(sp[j]);
+            } else if ax == v {
+                vs.extend(sp[j]);
             }
         }
-        match p.normal {
-            Axis::X => xs.push(p.at),
-            Axis::Z => zs.push(p.at),
-            Axis::Y => {}
+        let n = p.normal.index();
+        if n == h {
+            hs.push(p.at);
+        } else if n == v {
+            vs.push(p.at);
         }
     }
+    (load, quad, hs, vs)
+}
+
+/// Side view (x-z): plates, load and quadrotor paths, the cable every 0.4 s.
+pub fn side_view(world: &World, r: &RunResult) -> PlotResult {
+    let (load, quad, xs, zs) = projected(world, r, 0, 2);
     let (x0, x1) = bounds(&xs, 0.3);
     let (z0, z1) = bounds(&zs, 0.3);
     let width = 1000u32;
@@ -266,28 +279,7 @@ pub fn mismatch(r: &RunResult) -> PlotResult {
 
 /// Top view (x-y): plate footprints, load and quadrotor paths.
 pub fn top_view(world: &World, r: &RunResult) -> PlotResult {
-    let load: Vec<(f64, f64)> = r.samples.iter().map(|s| (s.x[0], s.x[1])).collect();
-    let quad: Vec<(f64, f64)> = r
-        .samples
-        .iter()
-        .map(|s| {
-            let q = quadrotor_position(&s.x);
-            (q[0], q[1])
-        })
-        .collect();
-    let mut xs: Vec<f64> = load.iter().chain(&quad).map(|p| p.0).collect();
-    let mut ys: Vec<f64> = load.iter().chain(&quad).map(|p| p.1).collect();
-    for p in &world.plates {
-        let sp = p.span_at(0.0);
-        let [a, b] = p.normal.in_plane();
-        for (j, ax) in [a, b].into_iter().enumerate() {
-            match ax {
-                0 => xs.extend(sp[j]),
-                1 => ys.extend(sp[j]),
-                _ => {}
-            }
-        }
-    }
+    let (load, quad, xs, ys) = projected(world, r, 0, 1);
     let (x0, x1) = bounds(&xs, 0.1);
     let (mut y0, mut y1) = bounds(&ys, 0.1);
     // keep the aspect readable

@@ -242,15 +242,7 @@ fn set_path(root: &mut toml::Value, path: &str, value: toml::Value) -> Result<()
 }
 
 fn err(file: &str, text: &str, field: &str, message: String) -> SweepError {
-    let (line, column) =
-        crate::world::locate_in(text, field).map_or((None, None), |(l, c)| (Some(l), Some(c)));
-    WorldError {
-        file: file.into(),
-        line,
-        column,
-        field: field.into(),
-        message,
-    }
+    WorldError::at(text, file, field, message)
 }
 
 fn json_of(v: &toml::Value) -> serde_json::Value {

@@ -37,6 +37,20 @@ pub struct WorldError {
     pub message: String,
 }
 
+impl WorldError {
+    /// An error about `field` of the TOML `text` read from `file`, located by the field's path.
+    pub fn at(text: &str, file: &str, field: &str, message: String) -> Self {
+        let (line, column) = locate(text, field).map_or((None, None), |(l, c)| (Some(l), Some(c)));
+        WorldError {
+            file: file.into(),
+            line,
+            column,
+            field: field.into(),
+            message,
+        }
+    }
+}
+
 fn location(line: Option<usize>, column: Option<usize>) -> String {
     match (line, column) {
         (Some(l), Some(c)) => format!("{l}:{c}"),
@@ -622,17 +636,7 @@ impl World {
 
     /// Validates an already-parsed spec; `text` is used to locate fields in errors.
     pub fn from_spec(spec: WorldFile, text: &str, file: &str) -> Result<Self, WorldError> {
-        let err = |field: &str, message: String| {
-            let (line, column) =
-                locate(text, field).map_or((None, None), |(l, c)| (Some(l), Some(c)));
-            WorldError {
-                file: file.into(),
-                line,
-                column,
-                field: field.into(),
-                message,
-            }
-        };
+        let err = |field: &str, message: String| WorldError::at(text, file, field, message);
         validate(&spec).map_err(|(f, m)| err(&f, m))?;
         let plates = resolve_plates(&spec).map_err(|(f, m)| err(&f, m))?;
         let world = World {
@@ -695,11 +699,6 @@ pub fn parse_error(text: &str, file: &str, e: &toml::de::Error) -> WorldError {
         field,
         message: e.message().to_string(),
     }
-}
-
-/// Line and column of a dotted field path in TOML text (or of its nearest ancestor present).
-pub fn locate_in(text: &str, field: &str) -> Option<(usize, usize)> {
-    locate(text, field)
 }
 
 type Invalid = (String, String);

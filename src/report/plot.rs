@@ -236,25 +236,29 @@ pub fn clearance(world: &World, r: &RunResult) -> PlotResult {
     Ok(s)
 }
 
-/// One-step model mismatch over time: load position, cable length, attitude.
+/// Model mismatch over time: the one-step errors (load position, cable length, attitude) and the
+/// planner's open-loop load-position error 0.4 s, 1 s and one horizon ahead.
 pub fn mismatch(r: &RunResult) -> PlotResult {
-    use crate::sim::mismatch::GROUPS;
+    use crate::sim::mismatch::{GROUPS, HORIZONS};
     let panels = [
-        ("load_position_m", "load position (m)"),
-        ("cable_length_m", "cable length (m)"),
-        ("attitude_rad", "attitude (rad)"),
+        ("load_position_m", "one-step mismatch: load position (m)"),
+        ("cable_length_m", "one-step mismatch: cable length (m)"),
+        ("attitude_rad", "one-step mismatch: attitude (rad)"),
     ];
     let t1 = r.final_time.max(1e-3);
+    let g_of = |key: &str| {
+        GROUPS
+            .iter()
+            .position(|(n, _, _)| *n == key)
+            .expect("group")
+    };
     let mut s = String::new();
     {
-        let root = SVGBackend::with_string(&mut s, (900, 700)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut s, (900, 930)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
-        let areas = root.split_evenly((3, 1));
+        let areas = root.split_evenly((4, 1));
         for (area, (key, title)) in areas.iter().zip(panels) {
-            let g = GROUPS
-                .iter()
-                .position(|(n, _, _)| *n == key)
-                .expect("group");
+            let g = g_of(key);
             let pts: Vec<(f64, f64)> = r
                 .samples
                 .iter()
@@ -262,7 +266,7 @@ pub fn mismatch(r: &RunResult) -> PlotResult {
                 .collect();
             let hi = pts.iter().map(|p| p.1).fold(1e-9, f64::max);
             let mut c = ChartBuilder::on(area)
-                .caption(format!("one-step mismatch: {title}"), ("sans-serif", 16))
+                .caption(title, ("sans-serif", 16))
                 .margin(8)
                 .x_label_area_size(25)
                 .y_label_area_size(70)
@@ -272,6 +276,42 @@ pub fn mismatch(r: &RunResult) -> PlotResult {
             c.draw_series(LineSeries::new(pts, BLUE.stroke_width(2)))
                 .map_err(err)?;
         }
+        let g = g_of("load_position_m");
+        let colors = [RGBColor(0, 150, 0), BLUE, RED];
+        let series: Vec<Vec<(f64, f64)>> = (0..3)
+            .map(|k| {
+                r.samples
+                    .iter()
+                    .filter_map(|s| s.horizon_mismatch[k].map(|m| (s.t, m[g])))
+                    .collect()
+            })
+            .collect();
+        let hi = series.iter().flatten().map(|p| p.1).fold(1e-9, f64::max);
+        let mut c = ChartBuilder::on(&areas[3])
+            .caption(
+                "open-loop plan error: load position (m), by how far ahead it was planned",
+                ("sans-serif", 16),
+            )
+            .margin(8)
+            .x_label_area_size(25)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..t1, 0.0..hi * 1.1)
+            .map_err(err)?;
+        c.configure_mesh().draw().map_err(err)?;
+        for (k, pts) in series.into_iter().enumerate() {
+            let color = colors[k];
+            c.draw_series(LineSeries::new(pts, color.stroke_width(2)))
+                .map_err(err)?
+                .label(HORIZONS[k].0)
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+        }
+        c.configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.9))
+            .draw()
+            .map_err(err)?;
         root.present().map_err(err)?;
     }
     Ok(s)

@@ -124,8 +124,15 @@ impl Mismatch {
     }
 
     /// At control step `i` with true state `x`: closes the comparisons due now (returns the
-    /// one-step errors, if any), then opens the one-step prediction for `u`.
-    pub fn control_step(&mut self, i: usize, x: &State, u: &Input) -> Option<GroupErrors> {
+    /// one-step errors and the horizon errors per offset of [`HORIZONS`], where due), then
+    /// opens the one-step prediction for `u`.
+    pub fn control_step(
+        &mut self,
+        i: usize,
+        x: &State,
+        u: &Input,
+    ) -> (Option<GroupErrors>, [Option<GroupErrors>; 3]) {
+        let mut due_now = [None; 3];
         let e = self.pending_one.take().map(|pred| {
             let e = group_errors(&pred, x);
             self.one.add(&e);
@@ -134,14 +141,16 @@ impl Mismatch {
         while self.pending.front().is_some_and(|p| p.0 <= i) {
             let (due, slot, pred) = self.pending.pop_front().expect("checked");
             if due == i {
-                self.horizon[slot].add(&group_errors(&pred, x));
+                let e = group_errors(&pred, x);
+                self.horizon[slot].add(&e);
+                due_now[slot] = Some(e);
             }
         }
         let mut pred = *x;
         if model::simulate_fine(&self.params, &mut pred, u, self.dt, self.h).is_ok() {
             self.pending_one = Some(pred);
         }
-        e
+        (e, due_now)
     }
 
     /// Records the planner's (shifted) plan after control step `i`: `plan[m - 1]` predicts the

@@ -151,6 +151,9 @@ pub struct Sample {
     pub body_clearance_m: [f64; 3],
     /// One-step model mismatch closed at `t` (per group of [`mismatch::GROUPS`]).
     pub mismatch: Option<GroupErrors>,
+    /// Open-loop plan errors closed at `t`, per offset of [`mismatch::HORIZONS`] (0.4 s, 1 s,
+    /// horizon end).
+    pub horizon_mismatch: [Option<GroupErrors>; 3],
     /// Smallest cable tension over the interval (N).
     pub min_tension_n: f64,
 }
@@ -302,7 +305,7 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         let t0 = Instant::now();
         let (u, info) = mpc.step(t, &x_hat);
         planner_wall += t0.elapsed().as_secs_f64();
-        let mm = mismatch.control_step(i, &x_true, &u);
+        let (mm, hm) = mismatch.control_step(i, &x_true, &u);
         mismatch.plan(i, mpc.plan().0);
         let mut interval_tension = f64::INFINITY;
         let mut failed = None;
@@ -347,6 +350,7 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
             clearance_m: clearance.take_interval_min(),
             body_clearance_m: audit.take_interval(),
             mismatch: mm,
+            horizon_mismatch: hm,
             min_tension_n: interval_tension,
         });
         if let Some(error) = failed {

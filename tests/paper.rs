@@ -99,3 +99,19 @@ fn converged_mode_reaches_a_stationary_plan() {
         info_rti.cost
     );
 }
+
+#[test]
+fn converge_first_step_then_real_time_iterations() {
+    let mut w = World::default_world();
+    w.spec.mpc.converge_first_step = true;
+    w.spec.mpc.converged.max_iterations = 200;
+    let mut mpc = sim::controller(&w);
+    let x0 = w.spec.initial.state();
+    let (_, first) = mpc.step(0.0, &x0);
+    assert!(
+        first.sqp_iterations > 1 && first.status == StepStatus::Ok,
+        "{first:?}"
+    );
+    let (_, second) = mpc.step(w.spec.mpc.dt, &x0);
+    assert_eq!(second.sqp_iterations, 1, "{second:?}");
+}

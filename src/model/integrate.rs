@@ -5,9 +5,6 @@ use super::{Input, ModelError, NU, NX, Params, Real, State, dynamics, idx};
 use nalgebra::{Const, SMatrix, U1};
 use num_dual::DualSVec64;
 
-/// Number of seeded directions: all states and inputs.
-const NZ: usize = NX + NU;
-
 #[inline]
 fn axpy<T: Real>(x: &State<T>, h: f64, k: &State<T>) -> State<T> {
     std::array::from_fn(|i| x[i] + k[i] * h)
@@ -50,7 +47,11 @@ impl Default for Sensitivities {
     }
 }
 
-/// Exact RK4 sensitivities: one forward pass with 25-direction dual numbers (stack only).
+/// Directions seeded for the sensitivities: every state but `x_L` (which `f` does not read, so
+/// `dF/dx_L` is `[I3; 0]` exactly), then the inputs.
+const ND: usize = NX - 3 + NU;
+
+/// Exact RK4 sensitivities: one forward pass with 22-direction dual numbers (stack only).
 pub fn rk4_sensitivities(
     prm: &Params,
     x: &State,
@@ -58,19 +59,24 @@ pub fn rk4_sensitivities(
     h: f64,
     out: &mut Sensitivities,
 ) -> Result<(), ModelError> {
-    let xd: State<DualSVec64<NZ>> =
-        std::array::from_fn(|i| DualSVec64::<NZ>::from_re(x[i]).derivative(i));
-    let ud: Input<DualSVec64<NZ>> =
-        std::array::from_fn(|j| DualSVec64::<NZ>::from_re(u[j]).derivative(NX + j));
+    let xd: State<DualSVec64<ND>> = std::array::from_fn(|i| {
+        let v = DualSVec64::<ND>::from_re(x[i]);
+        if i < 3 { v } else { v.derivative(i - 3) }
+    });
+    let ud: Input<DualSVec64<ND>> =
+        std::array::from_fn(|j| DualSVec64::<ND>::from_re(u[j]).derivative(NX - 3 + j));
     let next = rk4(prm, &xd, &ud, h)?;
     for (i, v) in next.iter().enumerate() {
         out.x_next[i] = v.re;
-        let d = v.eps.unwrap_generic(Const::<NZ>, U1);
-        for j in 0..NX {
-            out.a[(i, j)] = d[j];
+        let d = v.eps.unwrap_generic(Const::<ND>, U1);
+        for j in 0..3 {
+            out.a[(i, j)] = if i == j { 1.0 } else { 0.0 };
+        }
+        for j in 3..NX {
+            out.a[(i, j)] = d[j - 3];
         }
         for j in 0..NU {
-            out.b[(i, j)] = d[NX + j];
+            out.b[(i, j)] = d[NX - 3 + j];
         }
     }
     Ok(())

@@ -11,7 +11,7 @@ use crate::report::{self, write_atomic};
 use crate::sim;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Mutex;
 
 /// One run's line in `runs.jsonl`.
@@ -436,9 +436,4 @@ pub fn read_jsonl(path: &Path) -> Result<Vec<RunSummary>, String> {
                 .map_err(|e| format!("{}:{}: corrupt run line: {e}", path.display(), i + 1))
         })
         .collect()
-}
-
-/// The output directory's run pages for a run.
-pub fn run_page_path(dir: &Path, id: &str) -> PathBuf {
-    dir.join("runs").join(id).join("report.html")
 }

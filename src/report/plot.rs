@@ -4,7 +4,7 @@
 
 use crate::model::{idx, quadrotor_position};
 use crate::sim::RunResult;
-use crate::world::{Axis, World};
+use crate::world::World;
 use plotters::prelude::*;
 
 type PlotResult = Result<String, String>;
@@ -64,77 +64,93 @@ fn projected(
     (load, quad, hs, vs)
 }
 
-/// Side view (x-z): plates, load and quadrotor paths, the cable every 0.4 s.
+/// Side view (x-z): plates, load and quadrotor paths, the cable every 0.4 s, collisions.
 pub fn side_view(world: &World, r: &RunResult) -> PlotResult {
-    let (load, quad, xs, zs) = projected(world, r, 0, 2);
-    let (x0, x1) = bounds(&xs, 0.3);
-    let (z0, z1) = bounds(&zs, 0.3);
+    plan_view(world, r, 0, 2, "side view (x-z)")
+}
+
+/// Top view (x-y): plate footprints, load and quadrotor paths, the cable every 0.4 s, collisions.
+pub fn top_view(world: &World, r: &RunResult) -> PlotResult {
+    plan_view(world, r, 0, 1, "top view (x-y)")
+}
+
+/// A view on axes `h` (horizontal) and `v` (vertical). A plate whose normal is one of the view's
+/// axes is drawn as a thick segment; one facing the viewer as a shaded rectangle.
+fn plan_view(world: &World, r: &RunResult, h: usize, v: usize, title: &str) -> PlotResult {
+    const AXES: [&str; 3] = ["x (m)", "y (m)", "z (m)"];
+    let (load, quad, hs, vs) = projected(world, r, h, v);
+    let (x0, x1) = bounds(&hs, 0.3);
+    let (y0, y1) = bounds(&vs, 0.3);
     let width = 1000u32;
     let height =
-        ((width as f64 - 120.0) * (z1 - z0) / (x1 - x0) + 120.0).clamp(300.0, 900.0) as u32;
+        ((width as f64 - 120.0) * (y1 - y0) / (x1 - x0) + 120.0).clamp(300.0, 900.0) as u32;
     let mut s = String::new();
     {
         let root = SVGBackend::with_string(&mut s, (width, height)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
         let mut c = ChartBuilder::on(&root)
-            .caption(
-                format!("{}: side view (x-z)", world.spec.name),
-                ("sans-serif", 20),
-            )
+            .caption(format!("{}: {title}", world.spec.name), ("sans-serif", 20))
             .margin(15)
             .x_label_area_size(40)
             .y_label_area_size(50)
-            .build_cartesian_2d(x0..x1, z0..z1)
+            .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(err)?;
         c.configure_mesh()
-            .x_desc("x (m)")
-            .y_desc("z (m)")
+            .x_desc(AXES[h])
+            .y_desc(AXES[v])
             .draw()
             .map_err(err)?;
+        let edge = ShapeStyle {
+            color: BLACK.mix(0.8),
+            filled: true,
+            stroke_width: 4,
+        };
         for p in &world.plates {
             let sp = p.span_at(0.0);
-            let style = ShapeStyle {
-                color: BLACK.mix(0.8),
-                filled: true,
-                stroke_width: 4,
-            };
-            match p.normal {
-                Axis::Z => c
-                    .draw_series(LineSeries::new([(sp[0][0], p.at), (sp[0][1], p.at)], style))
-                    .map_err(err)?,
-                Axis::X => c
-                    .draw_series(LineSeries::new([(p.at, sp[1][0]), (p.at, sp[1][1])], style))
-                    .map_err(err)?,
-                Axis::Y => c
-                    .draw_series([Rectangle::new(
-                        [(sp[0][0], sp[1][0]), (sp[0][1], sp[1][1])],
-                        BLACK.mix(0.15).filled(),
-                    )])
-                    .map_err(err)?,
-            };
+            let [a, _] = p.normal.in_plane();
+            let span = |axis: usize| if axis == a { sp[0] } else { sp[1] };
+            let n = p.normal.index();
+            if n == h {
+                c.draw_series(LineSeries::new(
+                    [(p.at, span(v)[0]), (p.at, span(v)[1])],
+                    edge,
+                ))
+                .map_err(err)?;
+            } else if n == v {
+                c.draw_series(LineSeries::new(
+                    [(span(h)[0], p.at), (span(h)[1], p.at)],
+                    edge,
+                ))
+                .map_err(err)?;
+            } else {
+                let (sh, sv) = (span(h), span(v));
+                c.draw_series([Rectangle::new(
+                    [(sh[0], sv[0]), (sh[1], sv[1])],
+                    BLACK.mix(0.15).filled(),
+                )])
+                .map_err(err)?;
+            }
         }
         let every = ((0.4 / world.spec.mpc.dt).round() as usize).max(1);
+        let cable = ShapeStyle {
+            color: RGBColor(120, 120, 120).to_rgba(),
+            filled: false,
+            stroke_width: 1,
+        };
         for (l, q) in load.iter().zip(&quad).step_by(every) {
-            c.draw_series(LineSeries::new(
-                [*l, *q],
-                ShapeStyle {
-                    color: RGBColor(120, 120, 120).to_rgba(),
-                    filled: false,
-                    stroke_width: 1,
-                },
-            ))
-            .map_err(err)?;
+            c.draw_series(LineSeries::new([*l, *q], cable))
+                .map_err(err)?;
             c.draw_series([
                 Circle::new(*q, 4, RED.filled()),
                 Circle::new(*l, 3, BLUE.filled()),
             ])
             .map_err(err)?;
         }
-        c.draw_series(LineSeries::new(load.clone(), BLUE.stroke_width(2)))
+        c.draw_series(LineSeries::new(load, BLUE.stroke_width(2)))
             .map_err(err)?
             .label("load")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-        c.draw_series(LineSeries::new(quad.clone(), RED.stroke_width(2)))
+        c.draw_series(LineSeries::new(quad, RED.stroke_width(2)))
             .map_err(err)?
             .label("quadrotor")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
@@ -142,7 +158,7 @@ pub fn side_view(world: &World, r: &RunResult) -> PlotResult {
             c.draw_series(
                 r.collisions
                     .iter()
-                    .map(|k| Cross::new((k.at[0], k.at[2]), 8, RED.stroke_width(3))),
+                    .map(|k| Cross::new((k.at[h], k.at[v]), 8, RED.stroke_width(3))),
             )
             .map_err(err)?
             .label("collision")
@@ -306,84 +322,6 @@ pub fn mismatch(r: &RunResult) -> PlotResult {
                 .legend(move |(x, y)| {
                     PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
                 });
-        }
-        c.configure_series_labels()
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.9))
-            .draw()
-            .map_err(err)?;
-        root.present().map_err(err)?;
-    }
-    Ok(s)
-}
-
-/// Top view (x-y): plate footprints, load and quadrotor paths.
-pub fn top_view(world: &World, r: &RunResult) -> PlotResult {
-    let (load, quad, xs, ys) = projected(world, r, 0, 1);
-    let (x0, x1) = bounds(&xs, 0.1);
-    let (mut y0, mut y1) = bounds(&ys, 0.1);
-    // keep the aspect readable
-    let half = 0.5 * (x1 - x0) * 0.3;
-    let mid = 0.5 * (y0 + y1);
-    if y1 - y0 < 2.0 * half {
-        (y0, y1) = (mid - half, mid + half);
-    }
-    let mut s = String::new();
-    {
-        let root = SVGBackend::with_string(&mut s, (1000, 360)).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
-        let mut c = ChartBuilder::on(&root)
-            .caption(
-                format!("{}: top view (x-y)", world.spec.name),
-                ("sans-serif", 20),
-            )
-            .margin(15)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(err)?;
-        c.configure_mesh()
-            .x_desc("x (m)")
-            .y_desc("y (m)")
-            .draw()
-            .map_err(err)?;
-        for p in &world.plates {
-            let sp = p.span_at(0.0);
-            let style = ShapeStyle {
-                color: BLACK.mix(0.8),
-                filled: true,
-                stroke_width: 4,
-            };
-            match p.normal {
-                Axis::Z => c
-                    .draw_series([Rectangle::new(
-                        [(sp[0][0], sp[1][0]), (sp[0][1], sp[1][1])],
-                        BLACK.mix(0.12).filled(),
-                    )])
-                    .map_err(err)?,
-                Axis::X => c
-                    .draw_series(LineSeries::new([(p.at, sp[0][0]), (p.at, sp[0][1])], style))
-                    .map_err(err)?,
-                Axis::Y => c
-                    .draw_series(LineSeries::new([(sp[0][0], p.at), (sp[0][1], p.at)], style))
-                    .map_err(err)?,
-            };
-        }
-        c.draw_series(LineSeries::new(load, BLUE.stroke_width(2)))
-            .map_err(err)?
-            .label("load")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-        c.draw_series(LineSeries::new(quad, RED.stroke_width(2)))
-            .map_err(err)?
-            .label("quadrotor")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
-        if !r.collisions.is_empty() {
-            c.draw_series(
-                r.collisions
-                    .iter()
-                    .map(|k| Cross::new((k.at[0], k.at[1]), 8, RED.stroke_width(3))),
-            )
-            .map_err(err)?;
         }
         c.configure_series_labels()
             .border_style(BLACK)

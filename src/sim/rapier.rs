@@ -306,11 +306,38 @@ mod tests {
     use super::*;
     use crate::sim::AnalyticPlant;
 
-    fn hover_plant() -> (Params, RapierPlant) {
+    fn hover_plant_at(offset: [f64; 3]) -> (Params, RapierPlant) {
         let prm = Params::paper();
         let x0 = model::hanging_state([0.0, 0.0, 1.0], 1.0);
-        let p = RapierPlant::new(prm.clone(), &x0, [0.0; 3], 1e-3, [0.0, 1.0]);
+        let p = RapierPlant::new(prm.clone(), &x0, offset, 1e-3, [0.0, 1.0]);
         (prm, p)
+    }
+
+    fn hover_plant() -> (Params, RapierPlant) {
+        hover_plant_at([0.0; 3])
+    }
+
+    /// Largest change of any state after `steps` physics steps of the hover input.
+    fn hover_drift(prm: &Params, p: &mut RapierPlant, steps: usize) -> f64 {
+        let x0 = p.measure();
+        for _ in 0..steps {
+            p.advance(&prm.hover_input(), &ExternalForces::default())
+                .unwrap();
+        }
+        p.measure()
+            .iter()
+            .zip(&x0)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn offset_attachment_hangs_still_below_the_attachment() {
+        let (prm, mut p) = hover_plant_at([0.0, 0.0, -0.05]);
+        let b = p.bodies();
+        assert!((b.quad_position[2] - 2.05).abs() < 1e-12, "{b:?}");
+        let drift = hover_drift(&prm, &mut p, 1000);
+        assert!(drift < 1e-6, "drift {drift}");
     }
 
     #[test]
@@ -321,17 +348,8 @@ mod tests {
             (x0[idx::L] - 1.0).abs() < 1e-12 && (x0[idx::P + 2] + 1.0).abs() < 1e-12,
             "{x0:?}"
         );
-        for _ in 0..2000 {
-            p.advance(&prm.hover_input(), &ExternalForces::default())
-                .unwrap();
-        }
-        let x = p.measure();
-        let drift = x
-            .iter()
-            .zip(&x0)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        assert!(drift < 1e-6, "drift {drift}: {x:?}");
+        let drift = hover_drift(&prm, &mut p, 2000);
+        assert!(drift < 1e-6, "drift {drift}");
         assert!(
             (p.tension() - prm.m_l * prm.g).abs() < 1e-3,
             "tension {}",
@@ -372,30 +390,5 @@ mod tests {
                 xa[i]
             );
         }
-    }
-}
-
-#[cfg(test)]
-mod offset_tests {
-    use super::*;
-
-    #[test]
-    fn offset_attachment_hangs_still_below_the_attachment() {
-        let prm = Params::paper();
-        let x0 = model::hanging_state([0.0, 0.0, 1.0], 1.0);
-        let mut p = RapierPlant::new(prm.clone(), &x0, [0.0, 0.0, -0.05], 1e-3, [0.0, 1.0]);
-        let b = p.bodies();
-        assert!((b.quad_position[2] - 2.05).abs() < 1e-12, "{b:?}");
-        for _ in 0..1000 {
-            p.advance(&prm.hover_input(), &ExternalForces::default())
-                .unwrap();
-        }
-        let x = p.measure();
-        let drift = x
-            .iter()
-            .zip(&x0)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        assert!(drift < 1e-6, "drift {drift}: {x:?}");
     }
 }

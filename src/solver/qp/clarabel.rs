@@ -278,12 +278,10 @@ impl QpSolver for ClarabelQp {
                 }
             }
         }
-        let status = if status.is_usable() && !sol.is_finite() {
-            QpStatus::NumericalError
-        } else {
-            status
-        };
-        QpInfo { status, iterations }
+        QpInfo {
+            status: super::checked(status, sol),
+            iterations,
+        }
     }
 }
 

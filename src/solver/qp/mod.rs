@@ -149,6 +149,15 @@ impl QpStatus {
     }
 }
 
+/// A usable status becomes `NumericalError` when the solution is not finite.
+pub(crate) fn checked(status: QpStatus, sol: &QpSolution) -> QpStatus {
+    if status.is_usable() && !sol.is_finite() {
+        QpStatus::NumericalError
+    } else {
+        status
+    }
+}
+
 /// Information about one QP solve.
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct QpInfo {

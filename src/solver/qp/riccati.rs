@@ -690,12 +690,8 @@ impl QpSolver for RiccatiQp {
             w.take_step(qp, a);
         }
         w.export(qp, sol);
+        let status = super::checked(status, sol);
         w.warm = status.is_usable();
-        let status = if status.is_usable() && !sol.is_finite() {
-            QpStatus::NumericalError
-        } else {
-            status
-        };
         QpInfo { status, iterations }
     }
 }

@@ -13,6 +13,7 @@
 //! backend that produced it.
 
 pub mod clarabel;
+mod kernels;
 pub mod riccati;
 
 use crate::model::{NU, NX};

@@ -14,6 +14,7 @@
 //! backend first meets a horizon; an iteration allocates nothing. Multiplier signs are those of
 //! [`super::kkt_residual`].
 
+use super::kernels::{gemm_acc, gemm_nt_acc, transpose};
 use super::{OcpQp, QpInfo, QpSolution, QpSolver, QpStatus};
 use crate::model::{NU, NX};
 use nalgebra::{SMatrix, SVector};
@@ -115,6 +116,7 @@ struct Work {
     stp_u: Vec<Vu>,
     stp_lam: Vec<Vx>,
     // factorization
+    at: Vec<Mx>,
     p: Vec<Mx>,
     k: Vec<SMatrix<f64, NU, NX>>,
     quu_l: Vec<SMatrix<f64, NU, NU>>,
@@ -144,6 +146,7 @@ impl Work {
             stp_x: vec![Vx::zeros(); n + 1],
             stp_u: vec![Vu::zeros(); n],
             stp_lam: vec![Vx::zeros(); n + 1],
+            at: vec![Mx::zeros(); n],
             p: vec![Mx::zeros(); n + 1],
             k: vec![SMatrix::zeros(); n],
             quu_l: vec![SMatrix::zeros(); n],
@@ -312,6 +315,10 @@ impl Work {
     }
 
     /// Riccati factorization with the barrier diagonals; `false` on a non-SPD `Q_uu`.
+    ///
+    /// Per stage, with `P = P_{k+1}`: `M = P [A B]`, `Q_xx = H~_xx + A'M_A`,
+    /// `Q_xu = H~_xu + A'M_B`, `Q_uu = H~_uu + B'M_B = L L'`, `Z' = Q_xu L^-T`, `K' = -Z' L^-1`
+    /// and `P_k = Q_xx - Z'Z` (symmetrized). `A'` comes from [`Work::transpose_dynamics`].
     fn factorize(&mut self, qp: &OcpQp) -> bool {
         let n = self.n;
         for k in 0..=n {
@@ -335,30 +342,31 @@ impl Work {
             self.p[n][(i, i)] += self.sig_x[n][i];
         }
         for k in (0..n).rev() {
-            let h = &qp.h[k];
-            let (a, b) = (&qp.a[k], &qp.b[k]);
-            let pa = self.p[k + 1] * a;
-            let pb = self.p[k + 1] * b;
-            // symmetric products: only the upper triangles, as column dot products
-            let p_next = &mut self.p[k];
-            for j in 0..NX {
-                for i in 0..=j {
-                    let v = h[(i, j)] + a.column(i).dot(&pa.column(j));
-                    p_next[(i, j)] = v;
-                    p_next[(j, i)] = v;
-                }
-                p_next[(j, j)] += self.sig_x[k][j];
+            let h = &qp.h[k].data.0;
+            let (a, b) = (&qp.a[k].data.0, &qp.b[k].data.0);
+            let at = &self.at[k].data.0;
+            let pn = &self.p[k + 1].data.0;
+            let mut ma = [[0.0; NX]; NX];
+            let mut mb = [[0.0; NX]; NU];
+            gemm_acc(&mut ma, pn, a);
+            gemm_acc(&mut mb, pn, b);
+            let mut qxx = [[0.0; NX]; NX];
+            for (qj, hj) in qxx.iter_mut().zip(h) {
+                qj.copy_from_slice(&hj[..NX]);
             }
-            let mut qux = SMatrix::<f64, NU, NX>::zeros();
-            for j in 0..NX {
-                for i in 0..NU {
-                    qux[(i, j)] = h[(NX + i, j)] + b.column(i).dot(&pa.column(j));
-                }
+            gemm_acc(&mut qxx, at, &ma);
+            let mut qxu = [[0.0; NX]; NU];
+            for (qj, hj) in qxu.iter_mut().zip(&h[NX..]) {
+                qj.copy_from_slice(&hj[..NX]);
             }
+            gemm_acc(&mut qxu, at, &mb);
             let mut quu = SMatrix::<f64, NU, NU>::zeros();
             for j in 0..NU {
                 for i in 0..=j {
-                    let v = h[(NX + i, NX + j)] + b.column(i).dot(&pb.column(j));
+                    let mut v = h[NX + j][NX + i];
+                    for r in 0..NX {
+                        v += b[i][r] * mb[j][r];
+                    }
                     quu[(i, j)] = v;
                     quu[(j, i)] = v;
                 }
@@ -367,20 +375,72 @@ impl Work {
             if !cholesky(&mut quu) {
                 return false;
             }
-            let mut kk = -qux;
-            chol_solve(&quu, &mut kk);
-            // P_k = Q_xx + Q_ux' K, symmetric
-            for j in 0..NX {
-                for i in 0..=j {
-                    let v = p_next[(i, j)] + qux.column(i).dot(&kk.column(j));
-                    p_next[(i, j)] = v;
-                    p_next[(j, i)] = v;
+            // Z' = Q_xu L^-T, column by column
+            let mut zt = [[0.0; NX]; NU];
+            for c in 0..NU {
+                let mut acc = qxu[c];
+                for m in 0..c {
+                    let l = quu[(c, m)];
+                    for i in 0..NX {
+                        acc[i] -= zt[m][i] * l;
+                    }
+                }
+                let inv = 1.0 / quu[(c, c)];
+                for v in &mut acc {
+                    *v *= inv;
+                }
+                zt[c] = acc;
+            }
+            // K' L = -Z', from the last column back
+            let kt = &mut self.k[k].data.0;
+            let mut ktc = [[0.0; NX]; NU];
+            for c in (0..NU).rev() {
+                let mut acc = zt[c];
+                for v in &mut acc {
+                    *v = -*v;
+                }
+                for m in c + 1..NU {
+                    let l = quu[(m, c)];
+                    for i in 0..NX {
+                        acc[i] -= ktc[m][i] * l;
+                    }
+                }
+                let inv = 1.0 / quu[(c, c)];
+                for v in &mut acc {
+                    *v *= inv;
+                }
+                ktc[c] = acc;
+            }
+            for (j, kj) in kt.iter_mut().enumerate() {
+                for (c, kc) in ktc.iter().enumerate() {
+                    kj[c] = kc[j];
                 }
             }
-            self.k[k] = kk;
+            // P_k = Q_xx - Z'Z
+            let mut zn = zt;
+            for col in &mut zn {
+                for v in col {
+                    *v = -*v;
+                }
+            }
+            gemm_nt_acc(&mut qxx, &zt, &zn);
+            let pk = &mut self.p[k].data.0;
+            for j in 0..NX {
+                for i in 0..NX {
+                    pk[j][i] = 0.5 * (qxx[j][i] + qxx[i][j]);
+                }
+                pk[j][j] += self.sig_x[k][j];
+            }
             self.quu_l[k] = quu;
         }
         true
+    }
+
+    /// Caches `A_k'` for the factorizations of one solve.
+    fn transpose_dynamics(&mut self, qp: &OcpQp) {
+        for (t, a) in self.at.iter_mut().zip(&qp.a) {
+            t.data.0 = transpose(&a.data.0);
+        }
     }
 
     /// Builds the LQ gradient for complementarity targets `rc = target - s l [- ds_aff dl_aff]`,
@@ -654,6 +714,7 @@ impl QpSolver for RiccatiQp {
         } else {
             w.cold_start(qp);
         }
+        w.transpose_dynamics(qp);
         let gscale = 1.0 + qp.g.iter().map(|g| g.amax()).fold(qp.g_n.amax(), f64::max);
         let mut status = QpStatus::MaxIterations;
         let mut iterations = 0;

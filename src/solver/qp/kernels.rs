@@ -74,9 +74,13 @@ mod tests {
     use nalgebra::SMatrix;
 
     fn m<const R: usize, const C: usize>(seed: u64) -> SMatrix<f64, R, C> {
-        let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let mut s = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         SMatrix::from_fn(|_, _| {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
         })
     }
@@ -108,6 +112,9 @@ mod tests {
         }
 
         let t = transpose(&a.data.0);
-        assert_eq!(SMatrix::<f64, 5, 7>::from_data(nalgebra::ArrayStorage(t)), a.transpose());
+        assert_eq!(
+            SMatrix::<f64, 5, 7>::from_data(nalgebra::ArrayStorage(t)),
+            a.transpose()
+        );
     }
 }

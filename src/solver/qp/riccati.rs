@@ -28,9 +28,11 @@ type Vu = SVector<f64, NU>;
 pub struct RiccatiSettings {
     /// Iteration cap.
     pub max_iter: u32,
-    /// Tolerance on the stationarity residual (scaled by `1 + |g|_inf`). The defaults suit the
-    /// RTI, whose QP need not be exact (one Newton step of the NLP): they save about one
-    /// interior-point iteration in six against 1e-9 / 1e-10 / 1e-10, same closed-loop results.
+    /// Tolerance on the stationarity residual (scaled by `1 + |g|_inf`). The defaults
+    /// (1e-5 / 1e-7 / 1e-7) suit the RTI, whose QP is one Newton step of the NLP: against
+    /// 1e-7 / 1e-9 / 1e-9 they take 2.4 instead of 3.4 iterations per step, and move the applied
+    /// inputs by less than 1 % of the RTI's own distance from converged SQP (the cross-check in
+    /// `tests/backends.rs` asserts it).
     pub tol_stat: f64,
     /// Tolerance on the equality residual.
     pub tol_eq: f64,
@@ -49,9 +51,9 @@ impl Default for RiccatiSettings {
     fn default() -> Self {
         Self {
             max_iter: 60,
-            tol_stat: 1e-7,
-            tol_eq: 1e-9,
-            tol_comp: 1e-9,
+            tol_stat: 1e-5,
+            tol_eq: 1e-7,
+            tol_comp: 1e-7,
             step_fraction: 0.995,
             warm_start: WARM_START_DEFAULT,
             warm_floor: 1e-2,

@@ -1,29 +1,48 @@
 //! Time integration: the RK4 step `F(x, u)` of the OCP (eq. 9), its exact sensitivities by
 //! forward-mode automatic differentiation, and the fine-step integrator of the analytic plant.
 
-use super::{Input, ModelError, NU, NX, Params, Real, State, dynamics, idx};
-use nalgebra::{Const, SMatrix, U1};
-use num_dual::DualSVec64;
-
-#[inline]
-fn axpy<T: Real>(x: &State<T>, h: f64, k: &State<T>) -> State<T> {
-    std::array::from_fn(|i| x[i] + k[i] * h)
-}
+use super::{Input, Jet, ModelError, NU, NX, Params, Scalar, State, dynamics_into, idx};
+use nalgebra::SMatrix;
 
 /// One plain RK4 step of length `h` with the input held (eq. 9, no projection).
-pub fn rk4<T: Real>(
+pub fn rk4<T: Scalar>(
     prm: &Params,
     x: &State<T>,
     u: &Input<T>,
     h: f64,
 ) -> Result<State<T>, ModelError> {
-    let k1 = dynamics(prm, x, u)?;
-    let k2 = dynamics(prm, &axpy(x, 0.5 * h, &k1), u)?;
-    let k3 = dynamics(prm, &axpy(x, 0.5 * h, &k2), u)?;
-    let k4 = dynamics(prm, &axpy(x, h, &k3), u)?;
-    Ok(std::array::from_fn(|i| {
-        x[i] + (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * (h / 6.0)
-    }))
+    let mut out = *x;
+    rk4_into(prm, x, u, h, &mut out)?;
+    Ok(out)
+}
+
+/// [`rk4`] written into `out`, with the stage derivatives and points in place.
+#[inline(always)]
+fn rk4_into<T: Scalar>(
+    prm: &Params,
+    x: &State<T>,
+    u: &Input<T>,
+    h: f64,
+    out: &mut State<T>,
+) -> Result<(), ModelError> {
+    let (mut k1, mut k2, mut k3, mut k4, mut xs) = (*x, *x, *x, *x, *x);
+    dynamics_into(prm, x, u, &mut k1)?;
+    for i in 0..NX {
+        xs[i] = x[i] + k1[i] * (0.5 * h);
+    }
+    dynamics_into(prm, &xs, u, &mut k2)?;
+    for i in 0..NX {
+        xs[i] = x[i] + k2[i] * (0.5 * h);
+    }
+    dynamics_into(prm, &xs, u, &mut k3)?;
+    for i in 0..NX {
+        xs[i] = x[i] + k3[i] * h;
+    }
+    dynamics_into(prm, &xs, u, &mut k4)?;
+    for i in 0..NX {
+        out[i] = x[i] + (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * (h / 6.0);
+    }
+    Ok(())
 }
 
 /// `F(x, u)` and its Jacobians `A = dF/dx`, `B = dF/du`.
@@ -47,11 +66,15 @@ impl Default for Sensitivities {
     }
 }
 
-/// Directions seeded for the sensitivities: every state but `x_L` (which `f` does not read, so
-/// `dF/dx_L` is `[I3; 0]` exactly), then the inputs.
-const ND: usize = NX - 3 + NU;
+/// States seeded as directions of the sensitivities. `f` reads neither `x_L` nor `v_L`
+/// (`x_L' = v_L` is the only place `v_L` appears), so through RK4 `dF/dx_L = [I3; 0]` and
+/// `dF/dv_L` is `h I3` in the `x_L` rows and `I3` in the `v_L` rows, exactly: those six columns
+/// are written, not differentiated.
+const SEEDED: [usize; 14] = [3, 4, 5, 6, 7, 8, 12, 13, 14, 15, 16, 17, 18, 19];
+/// Directions: the seeded states, then the inputs.
+const ND: usize = SEEDED.len() + NU;
 
-/// Exact RK4 sensitivities: one forward pass with 22-direction dual numbers (stack only).
+/// Exact RK4 sensitivities: one forward pass with 19-direction [`Jet`]s (stack only).
 pub fn rk4_sensitivities(
     prm: &Params,
     x: &State,
@@ -59,25 +82,27 @@ pub fn rk4_sensitivities(
     h: f64,
     out: &mut Sensitivities,
 ) -> Result<(), ModelError> {
-    let xd: State<DualSVec64<ND>> = std::array::from_fn(|i| {
-        let v = DualSVec64::<ND>::from_re(x[i]);
-        if i < 3 { v } else { v.derivative(i - 3) }
-    });
-    let ud: Input<DualSVec64<ND>> =
-        std::array::from_fn(|j| DualSVec64::<ND>::from_re(u[j]).derivative(NX - 3 + j));
-    let next = rk4(prm, &xd, &ud, h)?;
+    let mut xd: State<Jet<ND>> = x.map(Jet::constant);
+    for (d, &i) in SEEDED.iter().enumerate() {
+        xd[i] = Jet::variable(x[i], d);
+    }
+    let ud: Input<Jet<ND>> = std::array::from_fn(|j| Jet::variable(u[j], SEEDED.len() + j));
+    let mut next = xd;
+    rk4_into(prm, &xd, &ud, h, &mut next)?;
+    out.a.fill(0.0);
     for (i, v) in next.iter().enumerate() {
         out.x_next[i] = v.re;
-        let d = v.eps.unwrap_generic(Const::<ND>, U1);
-        for j in 0..3 {
-            out.a[(i, j)] = if i == j { 1.0 } else { 0.0 };
-        }
-        for j in 3..NX {
-            out.a[(i, j)] = d[j - 3];
+        for (d, &j) in SEEDED.iter().enumerate() {
+            out.a[(i, j)] = v.eps[d];
         }
         for j in 0..NU {
-            out.b[(i, j)] = d[NX - 3 + j];
+            out.b[(i, j)] = v.eps[SEEDED.len() + j];
         }
+    }
+    for i in 0..3 {
+        out.a[(idx::X_L + i, idx::X_L + i)] = 1.0;
+        out.a[(idx::X_L + i, idx::V_L + i)] = 6.0 * (h / 6.0);
+        out.a[(idx::V_L + i, idx::V_L + i)] = 1.0;
     }
     Ok(())
 }

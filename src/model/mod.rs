@@ -35,11 +35,14 @@
 //! reported as a [`ModelError`], never as a NaN.
 
 mod integrate;
+mod jet;
 
 pub use integrate::{Sensitivities, project, rk4, rk4_sensitivities, simulate_fine};
+pub use jet::Jet;
 
-use num_dual::DualNum;
+use num_dual::{DualNum, DualStruct};
 use serde::Serialize;
+use std::ops::{Add, Div, Mul, Neg, Sub};
 
 /// Number of states.
 pub const NX: usize = 20;
@@ -82,6 +85,38 @@ pub mod idx {
 /// (so that exact Jacobians come from the same code).
 pub trait Real: DualNum<Primitive = f64> + Copy {}
 impl<T: DualNum<Primitive = f64> + Copy> Real for T {}
+
+/// What the model's equations need of a scalar: field arithmetic (also with `f64` on the
+/// right), the value, and `sin_cos`. Every [`Real`] is one, and so is the lean [`Jet`] of the
+/// sensitivities.
+pub trait Scalar:
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + Add<f64, Output = Self>
+    + Sub<f64, Output = Self>
+    + Mul<f64, Output = Self>
+    + Div<f64, Output = Self>
+{
+    /// The value (real part).
+    fn re(&self) -> f64;
+    /// Sine and cosine.
+    fn sin_cos(&self) -> (Self, Self);
+}
+
+impl<T: Real> Scalar for T {
+    #[inline(always)]
+    fn re(&self) -> f64 {
+        DualStruct::re(self)
+    }
+    #[inline(always)]
+    fn sin_cos(&self) -> (Self, Self) {
+        DualNum::sin_cos(self)
+    }
+}
 
 /// Below this `|cos(pitch)|` the Euler-rate map is treated as singular.
 pub const PITCH_SINGULAR_COS: f64 = 1e-6;
@@ -152,26 +187,26 @@ impl Params {
     }
 }
 
-#[inline]
-fn v3<T: Real>(x: &[T], i: usize) -> [T; 3] {
+#[inline(always)]
+fn v3<T: Scalar>(x: &[T], i: usize) -> [T; 3] {
     [x[i], x[i + 1], x[i + 2]]
 }
-#[inline]
-pub(crate) fn cross<T: Real>(a: &[T; 3], b: &[T; 3]) -> [T; 3] {
+#[inline(always)]
+pub(crate) fn cross<T: Scalar>(a: &[T; 3], b: &[T; 3]) -> [T; 3] {
     [
         a[1] * b[2] - a[2] * b[1],
         a[2] * b[0] - a[0] * b[2],
         a[0] * b[1] - a[1] * b[0],
     ]
 }
-#[inline]
-pub(crate) fn dot<T: Real>(a: &[T; 3], b: &[T; 3]) -> T {
+#[inline(always)]
+pub(crate) fn dot<T: Scalar>(a: &[T; 3], b: &[T; 3]) -> T {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 /// Third column of `R = Rz(yaw) Ry(pitch) Rx(roll)`: the body z axis in I.
-#[inline]
-pub fn body_z<T: Real>(phi: &[T; 3]) -> [T; 3] {
+#[inline(always)]
+pub fn body_z<T: Scalar>(phi: &[T; 3]) -> [T; 3] {
     let (sr, cr) = phi[0].sin_cos();
     let (sp, cp) = phi[1].sin_cos();
     let (sy, cy) = phi[2].sin_cos();
@@ -204,7 +239,25 @@ pub fn quadrotor_velocity(x: &State) -> [f64; 3] {
 }
 
 /// Continuous-time dynamics `xdot = f(x, u)` (eqs. 1-6).
-pub fn dynamics<T: Real>(prm: &Params, x: &State<T>, u: &Input<T>) -> Result<State<T>, ModelError> {
+pub fn dynamics<T: Scalar>(
+    prm: &Params,
+    x: &State<T>,
+    u: &Input<T>,
+) -> Result<State<T>, ModelError> {
+    let mut out = *x;
+    dynamics_into(prm, x, u, &mut out)?;
+    Ok(out)
+}
+
+/// [`dynamics`] written into `out` (no state-sized temporaries: the dual-number states of the
+/// sensitivities are kilobytes).
+#[inline(always)]
+pub fn dynamics_into<T: Scalar>(
+    prm: &Params,
+    x: &State<T>,
+    u: &Input<T>,
+    out: &mut State<T>,
+) -> Result<(), ModelError> {
     let p = v3(x, idx::P);
     let phi = v3(x, idx::PHI);
     let v_l = v3(x, idx::V_L);
@@ -270,11 +323,15 @@ pub fn dynamics<T: Real>(prm: &Params, x: &State<T>, u: &Input<T>) -> Result<Sta
         (om[1] * sr + om[2] * cr) / cp,
     ];
 
-    Ok([
-        v_l[0], v_l[1], v_l[2], p_dot[0], p_dot[1], p_dot[2], phi_dot[0], phi_dot[1], phi_dot[2],
-        a[0], a[1], a[2], w_dot[0], w_dot[1], w_dot[2], om_dot[0], om_dot[1], om_dot[2], l_dot,
-        l_ddot,
-    ])
+    out[..3].copy_from_slice(&v_l);
+    out[3..6].copy_from_slice(&p_dot);
+    out[6..9].copy_from_slice(&phi_dot);
+    out[9..12].copy_from_slice(&a);
+    out[12..15].copy_from_slice(&w_dot);
+    out[15..18].copy_from_slice(&om_dot);
+    out[18] = l_dot;
+    out[19] = l_ddot;
+    Ok(())
 }
 
 /// Total mechanical energy of the model: kinetic energy of load, quadrotor (translation and

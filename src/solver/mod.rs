@@ -218,12 +218,17 @@ impl Mpc {
         let t0 = Instant::now();
         let lin = self.linearize(t);
         info.linearize_ms += t0.elapsed().as_secs_f64() * 1e3;
-        info.preparation_ms += t0.elapsed().as_secs_f64() * 1e3;
         if let Err(e) = lin {
+            info.preparation_ms += t0.elapsed().as_secs_f64() * 1e3;
             info.status = StepStatus::ModelSingular;
             info.model_error = Some(e);
             return;
         }
+        // the QP's work that does not need x0 (for the Riccati backend: its first factorization)
+        let tq = Instant::now();
+        self.backend.prepare(&self.ws.qp);
+        info.qp_ms += tq.elapsed().as_secs_f64() * 1e3;
+        info.preparation_ms += t0.elapsed().as_secs_f64() * 1e3;
         // feedback: the QP with the new state
         let t1 = Instant::now();
         self.set_initial(x_hat);

@@ -177,6 +177,11 @@ pub trait QpSolver {
     /// The controller shifted its plan by one stage: a backend that warm starts shifts what it
     /// kept of the last solution. Default: nothing.
     fn shift(&mut self) {}
+    /// Does the work on `qp` that does not read its initial value `x0`, ahead of the
+    /// measurement (the RTI's preparation phase); the next [`QpSolver::solve`] of the same QP
+    /// (same data but `x0`) continues from it, with the same result as without it.
+    /// Default: nothing.
+    fn prepare(&mut self, _qp: &OcpQp) {}
 }
 
 /// Residuals of the KKT conditions of a QP solution (infinity norms).

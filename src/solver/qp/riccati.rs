@@ -129,6 +129,8 @@ struct Work {
     sig_u: Vec<Vu>,
     // whether the iterate holds a usable previous solution
     warm: bool,
+    // whether `prepare` left the starting point and its factorization for the next solve
+    prepared: bool,
 }
 
 impl Work {
@@ -157,6 +159,7 @@ impl Work {
             sig_x: vec![Vx::zeros(); n + 1],
             sig_u: vec![Vu::zeros(); n],
             warm: false,
+            prepared: false,
         }
     }
 }
@@ -227,6 +230,22 @@ impl RiccatiQp {
             settings: RiccatiSettings::default(),
             w: None,
         }
+    }
+
+    /// The workspace for `qp`'s horizon, at the starting point (warm or cold), with `A'`.
+    fn start(&mut self, qp: &OcpQp) -> &mut Work {
+        if self.w.as_ref().is_none_or(|w| w.n != qp.horizon) {
+            self.w = Some(Work::new(qp.horizon));
+        }
+        let st = &self.settings;
+        let w = self.w.as_mut().expect("allocated above");
+        if st.warm_start && w.warm {
+            w.warm_start(qp, st.warm_floor);
+        } else {
+            w.cold_start(qp);
+        }
+        w.transpose_dynamics(qp);
+        w
     }
 }
 
@@ -702,21 +721,28 @@ impl QpSolver for RiccatiQp {
     fn shift(&mut self) {
         if let Some(w) = self.w.as_mut() {
             w.shift();
+            w.prepared = false;
         }
     }
 
+    /// The starting point and the first factorization need everything but `x0`.
+    fn prepare(&mut self, qp: &OcpQp) {
+        let w = self.start(qp);
+        w.prepared = w.factorize(qp);
+    }
+
     fn solve(&mut self, qp: &OcpQp, sol: &mut QpSolution) -> QpInfo {
-        if self.w.as_ref().is_none_or(|w| w.n != qp.horizon) {
-            self.w = Some(Work::new(qp.horizon));
-        }
         let st = self.settings.clone();
-        let w = self.w.as_mut().expect("allocated above");
-        if st.warm_start && w.warm {
-            w.warm_start(qp, st.warm_floor);
+        let prepared = self
+            .w
+            .as_ref()
+            .is_some_and(|w| w.prepared && w.n == qp.horizon);
+        let w = if prepared {
+            self.w.as_mut().expect("prepared")
         } else {
-            w.cold_start(qp);
-        }
-        w.transpose_dynamics(qp);
+            self.start(qp)
+        };
+        w.prepared = false;
         let gscale = 1.0 + qp.g.iter().map(|g| g.amax()).fold(qp.g_n.amax(), f64::max);
         let mut status = QpStatus::MaxIterations;
         let mut iterations = 0;
@@ -734,7 +760,7 @@ impl QpSolver for RiccatiQp {
                 break;
             }
             iterations = it + 1;
-            if !w.factorize(qp) {
+            if !(it == 0 && prepared) && !w.factorize(qp) {
                 status = QpStatus::NumericalError;
                 break;
             }
@@ -764,6 +790,30 @@ mod tests {
     use super::*;
     use crate::solver::qp::clarabel::{ClarabelQp, tests::random_qp};
     use crate::solver::qp::kkt_residual;
+
+    #[test]
+    fn prepare_does_not_read_x0_and_changes_nothing() {
+        let n = 12;
+        let qp = random_qp(n, 5);
+        let mut other = qp.clone();
+        other.x0 = other.x0 * 3.0 + SVector::repeat(0.7);
+        let (mut plain, mut prepared) = (RiccatiQp::new(), RiccatiQp::new());
+        let (mut a, mut b) = (QpSolution::new(n), QpSolution::new(n));
+        // twice: a cold start, then a warm start after a shift
+        for round in 0..2 {
+            let ia = plain.solve(&qp, &mut a);
+            prepared.prepare(&other);
+            let ib = prepared.solve(&qp, &mut b);
+            assert_eq!(ia.status, QpStatus::Solved, "round {round}");
+            assert_eq!(ia.iterations, ib.iterations, "round {round}");
+            for k in 0..n {
+                assert_eq!(a.du[k], b.du[k], "round {round}, du[{k}]");
+                assert_eq!(a.dx[k], b.dx[k], "round {round}, dx[{k}]");
+            }
+            plain.shift();
+            prepared.shift();
+        }
+    }
 
     #[test]
     fn warm_start_reaches_the_same_solution_in_fewer_iterations() {

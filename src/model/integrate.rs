@@ -89,7 +89,7 @@ pub fn rk4_sensitivities(
     let ud: Input<Jet<ND>> = std::array::from_fn(|j| Jet::variable(u[j], SEEDED.len() + j));
     let mut next = xd;
     rk4_into(prm, &xd, &ud, h, &mut next)?;
-    out.a.fill(0.0);
+    out.a = nalgebra::zero();
     for (i, v) in next.iter().enumerate() {
         out.x_next[i] = v.re;
         for (d, &j) in SEEDED.iter().enumerate() {

@@ -15,8 +15,7 @@ pub mod potential;
 
 use crate::model::{Input, NU, NX, Params, Real, State, idx};
 use crate::world::World;
-use nalgebra::{Const, SMatrix, SVector, U1};
-use num_dual::DualSVec64;
+use nalgebra::{SMatrix, SVector};
 pub use potential::Potential;
 
 /// Stage variable size `[x; u]`.
@@ -135,7 +134,7 @@ impl Ocp {
         h: &mut SMatrix<f64, NZ, NZ>,
         g: &mut SVector<f64, NZ>,
     ) -> f64 {
-        h.fill(0.0);
+        *h = nalgebra::zero();
         let mut cost = 0.0;
         for i in 0..NZ {
             let d = if i < NX {
@@ -151,21 +150,38 @@ impl Ocp {
         if self.obstacle_weight == 0.0 || self.potential.plates.is_empty() {
             return cost;
         }
-        type D7 = DualSVec64<7>;
-        let xl: [D7; 3] = std::array::from_fn(|i| D7::from_re(x[i]).derivative(i));
-        let p: [D7; 3] = std::array::from_fn(|i| D7::from_re(x[3 + i]).derivative(3 + i));
-        let l = D7::from_re(x[idx::L]).derivative(6);
+        // the potential's residuals sqrt(w) lambda(q_i), q_i = x_L - s_i L p: their gradients in
+        // (x_L, p, L) are (g, -s_i L g, -s_i p.g) with g = d lambda / dq
         let w = self.obstacle_weight;
+        let (xl, p, l) = ([x[0], x[1], x[2]], [x[3], x[4], x[5]], x[idx::L]);
+        let n1 = (self.potential.cable_points - 1) as f64;
+        // summed over the points on the 7 variables first, then added to H and g once
+        let (mut hp, mut gp) = ([[0.0; 7]; 7], [0.0; 7]);
         for i in 0..self.potential.cable_points {
             let q = self.potential.cable_point(&xl, &p, l, i);
-            let lam = self.potential.field(t, &q);
-            let grad = lam.eps.unwrap_generic(Const::<7>, U1);
-            cost += 0.5 * w * lam.re * lam.re;
-            for (a, &ia) in POT_VARS.iter().enumerate() {
-                g[ia] += w * lam.re * grad[a];
-                for (b, &ib) in POT_VARS.iter().enumerate() {
-                    h[(ia, ib)] += w * grad[a] * grad[b];
+            let (lam, gq) = self.potential.field_and_gradient(t, &q);
+            let si = i as f64 / n1;
+            let grad = [
+                gq[0],
+                gq[1],
+                gq[2],
+                -si * l * gq[0],
+                -si * l * gq[1],
+                -si * l * gq[2],
+                -si * (p[0] * gq[0] + p[1] * gq[1] + p[2] * gq[2]),
+            ];
+            cost += 0.5 * w * lam * lam;
+            for a in 0..7 {
+                gp[a] += lam * grad[a];
+                for b in 0..7 {
+                    hp[a][b] += grad[a] * grad[b];
                 }
+            }
+        }
+        for (a, &ia) in POT_VARS.iter().enumerate() {
+            g[ia] += w * gp[a];
+            for (b, &ib) in POT_VARS.iter().enumerate() {
+                h[(ia, ib)] += w * hp[a][b];
             }
         }
         cost
@@ -178,7 +194,7 @@ impl Ocp {
         h: &mut SMatrix<f64, NX, NX>,
         g: &mut SVector<f64, NX>,
     ) -> f64 {
-        h.fill(0.0);
+        *h = nalgebra::zero();
         for i in 0..NX {
             h[(i, i)] = self.terminal_weights[i];
             g[i] = self.terminal_weights[i] * (x[i] - self.x_des[i]);

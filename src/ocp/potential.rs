@@ -51,6 +51,44 @@ impl Potential {
             .exp()
     }
 
+    /// Eq. 14 and its gradient in `q`, in closed form (the Gauss-Newton models need only
+    /// these): with `E = s_a^alpha + s_b^alpha + gamma dn^2` and `lambda = exp(-E)`,
+    /// `d lambda / dq = -lambda dE/dq`, `dE/dq_a = alpha (s_a^2)^(alpha/2 - 1) s_a beta / w_a`
+    /// (likewise for `b`) and `dE/dq_n = 2 gamma dn`.
+    pub fn field_and_gradient(&self, t: f64, q: &[f64; 3]) -> (f64, [f64; 3]) {
+        let (mut lam, mut grad) = (0.0, [0.0; 3]);
+        for plate in &self.plates {
+            let span = plate.span_at(t);
+            let [a, b] = plate.normal.in_plane();
+            let n = plate.normal.index();
+            let ka = self.beta / (span[0][1] - span[0][0]);
+            let kb = self.beta / (span[1][1] - span[1][0]);
+            let sa = (q[a] - 0.5 * (span[0][0] + span[0][1])) * ka;
+            let sb = (q[b] - 0.5 * (span[1][0] + span[1][1])) * kb;
+            let dn = q[n] - plate.at_time(t);
+            let (pa, pb) = (self.pow_half_alpha(sa * sa), self.pow_half_alpha(sb * sb));
+            let l = (-(pa + pb + dn * dn * self.gamma)).exp();
+            // alpha (s^2)^(alpha/2 - 1) s = alpha (s^2)^(alpha/2) / s, written without the division
+            let da = self.alpha * self.pow_half_alpha_minus_one(sa * sa) * sa * ka;
+            let db = self.alpha * self.pow_half_alpha_minus_one(sb * sb) * sb * kb;
+            lam += l;
+            grad[a] -= l * da;
+            grad[b] -= l * db;
+            grad[n] -= l * 2.0 * self.gamma * dn;
+        }
+        (lam, grad)
+    }
+
+    #[inline]
+    fn pow_half_alpha_minus_one(&self, s2: f64) -> f64 {
+        let e = 0.5 * self.alpha - 1.0;
+        if e.fract() == 0.0 {
+            s2.powi(e as i32)
+        } else {
+            s2.powf(e)
+        }
+    }
+
     /// Eq. 14: the sum over plates.
     pub fn field<T: Real>(&self, t: f64, q: &[T; 3]) -> T {
         self.plates
@@ -93,6 +131,42 @@ mod tests {
         assert!((v - (-(0.8f64.powi(8))).exp()).abs() < 1e-15);
         // far outside: vanishes
         assert!(p.field::<f64>(0.0, &[0.0, 0.0, 1.2]) < 1e-20);
+    }
+
+    proptest::proptest! {
+        /// The closed-form gradient against forward-mode duals of the generic field, for plates
+        /// of every normal, moving ones included, and a non-integer alpha.
+        #[test]
+        fn closed_form_gradient_matches_duals(
+            qx in 1.5..4.5f64, qy in -0.6..0.6f64, qz in 0.8..1.6f64, t in 0.0..2.0f64,
+            alpha in proptest::sample::select(vec![2.0, 5.3, 8.0]),
+        ) {
+            use num_dual::DualSVec64;
+            let mut p = pot();
+            p.alpha = alpha;
+            let mut wall = Plate::paper_floor();
+            wall.normal = crate::world::Axis::X;
+            wall.at = 3.1;
+            wall.velocity = [0.2, 0.0, 0.0];
+            let mut side = Plate::paper_floor();
+            side.normal = crate::world::Axis::Y;
+            side.at = 0.3;
+            p.plates.push(wall);
+            p.plates.push(side);
+            let q = [qx, qy, qz];
+            let (v, g) = p.field_and_gradient(t, &q);
+            let qd: [DualSVec64<3>; 3] =
+                std::array::from_fn(|i| DualSVec64::from_re(q[i]).derivative(i));
+            let d = p.field(t, &qd);
+            let dg = d.eps.unwrap_generic(nalgebra::Const::<3>, nalgebra::U1);
+            proptest::prop_assert!((v - d.re).abs() <= 1e-14 * (1.0 + v.abs()));
+            for i in 0..3 {
+                proptest::prop_assert!(
+                    (g[i] - dg[i]).abs() <= 1e-12 * (1.0 + dg[i].abs()),
+                    "d/dq{}: {} vs {}", i, g[i], dg[i]
+                );
+            }
+        }
     }
 
     #[test]

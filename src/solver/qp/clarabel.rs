@@ -260,8 +260,8 @@ impl QpSolver for ClarabelQp {
         for k in 0..=qp.horizon {
             sol.dx[k].copy_from_slice(&x[NZ * k..NZ * k + NX]);
             sol.lam[k].copy_from_slice(&z[NX * k..NX * k + NX]);
-            sol.mu_x_lo[k].fill(0.0);
-            sol.mu_x_hi[k].fill(0.0);
+            sol.mu_x_lo[k] = nalgebra::zero();
+            sol.mu_x_hi[k] = nalgebra::zero();
             if k >= 1 {
                 for (bi, &i) in qp.x_bounded.iter().enumerate() {
                     sol.mu_x_hi[k][i] = z[rows.x_row(k, bi)];
@@ -270,8 +270,8 @@ impl QpSolver for ClarabelQp {
             }
             if k < qp.horizon {
                 sol.du[k].copy_from_slice(&x[NZ * k + NX..NZ * (k + 1)]);
-                sol.mu_u_lo[k].fill(0.0);
-                sol.mu_u_hi[k].fill(0.0);
+                sol.mu_u_lo[k] = nalgebra::zero();
+                sol.mu_u_hi[k] = nalgebra::zero();
                 for (bj, &j) in qp.u_bounded.iter().enumerate() {
                     sol.mu_u_hi[k][j] = z[rows.u_row(k, bj)];
                     sol.mu_u_lo[k][j] = z[rows.u_row(k, bj) + 1];

@@ -44,6 +44,18 @@ pub fn gemm_nt_acc<const M: usize, const K: usize, const N: usize>(
     }
 }
 
+/// `y += a x` (`a` M x K).
+#[inline(always)]
+pub fn gemv_acc<const M: usize, const K: usize>(y: &mut [f64; M], a: &[[f64; M]; K], x: &[f64; K]) {
+    let mut acc = *y;
+    for (ar, &s) in a.iter().zip(x) {
+        for i in 0..M {
+            acc[i] += ar[i] * s;
+        }
+    }
+    *y = acc;
+}
+
 /// The transpose of an M x N matrix (N x M, as M columns of length N).
 #[inline(always)]
 pub fn transpose<const M: usize, const N: usize>(a: &[[f64; M]; N]) -> [[f64; N]; M] {
@@ -90,6 +102,14 @@ mod tests {
         assert!(
             (SMatrix::<f64, 7, 3>::from_data(nalgebra::ArrayStorage(c2)) - want_nt).amax() < 1e-14
         );
+
+        let x = m::<5, 1>(4);
+        let mut y = [0.5; 7];
+        gemv_acc(&mut y, &a.data.0, &x.data.0[0]);
+        let want_v = a * x + SMatrix::<f64, 7, 1>::repeat(0.5);
+        for i in 0..7 {
+            assert!((y[i] - want_v[i]).abs() < 1e-14);
+        }
 
         let t = transpose(&a.data.0);
         assert_eq!(

@@ -14,9 +14,10 @@
 //! backend first meets a horizon; an iteration allocates nothing. Multiplier signs are those of
 //! [`super::kkt_residual`].
 
-use super::kernels::{gemm_acc, gemm_nt_acc, transpose};
+use super::kernels::{gemm_acc, gemm_nt_acc, gemv_acc, transpose};
 use super::{OcpQp, QpInfo, QpSolution, QpSolver, QpStatus};
 use crate::model::{NU, NX};
+use crate::ocp::NZ;
 use nalgebra::{SMatrix, SVector};
 
 type Mx = SMatrix<f64, NX, NX>;
@@ -118,7 +119,7 @@ struct Work {
     stp_u: Vec<Vu>,
     stp_lam: Vec<Vx>,
     // factorization
-    at: Vec<Mx>,
+    abt: Vec<[[f64; NZ]; NX]>,
     p: Vec<Mx>,
     k: Vec<SMatrix<f64, NU, NX>>,
     quu_l: Vec<SMatrix<f64, NU, NU>>,
@@ -150,7 +151,7 @@ impl Work {
             stp_x: vec![Vx::zeros(); n + 1],
             stp_u: vec![Vu::zeros(); n],
             stp_lam: vec![Vx::zeros(); n + 1],
-            at: vec![Mx::zeros(); n],
+            abt: vec![[[0.0; NZ]; NX]; n],
             p: vec![Mx::zeros(); n + 1],
             k: vec![SMatrix::zeros(); n],
             quu_l: vec![SMatrix::zeros(); n],
@@ -274,15 +275,19 @@ impl Work {
         for k in 0..=n {
             let mut rx: Vx;
             if k < n {
-                let h = &qp.h[k];
-                let hxx = h.fixed_view::<NX, NX>(0, 0);
-                let hxu = h.fixed_view::<NX, NU>(0, NX);
-                let huu = h.fixed_view::<NU, NU>(NX, NX);
-                rx = hxx * self.dx[k] + hxu * self.du[k] + qp.g[k].fixed_rows::<NX>(0);
-                rx -= qp.a[k].tr_mul(&self.lam[k + 1]);
-                let mut ru: Vu =
-                    hxu.tr_mul(&self.dx[k]) + huu * self.du[k] + qp.g[k].fixed_rows::<NU>(NX);
-                ru -= qp.b[k].tr_mul(&self.lam[k + 1]);
+                // [rx; ru] = H [dx; du] + g - [A B]' lam_{k+1}
+                let mut r = qp.g[k].data.0[0];
+                let mut w = [0.0; NZ];
+                w[..NX].copy_from_slice(self.dx[k].as_slice());
+                w[NX..].copy_from_slice(self.du[k].as_slice());
+                gemv_acc(&mut r, &qp.h[k].data.0, &w);
+                let mut lam_n = self.lam[k + 1].data.0[0];
+                for v in &mut lam_n {
+                    *v = -*v;
+                }
+                gemv_acc(&mut r, &self.abt[k], &lam_n);
+                rx = Vx::from_column_slice(&r[..NX]);
+                let mut ru = Vu::from_column_slice(&r[NX..]);
                 for &j in &qp.u_bounded {
                     ru[j] += self.ub.l_hi[k][j] - self.ub.l_lo[k][j];
                     let v = self.du[k][j];
@@ -337,13 +342,14 @@ impl Work {
 
     /// Riccati factorization with the barrier diagonals; `false` on a non-SPD `Q_uu`.
     ///
-    /// Per stage, with `P = P_{k+1}`: `M = P [A B]`, `Q_xx = H~_xx + A'M_A`,
-    /// `Q_xu = H~_xu + A'M_B`, `Q_uu = H~_uu + B'M_B = L L'`, `Z' = Q_xu L^-T`, `K' = -Z' L^-1`
-    /// and `P_k = Q_xx - Z'Z` (symmetrized). `A'` comes from [`Work::transpose_dynamics`].
+    /// Per stage, with `P = P_{k+1}`: `M = P [A B]`, `Q = H~ + [A B]' M` (the 25 x 25 stage
+    /// matrix, by columns), `Q_uu = L L'`, `Z' = Q_xu L^-T`, `K' = -Z' L^-1` and
+    /// `P_k = Q_xx - Z'Z` (its lower triangle mirrored). `[A B]'` comes from
+    /// [`Work::transpose_dynamics`].
     fn factorize(&mut self, qp: &OcpQp) -> bool {
         let n = self.n;
         for k in 0..=n {
-            self.sig_x[k].fill(0.0);
+            self.sig_x[k] = nalgebra::zero();
             if k >= 1 {
                 for &i in &qp.x_bounded {
                     self.sig_x[k][i] = self.xb.l_lo[k][i] / self.xb.s_lo[k][i]
@@ -351,7 +357,7 @@ impl Work {
                 }
             }
             if k < n {
-                self.sig_u[k].fill(0.0);
+                self.sig_u[k] = nalgebra::zero();
                 for &j in &qp.u_bounded {
                     self.sig_u[k][j] = self.ub.l_lo[k][j] / self.ub.s_lo[k][j]
                         + self.ub.l_hi[k][j] / self.ub.s_hi[k][j];
@@ -363,35 +369,34 @@ impl Work {
             self.p[n][(i, i)] += self.sig_x[n][i];
         }
         for k in (0..n).rev() {
-            let h = &qp.h[k].data.0;
             let (a, b) = (&qp.a[k].data.0, &qp.b[k].data.0);
-            let at = &self.at[k].data.0;
+            let abt = &self.abt[k];
             let pn = &self.p[k + 1].data.0;
+            // M = P [A B]; Q = H + [A B]' M, by columns (each 25 long: the x rows, then u)
             let mut ma = [[0.0; NX]; NX];
             let mut mb = [[0.0; NX]; NU];
             gemm_acc(&mut ma, pn, a);
             gemm_acc(&mut mb, pn, b);
-            let mut qxx = [[0.0; NX]; NX];
-            for (qj, hj) in qxx.iter_mut().zip(h) {
-                qj.copy_from_slice(&hj[..NX]);
-            }
-            gemm_acc(&mut qxx, at, &ma);
-            let mut qxu = [[0.0; NX]; NU];
-            for (qj, hj) in qxu.iter_mut().zip(&h[NX..]) {
-                qj.copy_from_slice(&hj[..NX]);
-            }
-            gemm_acc(&mut qxu, at, &mb);
+            let mut q = qp.h[k].data.0;
+            let (qx, qu) = q.split_at_mut(NX);
+            let qx: &mut [[f64; NZ]; NX] = qx.try_into().expect("NX columns");
+            let qu: &mut [[f64; NZ]; NU] = qu.try_into().expect("NU columns");
+            gemm_acc(qx, abt, &ma);
+            gemm_acc(qu, abt, &mb);
             let mut quu = SMatrix::<f64, NU, NU>::zeros();
             for j in 0..NU {
-                for i in 0..=j {
-                    let mut v = h[NX + j][NX + i];
-                    for r in 0..NX {
-                        v += b[i][r] * mb[j][r];
-                    }
-                    quu[(i, j)] = v;
-                    quu[(j, i)] = v;
+                for i in 0..NU {
+                    quu[(i, j)] = 0.5 * (qu[j][NX + i] + qu[i][NX + j]);
                 }
                 quu[(j, j)] += self.sig_u[k][j];
+            }
+            let mut qxx = [[0.0; NX]; NX];
+            for (d, src) in qxx.iter_mut().zip(qx.iter()) {
+                d.copy_from_slice(&src[..NX]);
+            }
+            let mut qxu = [[0.0; NX]; NU];
+            for (d, src) in qxu.iter_mut().zip(qu.iter()) {
+                d.copy_from_slice(&src[..NX]);
             }
             if !cholesky(&mut quu) {
                 return false;
@@ -445,10 +450,13 @@ impl Work {
                 }
             }
             gemm_nt_acc(&mut qxx, &zt, &zn);
+            // symmetric by construction (the lower triangle mirrored)
             let pk = &mut self.p[k].data.0;
             for j in 0..NX {
-                for i in 0..NX {
-                    pk[j][i] = 0.5 * (qxx[j][i] + qxx[i][j]);
+                for i in j..NX {
+                    let v = qxx[j][i];
+                    pk[j][i] = v;
+                    pk[i][j] = v;
                 }
                 pk[j][j] += self.sig_x[k][j];
             }
@@ -457,10 +465,14 @@ impl Work {
         true
     }
 
-    /// Caches `A_k'` for the factorizations of one solve.
+    /// Caches `[A_k B_k]'` (its columns are the rows of `[A_k B_k]`) for one solve.
     fn transpose_dynamics(&mut self, qp: &OcpQp) {
-        for (t, a) in self.at.iter_mut().zip(&qp.a) {
-            t.data.0 = transpose(&a.data.0);
+        for ((t, a), b) in self.abt.iter_mut().zip(&qp.a).zip(&qp.b) {
+            let (at, bt) = (transpose(&a.data.0), transpose(&b.data.0));
+            for r in 0..NX {
+                t[r][..NX].copy_from_slice(&at[r]);
+                t[r][NX..].copy_from_slice(&bt[r]);
+            }
         }
     }
 
@@ -501,8 +513,13 @@ impl Work {
         self.pv[n] = self.q_x[n];
         for k in (0..n).rev() {
             let t: Vx = self.pv[k + 1] - self.p[k + 1] * self.r_dyn[k + 1];
-            let qu: Vu = self.q_u[k] + qp.b[k].tr_mul(&t);
-            let qx: Vx = self.q_x[k] + qp.a[k].tr_mul(&t);
+            // [qx; qu] = [q_x; q_u] + [A B]' t
+            let mut q = [0.0; NZ];
+            q[..NX].copy_from_slice(self.q_x[k].as_slice());
+            q[NX..].copy_from_slice(self.q_u[k].as_slice());
+            gemv_acc(&mut q, &self.abt[k], &t.data.0[0]);
+            let qx = Vx::from_column_slice(&q[..NX]);
+            let qu = Vu::from_column_slice(&q[NX..]);
             let mut kff = -qu;
             chol_solve(&self.quu_l[k], &mut kff);
             self.kff[k] = kff;
@@ -632,9 +649,9 @@ impl Work {
     fn warm_start(&mut self, qp: &OcpQp, floor: f64) {
         let n = self.n;
         for k in 0..=n {
-            self.dx[k].fill(0.0);
+            self.dx[k] = nalgebra::zero();
             if k < n {
-                self.du[k].fill(0.0);
+                self.du[k] = nalgebra::zero();
             }
         }
         for k in 1..=n {
@@ -661,10 +678,10 @@ impl Work {
     fn cold_start(&mut self, qp: &OcpQp) {
         let n = self.n;
         for k in 0..=n {
-            self.dx[k].fill(0.0);
-            self.lam[k].fill(0.0);
+            self.dx[k] = nalgebra::zero();
+            self.lam[k] = nalgebra::zero();
             if k < n {
-                self.du[k].fill(0.0);
+                self.du[k] = nalgebra::zero();
             }
         }
         for k in 1..=n {
@@ -692,8 +709,8 @@ impl Work {
         for k in 0..=n {
             sol.dx[k] = self.dx[k];
             sol.lam[k] = self.lam[k];
-            sol.mu_x_lo[k].fill(0.0);
-            sol.mu_x_hi[k].fill(0.0);
+            sol.mu_x_lo[k] = nalgebra::zero();
+            sol.mu_x_hi[k] = nalgebra::zero();
             if k >= 1 {
                 for &i in &qp.x_bounded {
                     sol.mu_x_lo[k][i] = self.xb.l_lo[k][i];
@@ -702,8 +719,8 @@ impl Work {
             }
             if k < n {
                 sol.du[k] = self.du[k];
-                sol.mu_u_lo[k].fill(0.0);
-                sol.mu_u_hi[k].fill(0.0);
+                sol.mu_u_lo[k] = nalgebra::zero();
+                sol.mu_u_hi[k] = nalgebra::zero();
                 for &j in &qp.u_bounded {
                     sol.mu_u_lo[k][j] = self.ub.l_lo[k][j];
                     sol.mu_u_hi[k][j] = self.ub.l_hi[k][j];

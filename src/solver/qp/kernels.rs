@@ -56,18 +56,6 @@ pub fn gemv_acc<const M: usize, const K: usize>(y: &mut [f64; M], a: &[[f64; M];
     *y = acc;
 }
 
-/// The transpose of an M x N matrix (N x M, as M columns of length N).
-#[inline(always)]
-pub fn transpose<const M: usize, const N: usize>(a: &[[f64; M]; N]) -> [[f64; N]; M] {
-    let mut t = [[0.0; N]; M];
-    for (j, aj) in a.iter().enumerate() {
-        for (i, &v) in aj.iter().enumerate() {
-            t[i][j] = v;
-        }
-    }
-    t
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -110,11 +98,5 @@ mod tests {
         for i in 0..7 {
             assert!((y[i] - want_v[i]).abs() < 1e-14);
         }
-
-        let t = transpose(&a.data.0);
-        assert_eq!(
-            SMatrix::<f64, 5, 7>::from_data(nalgebra::ArrayStorage(t)),
-            a.transpose()
-        );
     }
 }

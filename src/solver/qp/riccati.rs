@@ -14,7 +14,7 @@
 //! backend first meets a horizon; an iteration allocates nothing. Multiplier signs are those of
 //! [`super::kkt_residual`].
 
-use super::kernels::{gemm_acc, gemm_nt_acc, gemv_acc, transpose};
+use super::kernels::{gemm_acc, gemm_nt_acc, gemv_acc};
 use super::{OcpQp, QpInfo, QpSolution, QpSolver, QpStatus};
 use crate::model::{NU, NX};
 use crate::ocp::NZ;
@@ -99,6 +99,45 @@ impl<const D: usize> Boxes<D> {
     }
 }
 
+/// Columns of `A_k` with at most this many nonzeros are multiplied as sparse.
+const SPARSE_MAX: usize = 3;
+
+/// A column of `A_k` and whether it is sparse. States that only integrate another one (the
+/// model's load position and velocity: `dF/dx_L = [I3; 0]`) make such columns; the
+/// factorization then takes `P A e_j` and, by symmetry, `Q e_j = M' A e_j` from a few rows
+/// instead of full products (about a fifth of its work for the paper's model).
+#[derive(Clone, Copy, Debug, Default)]
+struct SparseColumn {
+    sparse: bool,
+    len: usize,
+    rows: [usize; SPARSE_MAX],
+    vals: [f64; SPARSE_MAX],
+}
+
+impl SparseColumn {
+    fn of(col: &[f64; NX]) -> Self {
+        // most columns are dense: count first, without branches
+        if col.iter().map(|&v| usize::from(v != 0.0)).sum::<usize>() > SPARSE_MAX {
+            return Self::default();
+        }
+        let mut c = Self {
+            sparse: true,
+            ..Self::default()
+        };
+        for (r, &v) in col.iter().enumerate() {
+            if v != 0.0 {
+                if c.len == SPARSE_MAX {
+                    return Self::default();
+                }
+                c.rows[c.len] = r;
+                c.vals[c.len] = v;
+                c.len += 1;
+            }
+        }
+        c
+    }
+}
+
 /// The workspace, sized for one horizon.
 struct Work {
     n: usize,
@@ -120,6 +159,8 @@ struct Work {
     stp_lam: Vec<Vx>,
     // factorization
     abt: Vec<[[f64; NZ]; NX]>,
+    at: Vec<[[f64; NX]; NX]>,
+    sparse: Vec<[SparseColumn; NX]>,
     p: Vec<Mx>,
     k: Vec<SMatrix<f64, NU, NX>>,
     quu_l: Vec<SMatrix<f64, NU, NU>>,
@@ -152,6 +193,8 @@ impl Work {
             stp_u: vec![Vu::zeros(); n],
             stp_lam: vec![Vx::zeros(); n + 1],
             abt: vec![[[0.0; NZ]; NX]; n],
+            at: vec![[[0.0; NX]; NX]; n],
+            sparse: vec![[SparseColumn::default(); NX]; n],
             p: vec![Mx::zeros(); n + 1],
             k: vec![SMatrix::zeros(); n],
             quu_l: vec![SMatrix::zeros(); n],
@@ -342,10 +385,10 @@ impl Work {
 
     /// Riccati factorization with the barrier diagonals; `false` on a non-SPD `Q_uu`.
     ///
-    /// Per stage, with `P = P_{k+1}`: `M = P [A B]`, `Q = H~ + [A B]' M` (the 25 x 25 stage
-    /// matrix, by columns), `Q_uu = L L'`, `Z' = Q_xu L^-T`, `K' = -Z' L^-1` and
-    /// `P_k = Q_xx - Z'Z` (its lower triangle mirrored). `[A B]'` comes from
-    /// [`Work::transpose_dynamics`].
+    /// Per stage, with `P = P_{k+1}`: `M = P [A B]`, `Q_xx = H~_xx + A'M_A`,
+    /// `[Q_xu; Q_uu] = H~_:u + [A B]'M_B` (by columns), `Q_uu = L L'`, `Z' = Q_xu L^-T`,
+    /// `K' = -Z' L^-1` and `P_k = Q_xx - Z'Z` (its lower triangle mirrored). The transposes
+    /// come from [`Work::transpose_dynamics`].
     fn factorize(&mut self, qp: &OcpQp) -> bool {
         let n = self.n;
         for k in 0..=n {
@@ -373,26 +416,50 @@ impl Work {
             let abt = &self.abt[k];
             let pn = &self.p[k + 1].data.0;
             // M = P [A B]; Q = H + [A B]' M, by columns (each 25 long: the x rows, then u)
+            let sparse = &self.sparse[k];
             let mut ma = [[0.0; NX]; NX];
             let mut mb = [[0.0; NX]; NU];
-            gemm_acc(&mut ma, pn, a);
+            for ((mj, aj), sc) in ma.iter_mut().zip(a).zip(sparse) {
+                if sc.sparse {
+                    for t in 0..sc.len {
+                        let (r, v) = (sc.rows[t], sc.vals[t]);
+                        for i in 0..NX {
+                            mj[i] += pn[r][i] * v;
+                        }
+                    }
+                } else {
+                    gemv_acc(mj, pn, aj);
+                }
+            }
             gemm_acc(&mut mb, pn, b);
-            let mut q = qp.h[k].data.0;
-            let (qx, qu) = q.split_at_mut(NX);
-            let qx: &mut [[f64; NZ]; NX] = qx.try_into().expect("NX columns");
-            let qu: &mut [[f64; NZ]; NU] = qu.try_into().expect("NU columns");
-            gemm_acc(qx, abt, &ma);
-            gemm_acc(qu, abt, &mb);
+            // Q_xx = H_xx + A' M_A (Q_ux is not needed: Z' comes from Q_xu)
+            let h = &qp.h[k].data.0;
+            let at = &self.at[k];
+            let mut qxx = [[0.0; NX]; NX];
+            for (j, qj) in qxx.iter_mut().enumerate() {
+                qj.copy_from_slice(&h[j][..NX]);
+                let sc = &sparse[j];
+                if sc.sparse {
+                    // by symmetry, Q e_j = M' A e_j: a few rows of M
+                    for t in 0..sc.len {
+                        let (r, v) = (sc.rows[t], sc.vals[t]);
+                        for i in 0..NX {
+                            qj[i] += ma[i][r] * v;
+                        }
+                    }
+                } else {
+                    gemv_acc(qj, at, &ma[j]);
+                }
+            }
+            // [Q_xu; Q_uu] = H_:u + [A B]' M_B
+            let mut qu: [[f64; NZ]; NU] = h[NX..].try_into().expect("NU columns");
+            gemm_acc(&mut qu, abt, &mb);
             let mut quu = SMatrix::<f64, NU, NU>::zeros();
             for j in 0..NU {
                 for i in 0..NU {
                     quu[(i, j)] = 0.5 * (qu[j][NX + i] + qu[i][NX + j]);
                 }
                 quu[(j, j)] += self.sig_u[k][j];
-            }
-            let mut qxx = [[0.0; NX]; NX];
-            for (d, src) in qxx.iter_mut().zip(qx.iter()) {
-                d.copy_from_slice(&src[..NX]);
             }
             let mut qxu = [[0.0; NX]; NU];
             for (d, src) in qxu.iter_mut().zip(qu.iter()) {
@@ -465,13 +532,25 @@ impl Work {
         true
     }
 
-    /// Caches `[A_k B_k]'` (its columns are the rows of `[A_k B_k]`) for one solve.
+    /// Caches `[A_k B_k]'` (its columns are the rows of `[A_k B_k]`), `A_k'` and the sparse
+    /// columns of `A_k` for one solve.
     fn transpose_dynamics(&mut self, qp: &OcpQp) {
-        for ((t, a), b) in self.abt.iter_mut().zip(&qp.a).zip(&qp.b) {
-            let (at, bt) = (transpose(&a.data.0), transpose(&b.data.0));
-            for r in 0..NX {
-                t[r][..NX].copy_from_slice(&at[r]);
-                t[r][NX..].copy_from_slice(&bt[r]);
+        for (((t, at), a), b) in self.abt.iter_mut().zip(&mut self.at).zip(&qp.a).zip(&qp.b) {
+            for (c, col) in a.data.0.iter().enumerate() {
+                for (r, &v) in col.iter().enumerate() {
+                    t[r][c] = v;
+                    at[r][c] = v;
+                }
+            }
+            for (c, col) in b.data.0.iter().enumerate() {
+                for (r, &v) in col.iter().enumerate() {
+                    t[r][NX + c] = v;
+                }
+            }
+        }
+        for (sp, a) in self.sparse.iter_mut().zip(&qp.a) {
+            for (sc, col) in sp.iter_mut().zip(&a.data.0) {
+                *sc = SparseColumn::of(col);
             }
         }
     }
@@ -875,9 +954,22 @@ mod tests {
 
     #[test]
     fn matches_clarabel_on_random_ocp_qps() {
-        for seed in 1..6 {
+        for seed in 1..8 {
             let n = 15;
-            let qp = random_qp(n, seed);
+            let mut qp = random_qp(n, seed);
+            if seed % 2 == 0 {
+                // the sparse-column path: integrator-like columns, as the model's x_L and v_L
+                for a in &mut qp.a {
+                    for j in 0..3 {
+                        a.set_column(j, &SVector::<f64, NX>::from_fn(|i, _| f64::from(i == j)));
+                        let mut c = SVector::<f64, NX>::zeros();
+                        c[9 + j] = 1.0;
+                        c[j] = 0.04;
+                        c[15] = -0.3 * j as f64;
+                        a.set_column(9 + j, &c);
+                    }
+                }
+            }
             let (mut a, mut b) = (QpSolution::new(n), QpSolution::new(n));
             let mut rq = RiccatiQp::new();
             rq.settings.tol_comp = 1e-13;

@@ -90,8 +90,19 @@ fn converged_mode_reaches_a_stationary_plan() {
     // the converged plan is at least as good as one RTI step from the same guess
     let mut w_rti = w.clone();
     w_rti.spec.mpc.mode = SolverMode::Rti;
-    let mut rti = sim::controller(&w_rti);
+    let ocp = quadpulley::ocp::Ocp::from_world(&w_rti);
+    let u0 = ocp.u_des;
+    let mut settings = quadpulley::solver::settings(&w_rti);
+    settings.evaluate_cost = true;
+    let mut rti = quadpulley::solver::Mpc::new(
+        ocp,
+        settings,
+        quadpulley::solver::backend(w_rti.spec.mpc.qp),
+        &x0,
+        &u0,
+    );
     let (_, info_rti) = rti.step(0.0, &x0);
+    assert!(info_rti.cost.is_finite());
     assert!(
         info.cost <= info_rti.cost + 1e-9,
         "converged {} vs rti {}",

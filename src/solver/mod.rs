@@ -35,6 +35,9 @@ pub struct SqpSettings {
     /// RTI: solve the first control step to convergence (converged-mode settings), so that the
     /// real-time iterations start from an optimal plan instead of the hover guess.
     pub converge_first_step: bool,
+    /// RTI: evaluate the NLP cost of the new plan in every step ([`StepInfo::cost`]). Off in
+    /// the tool (no output reads it): it is about 0.07 ms, 6 % of an RTI step at N = 60.
+    pub evaluate_cost: bool,
 }
 
 /// Outcome of one control step.
@@ -90,7 +93,7 @@ pub struct StepInfo {
     /// Work after the measurement arrives: the QP and the step (RTI), all further SQP
     /// iterations (converged) (ms).
     pub feedback_ms: f64,
-    /// NLP cost of the plan after the step.
+    /// NLP cost of the plan after the step (RTI: NaN unless [`SqpSettings::evaluate_cost`]).
     pub cost: f64,
     /// Largest shooting gap of the plan after the step (converged mode; RTI: of the linearization).
     pub max_gap: f64,
@@ -240,7 +243,7 @@ impl Mpc {
             info.status = StepStatus::QpFailed;
         }
         info.feedback_ms += t1.elapsed().as_secs_f64() * 1e3;
-        if q.status.is_usable() {
+        if q.status.is_usable() && self.settings.evaluate_cost {
             info.cost = self.cost(t);
         }
     }
@@ -486,5 +489,6 @@ pub fn settings(w: &crate::world::World) -> SqpSettings {
         tolerance: m.converged.tolerance,
         parallel_sensitivities: m.parallel_sensitivities,
         converge_first_step: m.converge_first_step,
+        evaluate_cost: false,
     }
 }

@@ -1,5 +1,6 @@
-//! The Riccati backend against the Clarabel reference on the QPs of the real RTI loop, and the
-//! steady-state control loop's allocations.
+//! The Riccati backend against the Clarabel reference: on the QPs of the real RTI loop, in the
+//! closed loop, and in the verdicts on every shipped world; and the steady-state control loop's
+//! allocations.
 
 use quadpulley::model::NU;
 use quadpulley::ocp::Ocp;
@@ -156,4 +157,43 @@ fn riccati_closed_loop_passes_like_clarabel_and_allocates_nothing_per_step() {
     let r = sim::run(&w, plant.as_mut(), &mut mpc);
     let rep = quadpulley::report::build(&w, &r);
     assert!(rep.passed, "{:?}", rep.checks);
+}
+
+#[test]
+fn both_backends_give_the_same_verdict_on_every_shipped_world() {
+    use rayon::prelude::*;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .expect("worlds/")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    let verdicts: Vec<(String, bool, bool)> = files
+        .par_iter()
+        .map(|f| {
+            let w = World::from_path(f).expect("a shipped world loads");
+            let passes = |qp| {
+                let mut w = w.clone();
+                w.spec.mpc.qp = qp;
+                let mut mpc = sim::controller(&w);
+                let mut plant = sim::plant(&w);
+                let r = sim::run(&w, plant.as_mut(), &mut mpc);
+                quadpulley::report::build(&w, &r).passed
+            };
+            (
+                f.file_name().unwrap().to_string_lossy().into_owned(),
+                passes(QpBackend::Riccati),
+                passes(QpBackend::Clarabel),
+            )
+        })
+        .collect();
+    assert!(verdicts.len() >= 10, "{verdicts:?}");
+    let differ: Vec<_> = verdicts.iter().filter(|v| v.1 != v.2).collect();
+    assert!(
+        differ.is_empty(),
+        "(world, riccati passes, clarabel passes): {differ:?}"
+    );
+    // not vacuous: the library holds passing and failing worlds
+    assert!(verdicts.iter().any(|v| v.1) && verdicts.iter().any(|v| !v.1));
 }

@@ -2,9 +2,11 @@
 //! `N` directional derivatives in a plain array.
 //!
 //! `num-dual`'s `DualSVec64` stores its derivative as an `Option` of a nalgebra vector, so every
-//! operation branches and moves the option; on the model's ~150 operations per evaluation with
-//! 19 directions this array type is about twice as fast (measured in `bench`). It carries only
-//! what [`super::dynamics`] needs ([`super::Scalar`]); the OCP's derivatives stay on `num-dual`.
+//! operation branches and moves the option. With this array type, 19 instead of 22 directions
+//! and the RK4 stages written in place, one stage's sensitivities went from 8.5-9.5 us to
+//! 5.1-5.5 us (a timing loop over one state; the three changes were not timed apart). It carries
+//! only what [`super::dynamics`] needs ([`super::Scalar`]); the tests check it against
+//! `num-dual`.
 
 use super::Scalar;
 use std::ops::{Add, Div, Mul, Neg, Sub};

@@ -158,6 +158,8 @@ struct Work {
     stp_u: Vec<Vu>,
     stp_lam: Vec<Vx>,
     // factorization
+    // `[A B]'` for the matrix-vector products and Q's u columns; `A'` (its first 20 rows) for
+    // Q_xx, whose products would otherwise also form the unused Q_ux
     abt: Vec<[[f64; NZ]; NX]>,
     at: Vec<[[f64; NX]; NX]>,
     sparse: Vec<[SparseColumn; NX]>,
@@ -276,7 +278,8 @@ impl RiccatiQp {
         }
     }
 
-    /// The workspace for `qp`'s horizon, at the starting point (warm or cold), with `A'`.
+    /// The workspace for `qp`'s horizon, at the starting point (warm or cold), with the
+    /// transposes of [`Work::transpose_dynamics`].
     fn start(&mut self, qp: &OcpQp) -> &mut Work {
         if self.w.as_ref().is_none_or(|w| w.n != qp.horizon) {
             self.w = Some(Work::new(qp.horizon));
@@ -415,7 +418,7 @@ impl Work {
             let (a, b) = (&qp.a[k].data.0, &qp.b[k].data.0);
             let abt = &self.abt[k];
             let pn = &self.p[k + 1].data.0;
-            // M = P [A B]; Q = H + [A B]' M, by columns (each 25 long: the x rows, then u)
+            // M = P [A B], by columns (a sparse column of A takes a few columns of P)
             let sparse = &self.sparse[k];
             let mut ma = [[0.0; NX]; NX];
             let mut mb = [[0.0; NX]; NU];

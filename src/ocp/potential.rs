@@ -29,26 +29,64 @@ pub struct Potential {
     pub cable_points: usize,
 }
 
-impl Potential {
-    #[inline]
-    fn pow_half_alpha<T: Real>(&self, s2: T) -> T {
-        let e = 0.5 * self.alpha;
-        if e.fract() == 0.0 {
-            s2.powi(e as i32)
-        } else {
-            s2.powf(e)
+/// A plate at one time, in eq. 13's coordinates: `s_a = (q_a - c_a) k_a`, `s_b` likewise,
+/// `dn = q_n - n0`.
+struct Frame {
+    a: usize,
+    b: usize,
+    n: usize,
+    c: [f64; 2],
+    k: [f64; 2],
+    n0: f64,
+}
+
+impl Frame {
+    fn new(plate: &Plate, beta: f64, t: f64) -> Self {
+        let span = plate.span_at(t);
+        let [a, b] = plate.normal.in_plane();
+        Self {
+            a,
+            b,
+            n: plate.normal.index(),
+            c: [
+                0.5 * (span[0][0] + span[0][1]),
+                0.5 * (span[1][0] + span[1][1]),
+            ],
+            k: [
+                beta / (span[0][1] - span[0][0]),
+                beta / (span[1][1] - span[1][0]),
+            ],
+            n0: plate.at_time(t),
         }
     }
 
+    /// `(s_a, s_b, dn)` at `q`.
+    #[inline]
+    fn coords<T: Real>(&self, q: &[T; 3]) -> (T, T, T) {
+        (
+            (q[self.a] - self.c[0]) * self.k[0],
+            (q[self.b] - self.c[1]) * self.k[1],
+            q[self.n] - self.n0,
+        )
+    }
+}
+
+/// `s2^e`, by `powi` for integer `e`.
+#[inline]
+fn pow<T: Real>(s2: T, e: f64) -> T {
+    if e.fract() == 0.0 {
+        s2.powi(e as i32)
+    } else {
+        s2.powf(e)
+    }
+}
+
+impl Potential {
     /// Eq. 13 for one plate at time `t`.
     pub fn plate_field<T: Real>(&self, plate: &Plate, t: f64, q: &[T; 3]) -> T {
-        let span = plate.span_at(t);
-        let [a, b] = plate.normal.in_plane();
-        let sa = (q[a] - 0.5 * (span[0][0] + span[0][1])) * (self.beta / (span[0][1] - span[0][0]));
-        let sb = (q[b] - 0.5 * (span[1][0] + span[1][1])) * (self.beta / (span[1][1] - span[1][0]));
-        let dn = q[plate.normal.index()] - plate.at_time(t);
-        (-(self.pow_half_alpha(sa * sa) + self.pow_half_alpha(sb * sb) + dn * dn * self.gamma))
-            .exp()
+        let (sa, sb, dn) = Frame::new(plate, self.beta, t).coords(q);
+        let e = 0.5 * self.alpha;
+        (-(pow(sa * sa, e) + pow(sb * sb, e) + dn * dn * self.gamma)).exp()
     }
 
     /// Eq. 14 and its gradient in `q`, in closed form (the Gauss-Newton models need only
@@ -57,36 +95,20 @@ impl Potential {
     /// (likewise for `b`) and `dE/dq_n = 2 gamma dn`.
     pub fn field_and_gradient(&self, t: f64, q: &[f64; 3]) -> (f64, [f64; 3]) {
         let (mut lam, mut grad) = (0.0, [0.0; 3]);
+        let e = 0.5 * self.alpha;
         for plate in &self.plates {
-            let span = plate.span_at(t);
-            let [a, b] = plate.normal.in_plane();
-            let n = plate.normal.index();
-            let ka = self.beta / (span[0][1] - span[0][0]);
-            let kb = self.beta / (span[1][1] - span[1][0]);
-            let sa = (q[a] - 0.5 * (span[0][0] + span[0][1])) * ka;
-            let sb = (q[b] - 0.5 * (span[1][0] + span[1][1])) * kb;
-            let dn = q[n] - plate.at_time(t);
-            let (pa, pb) = (self.pow_half_alpha(sa * sa), self.pow_half_alpha(sb * sb));
-            let l = (-(pa + pb + dn * dn * self.gamma)).exp();
+            let f = Frame::new(plate, self.beta, t);
+            let (sa, sb, dn) = f.coords(q);
+            let l = (-(pow(sa * sa, e) + pow(sb * sb, e) + dn * dn * self.gamma)).exp();
             // alpha (s^2)^(alpha/2 - 1) s = alpha (s^2)^(alpha/2) / s, written without the division
-            let da = self.alpha * self.pow_half_alpha_minus_one(sa * sa) * sa * ka;
-            let db = self.alpha * self.pow_half_alpha_minus_one(sb * sb) * sb * kb;
+            let da = self.alpha * pow(sa * sa, e - 1.0) * sa * f.k[0];
+            let db = self.alpha * pow(sb * sb, e - 1.0) * sb * f.k[1];
             lam += l;
-            grad[a] -= l * da;
-            grad[b] -= l * db;
-            grad[n] -= l * 2.0 * self.gamma * dn;
+            grad[f.a] -= l * da;
+            grad[f.b] -= l * db;
+            grad[f.n] -= l * 2.0 * self.gamma * dn;
         }
         (lam, grad)
-    }
-
-    #[inline]
-    fn pow_half_alpha_minus_one(&self, s2: f64) -> f64 {
-        let e = 0.5 * self.alpha - 1.0;
-        if e.fract() == 0.0 {
-            s2.powi(e as i32)
-        } else {
-            s2.powf(e)
-        }
     }
 
     /// Eq. 14: the sum over plates.

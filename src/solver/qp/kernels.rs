@@ -14,13 +14,7 @@ pub fn gemm_acc<const M: usize, const K: usize, const N: usize>(
     b: &[[f64; K]; N],
 ) {
     for (cj, bj) in c.iter_mut().zip(b) {
-        let mut acc = *cj;
-        for (ar, &s) in a.iter().zip(bj) {
-            for i in 0..M {
-                acc[i] += ar[i] * s;
-            }
-        }
-        *cj = acc;
+        gemv_acc(cj, a, bj);
     }
 }
 

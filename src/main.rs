@@ -69,7 +69,7 @@ enum Command {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
-        /// Also write a Markdown summary here.
+        /// Also append a Markdown summary to this file.
         #[arg(long)]
         summary: Option<PathBuf>,
     },
@@ -129,6 +129,29 @@ impl std::fmt::Display for CliError {
     }
 }
 
+/// Writes to standard output. A closed pipe (`| head`) ends the output quietly, as other
+/// command-line tools do: the work is done and the exit code stays the verdict's. Any other
+/// failure (a full disk) is an I/O error.
+fn emit(text: &str) -> Result<(), CliError> {
+    let mut o = std::io::stdout().lock();
+    match o.write_all(text.as_bytes()).and_then(|_| o.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(CliError::Io(format!(
+            "cannot write to the standard output: {e}"
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// `println!` through [`emit`], returning its error.
+macro_rules! outln {
+    ($($t:tt)*) => { emit(&format!("{}\n", format_args!($($t)*)))? };
+}
+
+/// `eprintln!` that never panics: a message lost on a closed standard error is not a failure.
+macro_rules! errln {
+    ($($t:tt)*) => {{ let _ = writeln!(std::io::stderr(), $($t)*); }};
+}
+
 fn load_world(path: Option<&PathBuf>) -> Result<World, CliError> {
     match path {
         Some(p) => World::from_path(p).map_err(CliError::World),
@@ -168,21 +191,23 @@ fn cmd_run(
     );
     let w = World::from_spec(w.spec, &text, &w.source).map_err(CliError::World)?;
     let dir = out.unwrap_or_else(|| PathBuf::from("out").join(&w.spec.name));
-    std::fs::create_dir_all(&dir).map_err(|e| {
-        CliError::Io(format!(
-            "{}: cannot create the output folder: {e}",
-            dir.display()
-        ))
-    })?;
+    let inputs: Vec<&std::path::Path> = world
+        .iter()
+        .chain(from_sweep.as_ref().map(|(s, _)| s))
+        .map(|p| p.as_path())
+        .collect();
+    report::output::check_target(&dir, "run", &inputs).map_err(CliError::Io)?;
+    let stage = report::output::Staging::new(&dir, "run", None).map_err(CliError::Io)?;
     let mut mpc = sim::controller(&w);
     let mut plant = sim::plant(&w);
     let result = sim::run(&w, plant.as_mut(), &mut mpc);
     let rep = report::build(&w, &result);
-    report::write_outputs(&dir, &w, &result, &rep)
+    report::write_outputs(stage.path(), &w, &result, &rep)
         .map_err(|e| CliError::Io(format!("{}: cannot write the outputs: {e}", dir.display())))?;
+    stage.commit(&[]).map_err(CliError::Io)?;
     if !quiet {
-        print!("{}", report::summary(&w, &result, &rep));
-        println!("outputs in {}", dir.display());
+        emit(&report::summary(&w, &result, &rep))?;
+        outln!("outputs in {}", dir.display());
     }
     if let sim::RunOutcome::PlantFailed { t_s, error } = &result.outcome {
         return Err(CliError::Numerical(format!(
@@ -222,10 +247,22 @@ fn cmd_model(world: Option<PathBuf>) -> Result<(), CliError> {
             (Ok(xd), Ok(xn)) => serde_json::json!({ "xdot": xd, "x_next": xn }),
             (Err(e), _) | (_, Err(e)) => serde_json::json!({ "error": e.to_string() }),
         };
-        writeln!(out, "{value}").map_err(|e| CliError::Io(format!("stdout: {e}")))?;
+        if !written(writeln!(out, "{value}"))? {
+            return Ok(());
+        }
     }
-    out.flush()
-        .map_err(|e| CliError::Io(format!("stdout: {e}")))
+    written(out.flush()).map(|_| ())
+}
+
+/// `Ok(false)` when standard output was closed (stop quietly), an error for other failures.
+fn written(r: std::io::Result<()>) -> Result<bool, CliError> {
+    match r {
+        Ok(()) => Ok(true),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(false),
+        Err(e) => Err(CliError::Io(format!(
+            "cannot write to the standard output: {e}"
+        ))),
+    }
 }
 
 /// Arguments of `bench`.
@@ -290,19 +327,19 @@ fn cmd_bench(a: BenchArgs) -> Result<(), CliError> {
                     ModeArg::Converged => SolverMode::Converged,
                 };
                 if !json {
-                    eprintln!("bench: {backend:?} {mode:?} N = {n} ...");
+                    errln!("bench: {backend:?} {mode:?} N = {n} ...");
                 }
                 cases.push(quadpulley::bench::run_case(&w, backend, mode, n, duration));
             }
         }
     }
     if json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({ "world": w.spec.name, "versions": report::versions(), "cases": cases })
         );
     } else {
-        print!("{}", quadpulley::bench::table(&cases));
+        emit(&quadpulley::bench::table(&cases))?;
     }
     Ok(())
 }
@@ -312,12 +349,12 @@ fn cmd_plan(sweep: PathBuf, json: bool) -> Result<(), CliError> {
     for r in &plan.runs {
         let params: serde_json::Map<String, serde_json::Value> = r.params.iter().cloned().collect();
         if json {
-            println!(
+            outln!(
                 "{}",
                 serde_json::json!({ "index": r.index, "id": r.id, "seed": r.seed, "params": params })
             );
         } else {
-            println!(
+            outln!(
                 "{:>5}  {}  {}",
                 r.index,
                 r.id,
@@ -330,7 +367,7 @@ fn cmd_plan(sweep: PathBuf, json: bool) -> Result<(), CliError> {
         }
     }
     if !json {
-        println!("{} runs, plan {}", plan.runs.len(), plan.hash);
+        outln!("{} runs, plan {}", plan.runs.len(), plan.hash);
     }
     Ok(())
 }
@@ -387,9 +424,12 @@ struct SweepArgs {
     /// job (JOB_COMPLETION_INDEX with QUADPULLEY_SHARDS) or GitLab (CI_NODE_INDEX, CI_NODE_TOTAL).
     #[arg(long)]
     shard_from_env: bool,
-    /// Also write a Markdown summary here (for CI pages).
+    /// Also append a Markdown summary to this file (for CI pages).
     #[arg(long)]
     summary: Option<PathBuf>,
+    /// Discard the runs of an interrupted sweep in `<out>.partial` instead of resuming them.
+    #[arg(long)]
+    restart: bool,
 }
 
 fn cmd_sweep(a: SweepArgs) -> Result<bool, CliError> {
@@ -410,19 +450,34 @@ fn cmd_sweep(a: SweepArgs) -> Result<bool, CliError> {
             plan.runs.len()
         )));
     }
-    // fail early, before any run, when the folder cannot be written
-    std::fs::create_dir_all(&a.out)
-        .and_then(|_| quadpulley::report::write_atomic(&a.out.join(".write-test"), b"ok"))
-        .and_then(|_| std::fs::remove_file(a.out.join(".write-test")))
-        .map_err(|e| {
-            CliError::Io(format!(
-                "{}: cannot write the output folder: {e}",
-                a.out.display()
-            ))
-        })?;
-    let jobs = a
-        .jobs
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if let Some(p) = &a.summary {
+        report::output::check_file_target(p, "--summary").map_err(CliError::Io)?;
+    }
+    report::output::check_target(&a.out, "sweep", &[a.sweep.as_path()]).map_err(CliError::Io)?;
+    let key = format!("plan {} shard {k}/{n}", plan.hash);
+    let partial = exec::open_partial(&a.out, &key, &runs, a.restart).map_err(CliError::Io)?;
+    let kept: std::collections::HashSet<&str> =
+        partial.done.iter().map(|s| s.id.as_str()).collect();
+    let todo: Vec<&quadpulley::sweep::PlannedRun> = runs
+        .iter()
+        .copied()
+        .filter(|r| !kept.contains(r.id.as_str()))
+        .collect();
+    if !partial.done.is_empty() {
+        errln!(
+            "resuming {}: {} of {} runs already done",
+            partial.stage.path().display(),
+            partial.done.len(),
+            runs.len()
+        );
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let jobs = match a.jobs {
+        Some(0) => return Err(CliError::Input("--jobs must be at least 1".into())),
+        Some(j) => j.min(cores),
+        None => cores,
+    }
+    .min(todo.len().max(1));
     let start = std::time::Instant::now();
     let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
         let b = indicatif::ProgressBar::new(runs.len() as u64);
@@ -432,6 +487,7 @@ fn cmd_sweep(a: SweepArgs) -> Result<bool, CliError> {
             )
             .expect("a valid template"),
         );
+        b.set_position(partial.done.len() as u64);
         b
     });
     let progress = |done: usize, total: usize, s: &exec::RunSummary| match &bar {
@@ -439,13 +495,21 @@ fn cmd_sweep(a: SweepArgs) -> Result<bool, CliError> {
             b.set_position(done as u64);
             b.set_message(format!("last: {} {}", s.id, s.verdict));
         }
-        None => eprintln!("[{done}/{total}] {} {}", exec::run_label(s), s.verdict),
+        None => errln!("[{done}/{total}] {} {}", exec::run_label(s), s.verdict),
     };
-    let summaries = exec::run_all(&runs, &a.out, jobs, &progress)
-        .map_err(|e| CliError::Io(format!("{}: {e}", a.out.display())))?;
+    let fresh = exec::run_all(&todo, partial.stage.path(), jobs, partial.done.len(), &progress)
+        .map_err(|e| {
+            CliError::Io(format!(
+                "{e}; the runs done are kept in {}, and the same command resumes them",
+                partial.stage.path().display()
+            ))
+        })?;
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
+    let mut summaries = partial.done.clone();
+    summaries.extend(fresh);
+    summaries.sort_by_key(|s| s.index);
     let info = exec::ShardInfo {
         sweep: plan.spec.name.clone(),
         plan_hash: plan.hash.clone(),
@@ -456,15 +520,24 @@ fn cmd_sweep(a: SweepArgs) -> Result<bool, CliError> {
         gate: plan.spec.gate.clone(),
         labels: plan.labels.clone(),
     };
-    let ok = exec::write_outputs(&a.out, &info, &summaries, a.summary.as_deref()).map_err(|e| {
+    let ok = exec::write_outputs(partial.stage.path(), &info, &summaries).map_err(|e| {
         CliError::Io(format!(
             "{}: cannot write the outputs: {e}",
             a.out.display()
         ))
     })?;
+    let exec::Partial { stage, .. } = partial;
+    stage
+        .commit(&[exec::PARTIAL, exec::LOCK])
+        .map_err(CliError::Io)?;
+    if let Some(p) = &a.summary {
+        exec::write_markdown(p, &info, &summaries).map_err(|e| {
+            CliError::Io(format!("--summary {}: cannot write: {e}", p.display()))
+        })?;
+    }
     let (_, rate) = exec::gate(&summaries, &info.gate);
     let wall = start.elapsed().as_secs_f64();
-    println!(
+    outln!(
         "sweep {} shard {k}/{n}: {} runs in {:.1} s ({:.2} runs/s, {jobs} jobs), pass rate {:.1} %, gate {}; outputs in {}",
         plan.spec.name,
         summaries.len(),
@@ -480,7 +553,7 @@ fn cmd_sweep(a: SweepArgs) -> Result<bool, CliError> {
 fn cmd_merge(dirs: Vec<PathBuf>, out: PathBuf, summary: Option<PathBuf>) -> Result<bool, CliError> {
     let ok = quadpulley::sweep::merge::merge(&dirs, &out, summary.as_deref())
         .map_err(CliError::Input)?;
-    println!(
+    outln!(
         "merged {} shard(s) into {}: gate {}",
         dirs.len(),
         out.display(),
@@ -496,10 +569,10 @@ fn cmd_check(world: PathBuf, resolved: bool) -> Result<(), CliError> {
         let plan = quadpulley::sweep::plan_file(&world).map_err(CliError::World)?;
         if resolved {
             for r in &plan.runs {
-                println!("# run {} {}\n{}", r.index, r.id, r.world.resolved_toml());
+                outln!("# run {} {}\n{}", r.index, r.id, r.world.resolved_toml());
             }
         } else {
-            println!(
+            outln!(
                 "{}: ok (sweep `{}`, {} runs, plan {})",
                 world.display(),
                 plan.spec.name,
@@ -511,9 +584,9 @@ fn cmd_check(world: PathBuf, resolved: bool) -> Result<(), CliError> {
     }
     let w = World::from_path(&world).map_err(CliError::World)?;
     if resolved {
-        print!("{}", w.resolved_toml());
+        emit(&w.resolved_toml())?;
     } else {
-        println!("{}: ok (world `{}`)", world.display(), w.spec.name);
+        outln!("{}: ok (world `{}`)", world.display(), w.spec.name);
     }
     Ok(())
 }
@@ -542,7 +615,7 @@ fn main() -> ExitCode {
     match result {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
-            eprintln!("quadpulley: error: {e}");
+            errln!("quadpulley: error: {e}");
             ExitCode::from(e.code())
         }
     }

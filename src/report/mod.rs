@@ -6,6 +6,7 @@
 
 pub mod gate;
 pub mod html;
+pub mod output;
 pub mod plot;
 
 use crate::model::{NU, NX, idx};
@@ -285,7 +286,8 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
     w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
 }
 
-/// Writes all outputs of a run into `dir` (created if needed); `report.json` last.
+/// Writes all outputs of a run into `dir` (created if needed; a staging folder of
+/// [`output::Staging`] for the command line); `report.json` last.
 pub fn write_outputs(
     dir: &Path,
     world: &World,
@@ -301,6 +303,10 @@ pub fn write_outputs(
     write_atomic(
         &dir.join("world.resolved.toml"),
         world.resolved_toml().as_bytes(),
+    )?;
+    write_atomic(
+        &dir.join("report.html"),
+        html::run_page(world, r, rep).as_bytes(),
     )?;
     let mut text = serde_json::to_string_pretty(&rep.json).map_err(std::io::Error::other)?;
     text.push('\n');

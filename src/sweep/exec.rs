@@ -1,12 +1,16 @@
 //! Running a plan (or a shard of it) in parallel and writing its outputs.
 //!
-//! Each run's small summary streams to `runs.jsonl.partial` as it finishes and its own pages go
-//! to `runs/<id>/`; trajectories are never held for more than the run that made them. At the end
-//! the outputs are written under temporary names and renamed into place: `runs.jsonl` (plan
-//! order), `summary.csv`, `junit.xml`, `report.html`, `shard.json`, and the Markdown summary if
-//! asked for. A run that panics or fails numerically is recorded as an error and the sweep goes on.
+//! A sweep works in `<out>.partial/` beside its output folder (see [`open_partial`]), locked
+//! while it runs. Each run's small summary streams to `runs.jsonl.partial` as it finishes and its
+//! own pages go to `runs/<id>/`; trajectories are never held for more than the run that made
+//! them. A killed sweep leaves that folder, and the same command resumes it: the runs done are
+//! kept, the rest run. At the end the outputs are written there, `runs.jsonl` (plan order),
+//! `summary.csv`, `junit.xml`, `report.html`, `shard.json`, and the folder takes the output
+//! folder's place at once ([`crate::report::output::Staging::commit`]). A run that panics or
+//! fails numerically is recorded as an error and the sweep goes on; an I/O failure stops it.
 
 use super::{GateMode, Plan, PlannedRun};
+use crate::report::output::{self, MARKER, Marker, Staging};
 use crate::report::{self, write_atomic};
 use crate::sim;
 use serde::{Deserialize, Serialize};
@@ -85,8 +89,9 @@ pub struct ShardInfo {
     pub labels: Vec<String>,
 }
 
-/// Runs one planned run; writes its pages to `dir/runs/<id>/`.
-pub fn run_one(run: &PlannedRun, dir: &Path) -> RunSummary {
+/// Runs one planned run; writes its pages to `dir/runs/<id>/`. `Err` when the pages could not
+/// be written (an I/O failure of the sweep, not an outcome of the run).
+pub fn run_one(run: &PlannedRun, dir: &Path) -> Result<RunSummary, String> {
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         let w = &run.world;
         let mut mpc = sim::controller(w);
@@ -125,7 +130,7 @@ pub fn run_one(run: &PlannedRun, dir: &Path) -> RunSummary {
                 .cloned()
                 .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
                 .unwrap_or_else(|| "panic".into());
-            base("error", vec![format!("the run crashed: {msg}")])
+            Ok(base("error", vec![format!("the run crashed: {msg}")]))
         }
         Ok((r, rep, pages)) => {
             let mut s = base(if rep.passed { "pass" } else { "fail" }, Vec::new());
@@ -136,8 +141,7 @@ pub fn run_one(run: &PlannedRun, dir: &Path) -> RunSummary {
                 ));
             }
             if let Some(e) = pages {
-                s.reasons
-                    .push(format!("could not write the run's pages: {e}"));
+                return Err(format!("run {}: cannot write its pages: {e}", run.id));
             }
             for c in rep.checks.iter().filter(|c| !c.passed) {
                 s.failed_checks.push(c.name.into());
@@ -162,7 +166,7 @@ pub fn run_one(run: &PlannedRun, dir: &Path) -> RunSummary {
                     .unwrap_or(0.0),
                 real_time_factor: r.final_time / r.total_wall_s.max(1e-9),
             });
-            s
+            Ok(s)
         }
     }
 }
@@ -184,41 +188,107 @@ pub fn gate(summaries: &[RunSummary], g: &super::SweepGate) -> (bool, f64) {
     (ok, rate)
 }
 
-/// Runs `runs` on `jobs` threads into `dir`; `progress` reports each finished run.
+/// Name of the streaming results file in an unfinished sweep's folder.
+pub const PARTIAL: &str = "runs.jsonl.partial";
+
+/// Runs `runs` on `jobs` threads into `dir`, appending each finished run's line to
+/// [`PARTIAL`] as it ends; `progress` reports each (counting from `done_before`). The first
+/// I/O failure stops the sweep: no new run starts, and it is the error.
 pub fn run_all(
     runs: &[&PlannedRun],
     dir: &Path,
     jobs: usize,
+    done_before: usize,
     progress: &(dyn Fn(usize, usize, &RunSummary) + Sync),
-) -> std::io::Result<Vec<RunSummary>> {
-    std::fs::create_dir_all(dir)?;
-    let partial = dir.join("runs.jsonl.partial");
-    let file = Mutex::new(std::io::BufWriter::new(std::fs::File::create(&partial)?));
+) -> Result<Vec<RunSummary>, String> {
+    let partial = dir.join(PARTIAL);
+    let io = |e: std::io::Error| format!("{}: {e}", partial.display());
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&partial)
+        .map_err(io)?;
+    let file = Mutex::new(file);
+    let failed: Mutex<Option<String>> = Mutex::new(None);
+    let stop = std::sync::atomic::AtomicBool::new(false);
     let done = Mutex::new(Vec::with_capacity(runs.len()));
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.max(1))
         .build()
-        .map_err(std::io::Error::other)?;
-    let total = runs.len();
+        .map_err(|e| format!("cannot start {jobs} threads: {e}"))?;
+    let total = done_before + runs.len();
+    let fail = |m: String| {
+        stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        let mut f = failed.lock().unwrap_or_else(|p| p.into_inner());
+        f.get_or_insert(m);
+    };
     pool.install(|| {
         use rayon::prelude::*;
         runs.par_iter().for_each(|r| {
-            let s = run_one(r, dir);
-            let line = serde_json::to_string(&s).expect("serializable");
-            if let Ok(mut f) = file.lock() {
-                let _ = writeln!(f, "{line}");
-                let _ = f.flush();
+            if stop.load(std::sync::atomic::Ordering::SeqCst) {
+                return;
             }
-            let mut d = done.lock().expect("no panics while holding it");
+            let s = match run_one(r, dir) {
+                Ok(s) => s,
+                Err(e) => return fail(e),
+            };
+            let line = match serde_json::to_string(&s) {
+                Ok(l) => l + "\n",
+                Err(e) => return fail(format!("run {}: {e}", s.id)),
+            };
+            {
+                let mut f = file.lock().unwrap_or_else(|p| p.into_inner());
+                // one write per whole line: a killed sweep leaves at most one torn line
+                if let Err(e) = f.write_all(line.as_bytes()).and_then(|_| f.sync_data()) {
+                    return fail(io(e));
+                }
+            }
+            let mut d = done.lock().unwrap_or_else(|p| p.into_inner());
             d.push(s);
-            progress(d.len(), total, d.last().expect("just pushed"));
+            progress(done_before + d.len(), total, d.last().expect("just pushed"));
         });
     });
-    drop(file);
-    let mut out = done.into_inner().expect("no poisoning");
+    if let Some(e) = failed.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(e);
+    }
+    let mut out = done.into_inner().unwrap_or_else(|p| p.into_inner());
     out.sort_by_key(|s| s.index);
-    let _ = std::fs::remove_file(&partial);
     Ok(out)
+}
+
+/// The runs already done in an unfinished sweep's folder: whole, parseable lines of
+/// [`PARTIAL`] whose run is in `wanted` and whose pages are there (a run that broke has
+/// none). The file is rewritten with just those lines, so that a torn last line goes.
+pub fn resume_done(dir: &Path, wanted: &[&PlannedRun]) -> Result<Vec<RunSummary>, String> {
+    let partial = dir.join(PARTIAL);
+    let text = match std::fs::read_to_string(&partial) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+        Err(e) => return Err(format!("{}: cannot read: {e}", partial.display())),
+    };
+    let want: std::collections::HashMap<&str, usize> =
+        wanted.iter().map(|r| (r.id.as_str(), r.index)).collect();
+    let mut seen = std::collections::HashSet::new();
+    let mut kept = Vec::new();
+    let mut lines = String::new();
+    let whole = text.rfind('\n').map_or("", |i| &text[..i]);
+    for l in whole.lines() {
+        let Ok(s) = serde_json::from_str::<RunSummary>(l) else {
+            continue;
+        };
+        let pages = dir.join("runs").join(&s.id);
+        let complete = s.verdict == "error"
+            || (pages.join("report.json").is_file() && pages.join("report.html").is_file());
+        if want.get(s.id.as_str()) == Some(&s.index) && complete && seen.insert(s.id.clone()) {
+            lines += l;
+            lines.push('\n');
+            kept.push(s);
+        }
+    }
+    write_atomic(&partial, lines.as_bytes())
+        .map_err(|e| format!("{}: cannot write: {e}", partial.display()))?;
+    kept.sort_by_key(|s| s.index);
+    Ok(kept)
 }
 
 /// Writes the combined outputs of `summaries` (plan order) into `dir`.
@@ -226,7 +296,6 @@ pub fn write_outputs(
     dir: &Path,
     info: &ShardInfo,
     summaries: &[RunSummary],
-    summary_md: Option<&Path>,
 ) -> std::io::Result<bool> {
     std::fs::create_dir_all(dir)?;
     let mut jsonl = String::new();
@@ -242,9 +311,6 @@ pub fn write_outputs(
         &dir.join("report.html"),
         report::html::sweep_page(info, summaries, ok, rate).as_bytes(),
     )?;
-    if let Some(p) = summary_md {
-        write_markdown(p, info, summaries)?;
-    }
     let mut text = serde_json::to_string_pretty(info).map_err(std::io::Error::other)?;
     text.push('\n');
     write_atomic(&dir.join("shard.json"), text.as_bytes())?;
@@ -358,14 +424,20 @@ fn junit(info: &ShardInfo, summaries: &[RunSummary]) -> std::io::Result<String> 
     rep.to_string().map_err(std::io::Error::other)
 }
 
-/// Writes the Markdown summary (for CI pages such as GitHub's step summary).
+/// Appends the Markdown summary to `path` (for CI pages such as GitHub's step summary, which
+/// is appended to; a user's file is never replaced).
 pub fn write_markdown(
     path: &Path,
     info: &ShardInfo,
     summaries: &[RunSummary],
 ) -> std::io::Result<()> {
     let (ok, rate) = gate(summaries, &info.gate);
-    write_atomic(path, markdown(info, summaries, ok, rate).as_bytes())
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)?;
+    f.write_all(markdown(info, summaries, ok, rate).as_bytes())?;
+    f.sync_data()
 }
 
 fn markdown(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f64) -> String {
@@ -436,4 +508,121 @@ pub fn read_jsonl(path: &Path) -> Result<Vec<RunSummary>, String> {
                 .map_err(|e| format!("{}:{}: corrupt run line: {e}", path.display(), i + 1))
         })
         .collect()
+}
+
+/// Name of the lock file in an unfinished sweep's folder.
+pub const LOCK: &str = ".quadpulley-lock";
+
+/// An unfinished sweep's folder, locked for this process.
+#[derive(Debug)]
+pub struct Partial {
+    /// The folder, committed into the output folder at the end.
+    pub stage: Staging,
+    /// Runs already done by an earlier, interrupted sweep of the same plan and shard.
+    pub done: Vec<RunSummary>,
+    _lock: std::fs::File,
+}
+
+/// The unfinished sweep's folder of `out`: `<out>.partial` beside it.
+pub fn partial_dir(out: &Path) -> Result<std::path::PathBuf, String> {
+    let abs = output::resolve(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let name = abs
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    Ok(abs.with_file_name(format!("{name}.partial")))
+}
+
+/// Opens (or makes) the unfinished sweep's folder of `out` for the plan and shard `key`, and
+/// locks it: a second sweep into the same folder is refused while the first runs. A folder of
+/// the same key is resumed (unless `restart`); one of another key is refused unless `restart`,
+/// which removes it, having checked that it holds only files that a sweep writes.
+pub fn open_partial(
+    out: &Path,
+    key: &str,
+    runs: &[&PlannedRun],
+    restart: bool,
+) -> Result<Partial, String> {
+    let dir = partial_dir(out)?;
+    let shown = dir.display().to_string();
+    let io = |e: std::io::Error| format!("{shown}: {e}");
+    let existed = dir.exists();
+    if existed {
+        let m = output::read_marker(&dir).filter(|m| m.kind == "sweep-partial");
+        if m.is_none() {
+            return Err(format!(
+                "{shown}: exists and is not an unfinished quadpulley sweep; move it, or give another --out"
+            ));
+        }
+    } else {
+        std::fs::create_dir_all(&dir).map_err(|e| {
+            format!("{}: cannot create the output folder: {e}", out.display())
+        })?;
+    }
+    let lock = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(dir.join(LOCK))
+        .map_err(|e| format!("{}: cannot write the output folder: {e}", out.display()))?;
+    match lock.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            return Err(format!(
+                "{shown}: another quadpulley sweep is writing into this folder; wait for it, or give another --out"
+            ));
+        }
+        Err(std::fs::TryLockError::Error(e)) => return Err(io(e)),
+    }
+    let old = output::read_marker(&dir);
+    let same = old.as_ref().and_then(|m| m.key.as_deref()) == Some(key);
+    if existed && (restart || !same) {
+        if !restart {
+            return Err(format!(
+                "{shown}: holds an unfinished sweep of another plan or shard ({}); rerun that one to finish it, or pass --restart to discard it",
+                old.and_then(|m| m.key).unwrap_or_default()
+            ));
+        }
+        clear_partial(&dir)?;
+    }
+    let mut text = serde_json::to_string_pretty(&Marker::new("sweep-partial", Some(key.into())))
+        .map_err(|e| io(e.into()))?;
+    text.push('\n');
+    write_atomic(&dir.join(MARKER), text.as_bytes()).map_err(io)?;
+    let done = if existed && same && !restart {
+        resume_done(&dir, runs)?
+    } else {
+        Vec::new()
+    };
+    Ok(Partial {
+        stage: Staging::adopt(dir, out, "sweep", Some(key.into())),
+        done,
+        _lock: lock,
+    })
+}
+
+/// Removes an unfinished sweep's files, refusing if it holds any that a sweep does not write.
+fn clear_partial(dir: &Path) -> Result<(), String> {
+    let files = output::list_files(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let ours = |f: &str| {
+        let parts: Vec<&str> = f.split('/').collect();
+        match parts.as_slice() {
+            [top] => [MARKER, LOCK, PARTIAL].contains(top) || top.contains(".tmp-"),
+            ["runs", _, page] => {
+                ["report.json", "report.html"].contains(page) || page.contains(".tmp-")
+            }
+            _ => false,
+        }
+    };
+    if let Some(f) = files.iter().find(|f| !ours(f)) {
+        return Err(format!(
+            "{}: holds `{f}`, which quadpulley did not write; move it first",
+            dir.display()
+        ));
+    }
+    for f in files.iter().filter(|f| f.as_str() != LOCK) {
+        std::fs::remove_file(dir.join(f)).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    let _ = std::fs::remove_dir_all(dir.join("runs"));
+    Ok(())
 }

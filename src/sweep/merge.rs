@@ -2,13 +2,20 @@
 //! run of the plan exactly once.
 
 use super::exec::{RunSummary, ShardInfo, read_jsonl, write_outputs};
+use crate::report::output::{Staging, check_file_target, check_target};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-/// Reads, checks and merges shard folders into `out`; returns the gate's verdict.
+/// Reads, checks and merges shard folders into `out` (a folder of its own, checked before any
+/// work, see [`check_target`]); returns the gate's verdict.
 pub fn merge(dirs: &[PathBuf], out: &Path, summary_md: Option<&Path>) -> Result<bool, String> {
     if dirs.is_empty() {
         return Err("merge needs at least one shard folder".into());
+    }
+    let inputs: Vec<&Path> = dirs.iter().map(|d| d.as_path()).collect();
+    check_target(out, "merge", &inputs)?;
+    if let Some(p) = summary_md {
+        check_file_target(p, "--summary")?;
     }
     let mut infos: Vec<ShardInfo> = Vec::new();
     let mut runs: Vec<(RunSummary, PathBuf)> = Vec::new();
@@ -66,8 +73,6 @@ pub fn merge(dirs: &[PathBuf], out: &Path, summary_md: Option<&Path>) -> Result<
             missing[0]
         ));
     }
-    // stage the combined output, then move it into place
-    let stage = out.with_extension(format!("merging-{}", std::process::id()));
     let info = ShardInfo {
         shard: [1, 1],
         run_ids: plan.plan_ids.clone(),
@@ -78,31 +83,30 @@ pub fn merge(dirs: &[PathBuf], out: &Path, summary_md: Option<&Path>) -> Result<
         .iter()
         .map(|id| by_id[id.as_str()].0.clone())
         .collect();
-    let result = (|| -> std::io::Result<bool> {
-        std::fs::create_dir_all(stage.join("runs"))?;
+    // stage the combined output beside `out`, then put it in place at once
+    let stage = Staging::new(out, "merge", Some(plan.plan_hash.clone()))?;
+    let dir = stage.path().to_path_buf();
+    let ok = (|| -> std::io::Result<bool> {
         for id in &plan.plan_ids {
             let src = by_id[id.as_str()].1.join("runs").join(id);
             if src.is_dir() {
-                let dst = stage.join("runs").join(id);
+                let dst = dir.join("runs").join(id);
                 std::fs::create_dir_all(&dst)?;
                 for e in std::fs::read_dir(&src)? {
                     let e = e?;
-                    std::fs::copy(e.path(), dst.join(e.file_name()))?;
+                    if e.file_type()?.is_file() {
+                        std::fs::copy(e.path(), dst.join(e.file_name()))?;
+                    }
                 }
             }
         }
-        let ok = write_outputs(&stage, &info, &merged, None)?;
-        if out.exists() {
-            std::fs::remove_dir_all(out)?;
-        }
-        std::fs::rename(&stage, out)?;
-        if let Some(p) = summary_md {
-            super::exec::write_markdown(p, &info, &merged)?;
-        }
-        Ok(ok)
-    })();
-    result.map_err(|e| {
-        let _ = std::fs::remove_dir_all(&stage);
-        format!("{}: cannot write the merged outputs: {e}", out.display())
-    })
+        write_outputs(&dir, &info, &merged)
+    })()
+    .map_err(|e| format!("{}: cannot write the merged outputs: {e}", out.display()))?;
+    stage.commit(&[])?;
+    if let Some(p) = summary_md {
+        super::exec::write_markdown(p, &info, &merged)
+            .map_err(|e| format!("--summary {}: cannot write: {e}", p.display()))?;
+    }
+    Ok(ok)
 }

@@ -314,6 +314,22 @@ fn cmd_bench(a: BenchArgs) -> Result<(), CliError> {
             "--duration must be a positive number of seconds".into(),
         ));
     }
+    // every case under the same limits as a world file
+    for &n in &horizons {
+        let mut spec = w.spec.clone();
+        spec.mpc.horizon = n;
+        if let Some(d) = duration {
+            spec.simulation.t_final = d;
+        }
+        World::from_spec(spec, "", &w.source).map_err(|e| {
+            CliError::Input(format!(
+                "--horizons {n}{}: {}: {}",
+                duration.map_or(String::new(), |d| format!(" with --duration {d}")),
+                e.field,
+                e.message
+            ))
+        })?;
+    }
     let mut cases = Vec::new();
     for &b in &backends {
         for &m in &modes {

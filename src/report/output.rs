@@ -153,7 +153,7 @@ pub fn check_target(out: &Path, kind: &str, inputs: &[&Path]) -> Result<Target, 
     }
     let meta = match std::fs::symlink_metadata(&abs) {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Target::New),
-        Err(e) => return Err(format!("{shown}: cannot read: {e}")),
+        Err(e) => return Err(format!("{shown}: cannot write the output folder: {e}")),
         Ok(m) => m,
     };
     if !meta.is_dir() {

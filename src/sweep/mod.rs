@@ -180,6 +180,9 @@ pub fn fnv_hex(bytes: &[u8]) -> String {
     format!("{h:016x}")
 }
 
+/// Most runs in one plan.
+pub const MAX_RUNS: usize = 100_000;
+
 /// Whether a TOML text is a sweep file (it has a top-level `base`).
 pub fn is_sweep(text: &str) -> bool {
     toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key("base"))
@@ -259,6 +262,19 @@ pub fn plan_file(path: &Path) -> Result<Plan, SweepError> {
 
 /// Plans sweep text; `dir` resolves the base world's relative path.
 pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> {
+    if let Ok(t) = toml::from_str::<toml::Table>(text)
+        && !t.contains_key("base")
+        && ["vehicle", "cable", "mpc", "initial", "goal", "obstacles", "simulation", "gate"]
+            .iter()
+            .any(|k| t.contains_key(*k))
+    {
+        return Err(err(
+            file,
+            text,
+            "base",
+            "this is a world file, not a sweep: give it to `quadpulley run` (or `check`); a sweep names its base world with `base`".into(),
+        ));
+    }
     let spec: SweepFile =
         toml::from_str(text).map_err(|e| crate::world::parse_error(text, file, &e))?;
     if spec.random_draws == 0 {
@@ -398,16 +414,22 @@ pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> 
             random.push(i);
         }
     }
-    let grid_points: usize = grid.iter().map(|(_, v)| v.len()).product();
-    let total = grid_points * spec.random_draws;
-    if total > 1_000_000 {
+    // checked: a 65536^4 grid must not wrap around to a small number
+    let total = grid
+        .iter()
+        .try_fold(1usize, |acc, (_, v)| acc.checked_mul(v.len()))
+        .and_then(|g| g.checked_mul(spec.random_draws).map(|t| (g, t)))
+        .filter(|(_, t)| *t <= MAX_RUNS);
+    let Some((grid_points, total)) = total else {
+        let approx: f64 = grid.iter().map(|(_, v)| v.len() as f64).product::<f64>()
+            * spec.random_draws as f64;
         return Err(err(
             file,
             text,
-            "parameters",
-            format!("{total} runs is beyond what one plan holds"),
+            if spec.random_draws > MAX_RUNS { "random_draws" } else { "parameters" },
+            format!("{approx:.3e} runs is beyond what one plan holds (at most {MAX_RUNS})"),
         ));
-    }
+    };
 
     let mut runs = Vec::with_capacity(total);
     let mut ids = std::collections::HashSet::new();

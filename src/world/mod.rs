@@ -10,6 +10,23 @@
 
 mod obstacle;
 
+/// What one run may ask of the machine, checked before any work. Memory grows with the control
+/// steps (one sample each), the physics steps (the sensor's delay line) and the horizon
+/// (the QP's stages); time with control steps x horizon x cable points.
+pub mod limits {
+    /// Largest `mpc.horizon` (the paper's is 60).
+    pub const MAX_HORIZON: usize = 1_000;
+    /// Largest `mpc.cable_points` (the paper's is 11).
+    pub const MAX_CABLE_POINTS: usize = 1_000;
+    /// Most control steps of one run (`t_final / dt`; 4,000 s at the paper's 0.04 s).
+    pub const MAX_CONTROL_STEPS: usize = 100_000;
+    /// Most physics steps of one run (`t_final / step`; 1,000 s at 1 ms).
+    pub const MAX_PHYSICS_STEPS: usize = 1_000_000;
+    /// Largest control steps x horizon x (1 + cable points / 20): about 10 minutes of RTI
+    /// steps on the project's machine (the paper's Fig. 2 run is 19,800).
+    pub const MAX_WORK: f64 = 2.0e7;
+}
+
 pub use obstacle::{Axis, Plate};
 
 use crate::model::{self, Input, NU, NX, Params, State, idx};
@@ -630,6 +647,14 @@ impl World {
 
     /// Parses and validates world-file text; `file` names it in errors.
     pub fn from_str(text: &str, file: &str) -> Result<Self, WorldError> {
+        if toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key("base")) {
+            return Err(WorldError::at(
+                text,
+                file,
+                "base",
+                "this is a sweep file, not a world: give it to `quadpulley sweep` (or `plan`, `check`, `run --from-sweep FILE --id ID`)".into(),
+            ));
+        }
         let spec: WorldFile = toml::from_str(text).map_err(|e| parse_error(text, file, &e))?;
         Self::from_spec(spec, text, file)
     }
@@ -697,8 +722,34 @@ pub fn parse_error(text: &str, file: &str, e: &toml::de::Error) -> WorldError {
         line,
         column,
         field,
-        message: e.message().to_string(),
+        message: user_message(e.message()),
     }
+}
+
+/// A serde message in the user's words: no Rust type names.
+fn user_message(m: &str) -> String {
+    if m.contains("UDesSpec") {
+        return "must be \"hover\", \"paper\" or five numbers [f, M_x, M_y, M_z, tau]".into();
+    }
+    if m.contains("untagged enum") {
+        return "has a value of a form this field does not take".into();
+    }
+    // serde names Rust types; say what a person would write
+    let mut out = m.to_string();
+    for (rust, words) in [
+        ("expected f64", "expected a number"),
+        ("expected usize", "expected a whole number, 0 or more"),
+        ("expected u64", "expected a whole number, 0 or more"),
+        ("expected u32", "expected a whole number, 0 or more"),
+        ("expected i64", "expected a whole number"),
+        ("expected a sequence", "expected an array"),
+        ("floating point", "number"),
+        ("invalid type: map", "invalid type: a table"),
+        ("invalid type: sequence", "invalid type: an array"),
+    ] {
+        out = out.replace(rust, words);
+    }
+    out
 }
 
 type Invalid = (String, String);
@@ -734,14 +785,15 @@ fn validate(w: &WorldFile) -> Result<(), Invalid> {
     if w.name.trim().is_empty() {
         return Err(("name".into(), "must not be empty".into()));
     }
-    if !w
-        .name
-        .chars()
-        .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+    if w.name.starts_with('.')
+        || !w
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
     {
         return Err((
             "name".into(),
-            "may hold only letters, digits, '-', '_' and '.' (it names the output folder)".into(),
+            "must be a plain file name: letters, digits, '-', '_' and '.', not starting with '.' (it names the output folder)".into(),
         ));
     }
     let v = &w.vehicle;
@@ -781,10 +833,14 @@ fn validate(w: &WorldFile) -> Result<(), Invalid> {
     if m.horizon == 0 {
         return Err(("mpc.horizon".into(), "must be at least 1".into()));
     }
-    if m.horizon > 10_000 {
+    if m.horizon > limits::MAX_HORIZON {
         return Err((
             "mpc.horizon".into(),
-            format!("{} intervals is beyond what this tool plans", m.horizon),
+            format!(
+                "{} intervals is beyond what this tool plans (at most {})",
+                m.horizon,
+                limits::MAX_HORIZON
+            ),
         ));
     }
     positive("mpc.dt", m.dt)?;
@@ -824,6 +880,16 @@ fn validate(w: &WorldFile) -> Result<(), Invalid> {
         return Err((
             "mpc.cable_points".into(),
             "must be at least 2 (load and quadrotor)".into(),
+        ));
+    }
+    if m.cable_points > limits::MAX_CABLE_POINTS {
+        return Err((
+            "mpc.cable_points".into(),
+            format!(
+                "{} is more than this tool evaluates (at most {}; the paper uses 11)",
+                m.cable_points,
+                limits::MAX_CABLE_POINTS
+            ),
         ));
     }
     finite("mpc.alpha", &[m.alpha])?;
@@ -874,6 +940,15 @@ fn validate(w: &WorldFile) -> Result<(), Invalid> {
                 format!("must be perpendicular to the cable (p . omega = {pw})"),
             ));
         }
+        if s.cable_direction[2] >= 0.0 {
+            return Err((
+                format!("{name}.cable_direction"),
+                format!(
+                    "must point down from the quadrotor to the load (a negative z), got {:?}: a cable holds a load below it",
+                    s.cable_direction
+                ),
+            ));
+        }
         if s.attitude[1].cos().abs() < 1e-3 {
             return Err((
                 format!("{name}.attitude"),
@@ -900,6 +975,49 @@ fn validate(w: &WorldFile) -> Result<(), Invalid> {
     let s = &w.simulation;
     positive("simulation.t_final", s.t_final)?;
     positive("simulation.step", s.step)?;
+    if s.t_final < m.dt * (1.0 - 1e-9) {
+        return Err((
+            "simulation.t_final".into(),
+            format!(
+                "{} s is shorter than one control interval (mpc.dt = {} s): the run would take no step",
+                s.t_final, m.dt
+            ),
+        ));
+    }
+    let control_steps = (s.t_final / m.dt).round();
+    let physics_steps = (s.t_final / s.step).round();
+    if control_steps > limits::MAX_CONTROL_STEPS as f64 {
+        return Err((
+            "simulation.t_final".into(),
+            format!(
+                "{} s is {control_steps:.0} control steps of {} s, more than this tool runs (at most {})",
+                s.t_final,
+                m.dt,
+                limits::MAX_CONTROL_STEPS
+            ),
+        ));
+    }
+    if physics_steps > limits::MAX_PHYSICS_STEPS as f64 {
+        return Err((
+            "simulation.t_final".into(),
+            format!(
+                "{} s is {physics_steps:.0} physics steps of {} s, more than this tool runs (at most {})",
+                s.t_final,
+                s.step,
+                limits::MAX_PHYSICS_STEPS
+            ),
+        ));
+    }
+    let work = control_steps * m.horizon as f64 * (1.0 + m.cable_points as f64 / 20.0);
+    if work > limits::MAX_WORK {
+        return Err((
+            "mpc.horizon".into(),
+            format!(
+                "{control_steps:.0} control steps x {} intervals x {} cable points is more work than this tool takes on for one run (shorten simulation.t_final or the horizon)",
+                m.horizon, m.cable_points
+            ),
+        ));
+    }
     if s.step > m.dt {
         return Err((
             "simulation.step".into(),
@@ -970,6 +1088,15 @@ fn validate(w: &WorldFile) -> Result<(), Invalid> {
         return Err(("disturbances".into(), "external forces need simulation.plant = \"rapier\" (the analytic model has no force inputs)".into()));
     }
     let se = &w.sensor;
+    if se.delay_steps as f64 > physics_steps {
+        return Err((
+            "sensor.delay_steps".into(),
+            format!(
+                "{} physics steps is longer than the run ({physics_steps:.0} steps): the planner would never see a measurement",
+                se.delay_steps
+            ),
+        ));
+    }
     for (f, v) in [
         ("sensor.position_std_m", se.position_std_m),
         ("sensor.direction_std", se.direction_std),
@@ -1061,22 +1188,71 @@ fn resolve_plates(w: &WorldFile) -> Result<Vec<Plate>, Invalid> {
         .collect()
 }
 
-/// The start must not put any cable point inside a plate's slab.
+/// The start and the goal must keep every body clear of every plate: the cable points (the
+/// paper's view), and the true shapes of the audit (the quadrotor's box at its attitude, the
+/// cable's capsule, the load's ball), the start against the plates at t = 0, the goal against
+/// them at `t_final`.
 fn check_start_clear(w: &World) -> Result<(), Invalid> {
-    let x = w.spec.initial.state();
-    let n = w.spec.mpc.cable_points;
-    for (i, plate) in w.plates.iter().enumerate() {
-        for k in 0..n {
-            let s = k as f64 / (n - 1) as f64;
-            let pt: [f64; 3] = std::array::from_fn(|j| x[j] - s * x[idx::L] * x[idx::P + j]);
-            if plate.in_footprint(&pt, 0.0)
-                && plate.normal_offset(&pt, 0.0).abs() <= 0.5 * plate.thickness
-            {
+    use parry3d_f64::math::{Pose, Vector};
+    use parry3d_f64::query;
+    use parry3d_f64::shape::{Ball, Capsule, Cuboid};
+    let v = |a: [f64; 3]| Vector::new(a[0], a[1], a[2]);
+    let vs = &w.spec.vehicle;
+    let body = Cuboid::new(v(vs.body_size.map(|x| 0.5 * x)));
+    let ball = Ball::new(vs.load_radius);
+    for (name, st, t) in [
+        ("initial", &w.spec.initial, 0.0),
+        ("goal", &w.spec.goal, w.spec.simulation.t_final),
+    ] {
+        let x = st.state();
+        let n = w.spec.mpc.cable_points;
+        let q = model::quadrotor_position(&x);
+        let load = [x[0], x[1], x[2]];
+        let r = model::rotation(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
+        let rot = rapier3d_f64::glamx::DMat3::from_cols(
+            v([r[0][0], r[1][0], r[2][0]]),
+            v([r[0][1], r[1][1], r[2][1]]),
+            v([r[0][2], r[1][2], r[2][2]]),
+        );
+        let quad_pose = Pose::from_parts(
+            v(q),
+            rapier3d_f64::glamx::DQuat::from_mat3(&rot).normalize(),
+        );
+        let cable = Capsule::new(v(q), v(load), w.spec.cable.radius);
+        for (i, plate) in w.plates.iter().enumerate() {
+            for k in 0..n {
+                let s = k as f64 / (n - 1) as f64;
+                let pt: [f64; 3] = std::array::from_fn(|j| x[j] - s * x[idx::L] * x[idx::P + j]);
+                if plate.in_footprint(&pt, t)
+                    && plate.normal_offset(&pt, t).abs() <= 0.5 * plate.thickness
+                {
+                    return Err((
+                        format!("obstacles.plates[{i}]"),
+                        format!(
+                            "the {name} state puts cable point {k} at {pt:?} inside plate `{}`",
+                            plate.name
+                        ),
+                    ));
+                }
+            }
+            let pp = Pose::from_translation(v(plate.center(t)));
+            let shape = Cuboid::new(v(plate.half_extents()));
+            let d = |r: Result<query::ShapeDistance, _>| r.map_or(f64::INFINITY, |s| s.distance);
+            let dists = [
+                ("quadrotor's box", d(query::distance(&quad_pose, &body, &pp, &shape))),
+                ("cable", d(query::distance(&Pose::IDENTITY, &cable, &pp, &shape))),
+                (
+                    "load's ball",
+                    d(query::distance(&Pose::from_translation(v(load)), &ball, &pp, &shape)),
+                ),
+            ];
+            if let Some((b, _)) = dists.iter().find(|(_, dist)| *dist <= 0.0) {
                 return Err((
-                    format!("obstacles.plates[{i}]"),
+                    format!("{name}"),
                     format!(
-                        "the initial state puts cable point {k} at {pt:?} inside plate `{}`",
-                        plate.name
+                        "the {name} state puts the {b} inside or against plate `{}` (obstacles.plates[{i}]{})",
+                        plate.name,
+                        if t > 0.0 { format!(", where it is at t = {t} s") } else { String::new() }
                     ),
                 ));
             }

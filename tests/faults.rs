@@ -21,6 +21,14 @@ fn os<S: AsRef<std::ffi::OsStr> + ?Sized>(s: &S) -> &std::ffi::OsStr {
     s.as_ref()
 }
 
+/// `quadpulley sweep SPEC EXTRA... --out OUT`.
+fn sweep(spec: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args: Vec<&std::ffi::OsStr> = vec![os("sweep"), spec.as_os_str()];
+    args.extend(extra.iter().map(|a| os(*a)));
+    args.extend([os("--out"), out.as_os_str()]);
+    run(&args, None)
+}
+
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -138,15 +146,7 @@ fn run_and_sweep_never_delete_the_users_files() {
         None,
     );
     assert_refused(&o, "holds the input");
-    let o = run(
-        &[
-            os("sweep"),
-            fixture("sweep-small.toml").as_os_str(),
-            os("--out"),
-            out.as_os_str(),
-        ],
-        None,
-    );
+    let o = sweep(&fixture("sweep-small.toml"), &out, &[]);
     assert_refused(&o, "notes.txt");
     assert_eq!(snapshot(&root), before);
     // a run's own folder is replaced as a whole, twice, with nothing else touched
@@ -160,15 +160,7 @@ fn run_and_sweep_never_delete_the_users_files() {
     }
     assert!(mine.join("report.html").is_file() && mine.join("report.json").is_file());
     // the outputs of one command are not taken for another's
-    let o = run(
-        &[
-            os("sweep"),
-            fixture("sweep-small.toml").as_os_str(),
-            os("--out"),
-            mine.as_os_str(),
-        ],
-        None,
-    );
+    let o = sweep(&fixture("sweep-small.toml"), &mine, &[]);
     assert_refused(&o, "quadpulley run");
     std::fs::remove_dir_all(&root).unwrap();
 }
@@ -338,10 +330,7 @@ fn a_killed_sweep_resumes_to_the_same_result() {
     std::fs::create_dir_all(&root).unwrap();
     let spec = fixture("sweep-resume.toml");
     let whole = root.join("whole");
-    let o = run(
-        &[os("sweep"), spec.as_os_str(), os("--out"), whole.as_os_str()],
-        None,
-    );
+    let o = sweep(&spec, &whole, &[]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let out = root.join("killed");
     let partial = root.join("killed.partial");
@@ -380,10 +369,7 @@ fn a_killed_sweep_resumes_to_the_same_result() {
         .unwrap();
     std::io::Write::write_all(&mut f, b"{\"index\": 7, \"id\": \"tor").unwrap();
     drop(f);
-    let o = run(
-        &[os("sweep"), spec.as_os_str(), os("--out"), out.as_os_str()],
-        None,
-    );
+    let o = sweep(&spec, &out, &[]);
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{e}");
     assert!(e.contains("resuming") && e.contains("already done"), "{e}");
@@ -410,17 +396,11 @@ fn a_second_sweep_into_a_locked_folder_is_refused_and_concurrent_ones_do_not_col
     .unwrap();
     let lock = std::fs::File::create(partial.join(".quadpulley-lock")).unwrap();
     lock.lock().unwrap();
-    let o = run(
-        &[os("sweep"), spec.as_os_str(), os("--out"), out.as_os_str()],
-        None,
-    );
+    let o = sweep(&spec, &out, &[]);
     assert_refused(&o, "another quadpulley sweep");
     drop(lock);
     // released: another plan's unfinished folder needs --restart
-    let o = run(
-        &[os("sweep"), spec.as_os_str(), os("--out"), out.as_os_str()],
-        None,
-    );
+    let o = sweep(&spec, &out, &[]);
     assert_refused(&o, "--restart");
     let o = run(
         &[
@@ -560,15 +540,7 @@ fn a_full_disk_is_exit_2_and_keeps_the_previous_outputs() {
     assert!(stray.is_empty(), "{stray:?}");
     // a sweep on the full disk: exit 2, never a PASS
     let s = fs.0.join("sweep");
-    let o = run(
-        &[
-            os("sweep"),
-            fixture("sweep-small.toml").as_os_str(),
-            os("--out"),
-            s.as_os_str(),
-        ],
-        None,
-    );
+    let o = sweep(&fixture("sweep-small.toml"), &s, &[]);
     assert_refused(&o, "");
     assert!(!String::from_utf8_lossy(&o.stdout).contains("PASS"));
     assert!(!s.join("runs.jsonl").exists());

@@ -224,6 +224,7 @@ impl Staging {
             std::process::id()
         ));
         let parent = abs.parent().unwrap_or(Path::new("/"));
+        remove_stale(parent, &format!(".{name}.quadpulley-{kind}-"));
         std::fs::create_dir_all(parent)
             .and_then(|_| std::fs::create_dir(&dir))
             .map_err(|e| {
@@ -304,6 +305,27 @@ impl Drop for Staging {
         if !self.done && !self.keep {
             // our own staging folder: nobody else writes into it
             let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+/// Removes staging folders `<prefix><pid>-<n>` of ours whose process is gone (killed part-way).
+fn remove_stale(parent: &Path, prefix: &str) {
+    let Ok(rd) = std::fs::read_dir(parent) else {
+        return;
+    };
+    for e in rd.flatten() {
+        let n = e.file_name().to_string_lossy().into_owned();
+        let Some(pid) = n
+            .strip_prefix(prefix)
+            .and_then(|r| r.split('-').next())
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        let alive = Path::new(&format!("/proc/{pid}")).exists() || !Path::new("/proc/self").exists();
+        if !alive && e.file_type().is_ok_and(|t| t.is_dir()) {
+            let _ = std::fs::remove_dir_all(e.path());
         }
     }
 }
@@ -463,6 +485,20 @@ mod tests {
         let out = d.join("out");
         stage_and_commit(&out, &[("a.txt", "1")]).unwrap();
         assert!(check_target(&out, "sweep", &[]).unwrap_err().contains("quadpulley run"));
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn a_killed_commands_staging_is_removed_by_the_next() {
+        let d = tmp("stale");
+        // no process has pid 4294967295
+        let stale = d.join(".out.quadpulley-run-4294967295-1");
+        std::fs::create_dir_all(&stale).unwrap();
+        let mine = d.join(format!(".out.quadpulley-run-{}-1", std::process::id()));
+        std::fs::create_dir_all(&mine).unwrap();
+        let s = Staging::new(&d.join("out"), "run", None).unwrap();
+        assert!(!stale.exists() && mine.exists());
+        drop(s);
         std::fs::remove_dir_all(&d).unwrap();
     }
 

@@ -2,7 +2,9 @@
 //!
 //! Variables are interleaved `[dx_0, du_0, dx_1, du_1, ..., dx_N]` (banded KKT). Rows: the 20(N+1)
 //! equalities (zero cone), then per node the state bounds and the input bounds as pairs
-//! `+e_i w <= hi`, `-e_i w <= -lo` (nonnegative cone). All dense stage blocks are kept as
+//! `+e_i w <= hi`, `-e_i w <= -lo` (nonnegative cone), then the general rows `G w - sig <= d`
+//! and `-sig <= 0`, with the slacks `sig` as variables after `w` and `rho` on them in `q` (a row
+//! that is off keeps its entries as zeros, with `d = 1`). All dense stage blocks are kept as
 //! structural nonzeros so that the pattern never changes; presolve and zero-dropping are off so
 //! that Clarabel accepts the in-place updates (`engine-notes.md`).
 
@@ -67,16 +69,29 @@ struct Rows {
     nxb: usize,
     nub: usize,
     n: usize,
+    // general rows (and as many slacks)
+    m: usize,
+    boxes: usize,
 }
 
 impl Rows {
     fn new(qp: &OcpQp) -> Self {
-        Self {
+        let mut r = Self {
             eq: NX * (qp.horizon + 1),
             nxb: qp.x_bounded.len(),
             nub: qp.u_bounded.len(),
             n: qp.horizon,
-        }
+            m: qp.ng * (qp.horizon + 1),
+            boxes: 0,
+        };
+        r.boxes = (0..=r.n).map(|k| r.node_rows(k)).sum::<usize>();
+        r
+    }
+    fn g_row(&self, i: usize) -> usize {
+        self.eq + self.boxes + i
+    }
+    fn sig_row(&self, i: usize) -> usize {
+        self.eq + self.boxes + self.m + i
     }
     fn node_rows(&self, k: usize) -> usize {
         (if k >= 1 { 2 * self.nxb } else { 0 }) + (if k < self.n { 2 * self.nub } else { 0 })
@@ -96,7 +111,7 @@ impl Rows {
         self.eq + self.base(k) + if k >= 1 { 2 * self.nxb } else { 0 } + 2 * bj
     }
     fn total(&self) -> usize {
-        self.eq + (0..=self.n).map(|k| self.node_rows(k)).sum::<usize>()
+        self.eq + self.boxes + 2 * self.m
     }
 }
 
@@ -133,6 +148,10 @@ fn visit_a(qp: &OcpQp, rows: &Rows, mut f: impl FnMut(usize, usize, f64)) {
                 f(col, rows.x_row(k, bi), 1.0);
                 f(col, rows.x_row(k, bi) + 1, -1.0);
             }
+            for r in 0..qp.ng {
+                let i = k * qp.ng + r;
+                f(col, rows.g_row(i), if qp.row_on(k, r) { qp.gc[i][j] } else { 0.0 });
+            }
         }
         if k < n {
             for j in 0..NU {
@@ -144,8 +163,19 @@ fn visit_a(qp: &OcpQp, rows: &Rows, mut f: impl FnMut(usize, usize, f64)) {
                     f(col, rows.u_row(k, bj), 1.0);
                     f(col, rows.u_row(k, bj) + 1, -1.0);
                 }
+                for r in 0..qp.ng {
+                    let i = k * qp.ng + r;
+                    let v = if qp.row_on(k, r) { qp.gc[i][NX + j] } else { 0.0 };
+                    f(col, rows.g_row(i), v);
+                }
             }
         }
+    }
+    // the slacks, after w
+    for i in 0..rows.m {
+        let col = qp.num_vars() + i;
+        f(col, rows.g_row(i), -1.0);
+        f(col, rows.sig_row(i), -1.0);
     }
 }
 
@@ -171,11 +201,15 @@ impl ClarabelQp {
             self.q.extend(qp.g[k].iter());
         }
         self.q.extend(qp.g_n.iter());
+        self.q.extend(std::iter::repeat_n(qp.soft_l1, rows.m));
         self.b.clear();
         self.b.resize(rows.total(), 0.0);
         self.b[..NX].copy_from_slice(qp.x0.as_slice());
         for k in 0..qp.horizon {
             self.b[NX * (k + 1)..NX * (k + 2)].copy_from_slice(qp.c[k].as_slice());
+        }
+        for i in 0..rows.m {
+            self.b[rows.g_row(i)] = if qp.gd[i].is_finite() { qp.gd[i] } else { 1.0 };
         }
         for k in 0..=qp.horizon {
             if k >= 1 {
@@ -194,7 +228,7 @@ impl ClarabelQp {
     }
 
     fn build(&mut self, qp: &OcpQp, rows: &Rows) -> Result<(), String> {
-        let nv = qp.num_vars();
+        let nv = qp.num_vars() + rows.m;
         let mut pe = Vec::new();
         visit_p(qp, |c, r, v| pe.push((c, r, v)));
         let mut ae = Vec::new();
@@ -257,6 +291,12 @@ impl QpSolver for ClarabelQp {
         };
         let iterations = s.solution.iterations;
         let (x, z) = (&s.solution.x, &s.solution.z);
+        sol.fit(qp);
+        for i in 0..rows.m {
+            let on = qp.gd[i].is_finite();
+            sol.mu_g[i] = if on { z[rows.g_row(i)] } else { 0.0 };
+            sol.slack_g[i] = if on { x[qp.num_vars() + i] } else { 0.0 };
+        }
         for k in 0..=qp.horizon {
             sol.dx[k].copy_from_slice(&x[NZ * k..NZ * k + NX]);
             sol.lam[k].copy_from_slice(&z[NX * k..NX * k + NX]);

@@ -7,10 +7,16 @@
 //!      dx_{k+1} - A_k dx_k - B_k du_k = c_k         (multiplier lam_{k+1})
 //!      x_lo_k <= dx_k[i] <= x_hi_k  for i in x_bounded, k = 1..N   (mu_x_lo, mu_x_hi >= 0)
 //!      u_lo_k <= du_k[j] <= u_hi_k  for j in u_bounded, k = 0..N-1 (mu_u_lo, mu_u_hi >= 0)
+//!      G_k [dx_k; du_k] <= d_k + sig_k,  sig_k >= 0      for k = 0..N, `ng` rows each  (mu_g)
 //! ```
-//! Multiplier signs follow `H w + g + E^T lam + mu_hi - mu_lo = 0` with `E` the equality rows as
-//! written above; [`kkt_residual`] checks a solution against these conditions independently of the
-//! backend that produced it.
+//! with the cost `+ rho sum sig` added: general stage constraints made soft by an exact (l1)
+//! penalty, as acados' soft constraints (`idxs`, `zl`), so that a linearization that no step
+//! can satisfy still has a solution; `sig > 0` in a solution is a violation the plan accepts.
+//! At node N only the `dx` part of a row is read. A row whose `d` is not finite is off.
+//!
+//! Multiplier signs follow `H w + g + E^T lam + mu_hi - mu_lo + G^T mu_g = 0` with `E` the
+//! equality rows as written above, and `0 <= mu_g <= rho`; [`kkt_residual`] checks a solution
+//! against these conditions independently of the backend that produced it.
 
 pub mod clarabel;
 mod kernels;
@@ -57,6 +63,14 @@ pub struct OcpQp {
     pub u_lo: Vec<SVector<f64, NU>>,
     /// See `u_lo`.
     pub u_hi: Vec<SVector<f64, NU>>,
+    /// General constraint rows per node.
+    pub ng: usize,
+    /// Rows `G_k` on `[dx; du]`, node-major: row `r` of node `k` is `gc[k * ng + r]`.
+    pub gc: Vec<SVector<f64, NZ>>,
+    /// Their upper bounds `d_k` (same layout; not finite: the row is off).
+    pub gd: Vec<f64>,
+    /// The l1 penalty `rho` on every row's slack.
+    pub soft_l1: f64,
 }
 
 impl OcpQp {
@@ -78,7 +92,34 @@ impl OcpQp {
             x_hi: vec![SVector::repeat(f64::INFINITY); horizon + 1],
             u_lo: vec![SVector::repeat(f64::NEG_INFINITY); horizon],
             u_hi: vec![SVector::repeat(f64::INFINITY); horizon],
+            ng: 0,
+            gc: Vec::new(),
+            gd: Vec::new(),
+            soft_l1: 0.0,
         }
+    }
+
+    /// A zero QP with `ng` general rows per node (all off) and the l1 penalty `rho`.
+    pub fn with_constraints(
+        horizon: usize,
+        x_bounded: Vec<usize>,
+        u_bounded: Vec<usize>,
+        ng: usize,
+        rho: f64,
+    ) -> Self {
+        let rows = ng * (horizon + 1);
+        Self {
+            ng,
+            gc: vec![SVector::zeros(); rows],
+            gd: vec![f64::INFINITY; rows],
+            soft_l1: rho,
+            ..Self::new(horizon, x_bounded, u_bounded)
+        }
+    }
+
+    /// Whether row `r` of node `k` is on.
+    pub fn row_on(&self, k: usize, r: usize) -> bool {
+        self.gd[k * self.ng + r].is_finite()
     }
 
     /// Number of primal variables.
@@ -104,6 +145,10 @@ pub struct QpSolution {
     pub mu_u_lo: Vec<SVector<f64, NU>>,
     /// Upper input-bound multipliers.
     pub mu_u_hi: Vec<SVector<f64, NU>>,
+    /// General-row multipliers (layout of [`OcpQp::gc`]; zero for rows that are off).
+    pub mu_g: Vec<f64>,
+    /// General-row slacks `sig` (violations the solution accepts).
+    pub slack_g: Vec<f64>,
 }
 
 impl QpSolution {
@@ -117,7 +162,21 @@ impl QpSolution {
             mu_x_hi: vec![SVector::zeros(); horizon + 1],
             mu_u_lo: vec![SVector::zeros(); horizon],
             mu_u_hi: vec![SVector::zeros(); horizon],
+            mu_g: Vec::new(),
+            slack_g: Vec::new(),
         }
+    }
+
+    /// Sizes the general-row parts for `qp` (allocates only when they grow).
+    pub fn fit(&mut self, qp: &OcpQp) {
+        let m = qp.ng * (qp.horizon + 1);
+        self.mu_g.resize(m, 0.0);
+        self.slack_g.resize(m, 0.0);
+    }
+
+    /// Largest slack of the general rows (0 without rows).
+    pub fn max_slack(&self) -> f64 {
+        self.slack_g.iter().fold(0.0, |a, &v| a.max(v))
     }
 
     /// Whether every entry is finite.
@@ -224,6 +283,32 @@ pub fn kkt_residual(qp: &OcpQp, sol: &QpSolution) -> KktResidual {
         gx += sol.lam[k];
         if k > 0 {
             gx += sol.mu_x_hi[k] - sol.mu_x_lo[k];
+        }
+        // general rows: G' mu_g, and their feasibility, signs and complementarity
+        for j in 0..qp.ng {
+            if !qp.row_on(k, j) {
+                continue;
+            }
+            let i = k * qp.ng + j;
+            let (row, mu, sig) = (&qp.gc[i], sol.mu_g[i], sol.slack_g[i]);
+            let mut gw = 0.0;
+            for a in 0..NX {
+                gx[a] += row[a] * mu;
+                gw += row[a] * sol.dx[k][a];
+            }
+            if k < n {
+                for b in 0..NU {
+                    gu[b] += row[NX + b] * mu;
+                    gw += row[NX + b] * sol.du[k][b];
+                }
+            }
+            let rho = qp.soft_l1;
+            r.bounds = r.bounds.max((gw - qp.gd[i] - sig).max(0.0)).max((-sig).max(0.0));
+            r.dual_sign = r.dual_sign.max((-mu).max(0.0)).max((mu - rho).max(0.0));
+            r.complementarity = r
+                .complementarity
+                .max((mu * (qp.gd[i] + sig - gw)).abs())
+                .max(((rho - mu) * sig).abs());
         }
         gx.iter()
             .chain(gu.iter())

@@ -13,9 +13,17 @@
 //! The predictor and corrector share the factorization. All buffers are allocated when the
 //! backend first meets a horizon; an iteration allocates nothing. Multiplier signs are those of
 //! [`super::kkt_residual`].
+//!
+//! A soft general row `G w <= d + sig` (cost `rho sig`) has a slack `s = d + sig - G w >= 0` with
+//! multiplier `l >= 0`, and `sig >= 0` with multiplier `nu = rho - l >= 0`. Eliminating `s`, `l`,
+//! `sig`, `nu` from the Newton system leaves `H~ + G' S G` with `S = b e / (b + e)`, `b = l/s`,
+//! `e = nu/sig` (the two barriers in series: a hard row as `sig`'s barrier stiffens), and the
+//! gradient term `G' (a e - b f)/(b + e)` with `a = (rc_s + l r_p)/s`, `f = rc_sig/sig - r_sig`,
+//! `r_p = G w + s - sig - d`, `r_sig = rho - l - nu` (HPIPM's `d_ocp_qp` with `ns` soft rows
+//! does the same elimination).
 
 use super::kernels::{gemm_acc, gemm_nt_acc, gemv_acc};
-use super::{OcpQp, QpInfo, QpSolution, QpSolver, QpStatus};
+use super::{OcpQp, QpInfo, QpSolution, QpSolver, QpStatus, StageHessian};
 use crate::model::{NU, NX};
 use crate::ocp::NZ;
 use nalgebra::{SMatrix, SVector};
@@ -171,6 +179,22 @@ struct Work {
     // barrier diagonals
     sig_x: Vec<Vx>,
     sig_u: Vec<Vu>,
+    // general soft rows, node-major (`ng` per node): slack, multiplier, l1 slack and its
+    // multiplier; residuals r_p, r_sig; steps
+    ng: usize,
+    g_s: Vec<f64>,
+    g_l: Vec<f64>,
+    g_sig: Vec<f64>,
+    g_nu: Vec<f64>,
+    g_rp: Vec<f64>,
+    g_rsig: Vec<f64>,
+    g_ds: Vec<f64>,
+    g_dl: Vec<f64>,
+    g_dsig: Vec<f64>,
+    g_dnu: Vec<f64>,
+    // Hessians with `G' S G` added (used only when there are rows)
+    h_eff: Vec<StageHessian>,
+    hn_eff: Mx,
     // whether the iterate holds a usable previous solution
     warm: bool,
     // whether `prepare` left the starting point and its factorization for the next solve
@@ -178,9 +202,23 @@ struct Work {
 }
 
 impl Work {
-    fn new(n: usize) -> Self {
+    fn new(n: usize, ng: usize) -> Self {
+        let m = ng * (n + 1);
         Self {
             n,
+            ng,
+            g_s: vec![0.0; m],
+            g_l: vec![0.0; m],
+            g_sig: vec![0.0; m],
+            g_nu: vec![0.0; m],
+            g_rp: vec![0.0; m],
+            g_rsig: vec![0.0; m],
+            g_ds: vec![0.0; m],
+            g_dl: vec![0.0; m],
+            g_dsig: vec![0.0; m],
+            g_dnu: vec![0.0; m],
+            h_eff: vec![StageHessian::zeros(); if ng > 0 { n } else { 0 }],
+            hn_eff: Mx::zeros(),
             dx: vec![Vx::zeros(); n + 1],
             du: vec![Vu::zeros(); n],
             lam: vec![Vx::zeros(); n + 1],
@@ -281,8 +319,8 @@ impl RiccatiQp {
     /// The workspace for `qp`'s horizon, at the starting point (warm or cold), with the
     /// transposes of [`Work::transpose_dynamics`].
     fn start(&mut self, qp: &OcpQp) -> &mut Work {
-        if self.w.as_ref().is_none_or(|w| w.n != qp.horizon) {
-            self.w = Some(Work::new(qp.horizon));
+        if self.w.as_ref().is_none_or(|w| w.n != qp.horizon || w.ng != qp.ng) {
+            self.w = Some(Work::new(qp.horizon, qp.ng));
         }
         let st = &self.settings;
         let w = self.w.as_mut().expect("allocated above");
@@ -343,7 +381,6 @@ impl Work {
                         .max(self.ub.r_lo[k][j].abs())
                         .max(self.ub.r_hi[k][j].abs());
                 }
-                rs = rs.max(ru.amax());
                 self.rs_u[k] = ru;
                 let d = self.dx[k + 1] - qp.a[k] * self.dx[k] - qp.b[k] * self.du[k] - qp.c[k];
                 re = re.max(d.amax());
@@ -363,8 +400,21 @@ impl Work {
                         .max(self.xb.r_hi[k][i].abs());
                 }
             }
-            rs = rs.max(rx.amax());
             self.rs_x[k] = rx;
+        }
+        if self.ng > 0 {
+            re = re.max(self.row_residuals(qp));
+        }
+        for k in 0..=n {
+            rs = rs.max(self.rs_x[k].amax());
+            if k < n {
+                rs = rs.max(self.rs_u[k].amax());
+            }
+        }
+        for (k, r) in self.g_rsig.iter().enumerate() {
+            if qp.gd[k].is_finite() {
+                rs = rs.max(r.abs());
+            }
         }
         self.r_dyn[0] = self.dx[0] - qp.x0;
         re = re.max(self.r_dyn[0].amax());
@@ -383,7 +433,76 @@ impl Work {
                 m += 2;
             }
         }
+        for i in 0..self.g_s.len() {
+            if qp.gd[i].is_finite() {
+                sum += self.g_s[i] * self.g_l[i] + self.g_sig[i] * self.g_nu[i];
+                m += 2;
+            }
+        }
         (rs, re, if m > 0 { sum / m as f64 } else { 0.0 })
+    }
+
+    /// `G_k [dx; du]` of row `i` (node `k`) at the current iterate.
+    fn row_value(&self, qp: &OcpQp, k: usize, i: usize) -> f64 {
+        let row = &qp.gc[i];
+        let mut v = 0.0;
+        for j in 0..NX {
+            v += row[j] * self.dx[k][j];
+        }
+        if k < self.n {
+            for j in 0..NU {
+                v += row[NX + j] * self.du[k][j];
+            }
+        }
+        v
+    }
+
+    /// The rows' part of the residuals: `G' l` into the stationarity residuals, `r_p` and
+    /// `r_sig`; returns the largest `|r_p|`.
+    fn row_residuals(&mut self, qp: &OcpQp) -> f64 {
+        let mut re: f64 = 0.0;
+        for k in 0..=self.n {
+            for r in 0..self.ng {
+                let i = k * self.ng + r;
+                if !qp.gd[i].is_finite() {
+                    self.g_rp[i] = 0.0;
+                    self.g_rsig[i] = 0.0;
+                    continue;
+                }
+                let (row, l) = (&qp.gc[i], self.g_l[i]);
+                for j in 0..NX {
+                    self.rs_x[k][j] += row[j] * l;
+                }
+                if k < self.n {
+                    for j in 0..NU {
+                        self.rs_u[k][j] += row[NX + j] * l;
+                    }
+                }
+                let gw = self.row_value(qp, k, i);
+                self.g_rp[i] = gw + self.g_s[i] - self.g_sig[i] - qp.gd[i];
+                self.g_rsig[i] = qp.soft_l1 - l - self.g_nu[i];
+                re = re.max(self.g_rp[i].abs());
+            }
+        }
+        re
+    }
+
+    /// Row `i`'s Newton coefficients for the complementarity target `sigma_mu` (and the
+    /// predictor's steps when `corrector`): `(S, gamma, a, f, b + e)`, `gamma = (a e - b f)/(b + e)`
+    /// the gradient term (see the module docs).
+    fn row_newton(&self, i: usize, sigma_mu: f64, corrector: bool) -> (f64, f64, f64, f64, f64) {
+        let (s, l, sig, nu) = (self.g_s[i], self.g_l[i], self.g_sig[i], self.g_nu[i]);
+        let mut rc_s = sigma_mu - s * l;
+        let mut rc_sig = sigma_mu - sig * nu;
+        if corrector {
+            rc_s -= self.g_ds[i] * self.g_dl[i];
+            rc_sig -= self.g_dsig[i] * self.g_dnu[i];
+        }
+        let (b, e) = (l / s, nu / sig);
+        let a = (rc_s + l * self.g_rp[i]) / s;
+        let f = rc_sig / sig - self.g_rsig[i];
+        let be = b + e;
+        (b * e / be, (a * e - b * f) / be, a, f, be)
     }
 
     /// Riccati factorization with the barrier diagonals; `false` on a non-SPD `Q_uu`.
@@ -410,7 +529,13 @@ impl Work {
                 }
             }
         }
-        self.p[n] = qp.h_n;
+        let rows = self.ng > 0;
+        if rows {
+            self.add_row_curvature(qp);
+            self.p[n] = self.hn_eff;
+        } else {
+            self.p[n] = qp.h_n;
+        }
         for i in 0..NX {
             self.p[n][(i, i)] += self.sig_x[n][i];
         }
@@ -436,7 +561,11 @@ impl Work {
             }
             gemm_acc(&mut mb, pn, b);
             // Q_xx = H_xx + A' M_A (Q_ux is not needed: Z' comes from Q_xu)
-            let h = &qp.h[k].data.0;
+            let h = if rows {
+                &self.h_eff[k].data.0
+            } else {
+                &qp.h[k].data.0
+            };
             let at = &self.at[k];
             let mut qxx = [[0.0; NX]; NX];
             for (j, qj) in qxx.iter_mut().enumerate() {
@@ -535,6 +664,47 @@ impl Work {
         true
     }
 
+    /// `h_eff = H + G' S G` per stage and `hn_eff` at node N (only the x part of its rows).
+    fn add_row_curvature(&mut self, qp: &OcpQp) {
+        let n = self.n;
+        for k in 0..=n {
+            if k < n {
+                self.h_eff[k] = qp.h[k];
+            } else {
+                self.hn_eff = qp.h_n;
+            }
+            for r in 0..self.ng {
+                let i = k * self.ng + r;
+                if !qp.gd[i].is_finite() {
+                    continue;
+                }
+                let sv = self.row_newton(i, 0.0, false).0;
+                let row = &qp.gc[i];
+                if k < n {
+                    let h = &mut self.h_eff[k].data.0;
+                    for (c, hc) in h.iter_mut().enumerate() {
+                        let w = sv * row[c];
+                        if w != 0.0 {
+                            for (rr, v) in hc.iter_mut().enumerate() {
+                                *v += w * row[rr];
+                            }
+                        }
+                    }
+                } else {
+                    let h = &mut self.hn_eff.data.0;
+                    for (c, hc) in h.iter_mut().enumerate() {
+                        let w = sv * row[c];
+                        if w != 0.0 {
+                            for (rr, v) in hc.iter_mut().enumerate() {
+                                *v += w * row[rr];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
     /// Caches `[A_k B_k]'` (its columns are the rows of `[A_k B_k]`), `A_k'` and the sparse
     /// columns of `A_k` for one solve.
     fn transpose_dynamics(&mut self, qp: &OcpQp) {
@@ -591,6 +761,24 @@ impl Work {
                 }
             }
         }
+        for k in 0..=n {
+            for r in 0..self.ng {
+                let i = k * self.ng + r;
+                if !qp.gd[i].is_finite() {
+                    continue;
+                }
+                let gamma = self.row_newton(i, sigma_mu, corrector).1;
+                let row = &qp.gc[i];
+                for j in 0..NX {
+                    self.q_x[k][j] += row[j] * gamma;
+                }
+                if k < n {
+                    for j in 0..NU {
+                        self.q_u[k][j] += row[NX + j] * gamma;
+                    }
+                }
+            }
+        }
         // backward vector pass; c~ = -r_dyn
         self.pv[n] = self.q_x[n];
         for k in (0..n).rev() {
@@ -642,6 +830,43 @@ impl Work {
                 b.dl_hi[k][j] = (rc_hi - b.l_hi[k][j] * b.ds_hi[k][j]) / b.s_hi[k][j];
             }
         }
+        // the rows' slack and multiplier steps from G dw
+        for k in 0..=n {
+            for r in 0..self.ng {
+                let i = k * self.ng + r;
+                if !qp.gd[i].is_finite() {
+                    continue;
+                }
+                let (_, _, a, f, be) = self.row_newton(i, sigma_mu, corrector);
+                let (s, l, sig, nu) = (self.g_s[i], self.g_l[i], self.g_sig[i], self.g_nu[i]);
+                let mut rc_s = sigma_mu - s * l;
+                let mut rc_sig = sigma_mu - sig * nu;
+                if corrector {
+                    rc_s -= self.g_ds[i] * self.g_dl[i];
+                    rc_sig -= self.g_dsig[i] * self.g_dnu[i];
+                }
+                // G dw, from the step alone
+                let gdw = {
+                    let row = &qp.gc[i];
+                    let mut v = 0.0;
+                    for j in 0..NX {
+                        v += row[j] * self.stp_x[k][j];
+                    }
+                    if k < n {
+                        for j in 0..NU {
+                            v += row[NX + j] * self.stp_u[k][j];
+                        }
+                    }
+                    v
+                };
+                let dsig = (a + (l / s) * gdw + f) / be;
+                let ds = -self.g_rp[i] - gdw + dsig;
+                self.g_dsig[i] = dsig;
+                self.g_ds[i] = ds;
+                self.g_dl[i] = (rc_s - l * ds) / s;
+                self.g_dnu[i] = (rc_sig - nu * dsig) / sig;
+            }
+        }
     }
 
     fn step_length(&self, qp: &OcpQp) -> f64 {
@@ -656,6 +881,20 @@ impl Work {
         max_step(&self.ub.s_hi, &self.ub.ds_hi, us, &mut a);
         max_step(&self.ub.l_lo, &self.ub.dl_lo, us, &mut a);
         max_step(&self.ub.l_hi, &self.ub.dl_hi, us, &mut a);
+        for i in 0..self.g_s.len() {
+            if qp.gd[i].is_finite() {
+                for (v, d) in [
+                    (self.g_s[i], self.g_ds[i]),
+                    (self.g_l[i], self.g_dl[i]),
+                    (self.g_sig[i], self.g_dsig[i]),
+                    (self.g_nu[i], self.g_dnu[i]),
+                ] {
+                    if d < 0.0 {
+                        a = a.min(-v / d);
+                    }
+                }
+            }
+        }
         a
     }
 
@@ -678,11 +917,26 @@ impl Work {
                 m += 2;
             }
         }
+        for i in 0..self.g_s.len() {
+            if qp.gd[i].is_finite() {
+                sum += (self.g_s[i] + a * self.g_ds[i]) * (self.g_l[i] + a * self.g_dl[i]);
+                sum += (self.g_sig[i] + a * self.g_dsig[i]) * (self.g_nu[i] + a * self.g_dnu[i]);
+                m += 2;
+            }
+        }
         if m > 0 { sum / m as f64 } else { 0.0 }
     }
 
     fn take_step(&mut self, qp: &OcpQp, a: f64) {
         let n = self.n;
+        for i in 0..self.g_s.len() {
+            if qp.gd[i].is_finite() {
+                self.g_s[i] += a * self.g_ds[i];
+                self.g_l[i] += a * self.g_dl[i];
+                self.g_sig[i] += a * self.g_dsig[i];
+                self.g_nu[i] += a * self.g_dnu[i];
+            }
+        }
         for k in 0..=n {
             self.dx[k] += self.stp_x[k] * a;
             self.lam[k] += self.stp_lam[k] * a;
@@ -724,12 +978,31 @@ impl Work {
         rot(&mut self.xb.l_hi);
         rot(&mut self.ub.l_lo);
         rot(&mut self.ub.l_hi);
+        // the rows, a node (ng entries) at a time
+        let ng = self.ng;
+        for v in [&mut self.g_l, &mut self.g_nu, &mut self.g_sig] {
+            if ng > 0 && v.len() > ng {
+                v.rotate_left(ng);
+                let m = v.len();
+                v.copy_within(m - 2 * ng..m - ng, m - ng);
+            }
+        }
     }
 
     /// Warm start: zero primal step (the plan already holds the last step), the stored equality
     /// multipliers, slacks at the bounds' distances and stored bound multipliers, both floored.
     fn warm_start(&mut self, qp: &OcpQp, floor: f64) {
         let n = self.n;
+        let rho = qp.soft_l1;
+        for i in 0..self.g_s.len() {
+            if qp.gd[i].is_finite() {
+                // multipliers kept within (0, rho); slacks at the row's distance at dw = 0
+                self.g_l[i] = self.g_l[i].clamp(floor.min(0.5 * rho), (rho - floor).max(0.5 * rho));
+                self.g_nu[i] = (rho - self.g_l[i]).max(floor.min(0.5 * rho));
+                self.g_sig[i] = self.g_sig[i].max(floor);
+                self.g_s[i] = (qp.gd[i] + self.g_sig[i]).max(floor);
+            }
+        }
         for k in 0..=n {
             self.dx[k] = nalgebra::zero();
             if k < n {
@@ -759,6 +1032,14 @@ impl Work {
     /// Cold start: zero primal and equality multipliers, unit-scale slacks and multipliers.
     fn cold_start(&mut self, qp: &OcpQp) {
         let n = self.n;
+        for i in 0..self.g_s.len() {
+            if qp.gd[i].is_finite() {
+                self.g_sig[i] = 1.0;
+                self.g_s[i] = (qp.gd[i] + 1.0).max(1.0);
+                self.g_l[i] = 0.5 * qp.soft_l1;
+                self.g_nu[i] = 0.5 * qp.soft_l1;
+            }
+        }
         for k in 0..=n {
             self.dx[k] = nalgebra::zero();
             self.lam[k] = nalgebra::zero();
@@ -788,6 +1069,12 @@ impl Work {
 
     fn export(&self, qp: &OcpQp, sol: &mut QpSolution) {
         let n = self.n;
+        sol.fit(qp);
+        for i in 0..self.g_s.len() {
+            let on = qp.gd[i].is_finite();
+            sol.mu_g[i] = if on { self.g_l[i] } else { 0.0 };
+            sol.slack_g[i] = if on { self.g_sig[i] } else { 0.0 };
+        }
         for k in 0..=n {
             sol.dx[k] = self.dx[k];
             sol.lam[k] = self.lam[k];
@@ -953,6 +1240,107 @@ mod tests {
             warm.iterations,
             cold2.iterations
         );
+    }
+
+    /// `random_qp` with `ng` general soft rows per node: random directions, bounds that make
+    /// some rows active, some violated at any price below `rho` (slack > 0), some off.
+    fn random_constrained_qp(n: usize, seed: u64, ng: usize, rho: f64) -> OcpQp {
+        let base = random_qp(n, seed);
+        let mut qp = OcpQp::with_constraints(n, base.x_bounded.clone(), base.u_bounded.clone(), ng, rho);
+        qp.h = base.h.clone();
+        qp.g = base.g.clone();
+        qp.h_n = base.h_n;
+        qp.g_n = base.g_n;
+        qp.a = base.a.clone();
+        qp.b = base.b.clone();
+        qp.c = base.c.clone();
+        qp.x0 = base.x0;
+        qp.x_lo = base.x_lo.clone();
+        qp.x_hi = base.x_hi.clone();
+        qp.u_lo = base.u_lo.clone();
+        qp.u_hi = base.u_hi.clone();
+        let mut st = seed.wrapping_mul(7919) + 13;
+        let mut rnd = move || {
+            st = st
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((st >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        for k in 0..=n {
+            for r in 0..ng {
+                let i = k * ng + r;
+                let mut row = SVector::<f64, NZ>::from_fn(|_, _| rnd());
+                if k == n {
+                    for j in NX..NZ {
+                        row[j] = 0.0;
+                    }
+                }
+                if k == 0 && r == 0 {
+                    // on dx_0 alone, which is fixed: violated by exactly 1 at any price
+                    for j in NX..NZ {
+                        row[j] = 0.0;
+                    }
+                    qp.gc[i] = row;
+                    qp.gd[i] = row.fixed_rows::<NX>(0).dot(&qp.x0) - 1.0;
+                    continue;
+                }
+                qp.gc[i] = row;
+                // most rows near the unconstrained step's size, a few far off or off
+                let u = rnd();
+                qp.gd[i] = if r == ng - 1 && k % 3 == 0 {
+                    f64::INFINITY
+                } else if u < -0.8 {
+                    -2.0 // no step of the bounded inputs meets it cheaply: slack
+                } else {
+                    0.05 * u
+                };
+            }
+        }
+        qp
+    }
+
+    #[test]
+    fn general_soft_rows_match_clarabel_and_meet_the_kkt_conditions() {
+        for seed in 1..7 {
+            let n = 12;
+            let ng = 1 + (seed as usize % 4);
+            let qp = random_constrained_qp(n, seed, ng, 5.0);
+            let (mut a, mut b) = (QpSolution::new(n), QpSolution::new(n));
+            let mut rq = RiccatiQp::new();
+            rq.settings.tol_comp = 1e-12;
+            rq.settings.tol_stat = 1e-9;
+            let ia = rq.solve(&qp, &mut a);
+            let ib = ClarabelQp::with_tolerance(1e-11).solve(&qp, &mut b);
+            assert_eq!(ia.status, QpStatus::Solved, "seed {seed}");
+            assert_eq!(ib.status, QpStatus::Solved, "seed {seed}");
+            for sol in [&a, &b] {
+                let r = kkt_residual(&qp, sol);
+                assert!(
+                    r.stationarity < 1e-6 && r.equality < 1e-8 && r.bounds < 1e-8,
+                    "seed {seed}: {r:?}"
+                );
+                assert!(r.dual_sign < 1e-8 && r.complementarity < 1e-6, "seed {seed}: {r:?}");
+            }
+            // the rows matter: some are active, some take slack
+            assert!(a.mu_g.iter().any(|m| *m > 1e-3), "seed {seed}: no active row");
+            assert!((a.slack_g[0] - 1.0).abs() < 1e-8, "seed {seed}: {}", a.slack_g[0]);
+            for k in 0..n {
+                assert!((a.du[k] - b.du[k]).amax() < 1e-6, "seed {seed} du[{k}]");
+                assert!((a.dx[k] - b.dx[k]).amax() < 1e-6, "seed {seed} dx[{k}]");
+            }
+            for i in 0..a.mu_g.len() {
+                assert!((a.mu_g[i] - b.mu_g[i]).abs() < 1e-5, "seed {seed} mu_g[{i}]");
+                assert!((a.slack_g[i] - b.slack_g[i]).abs() < 1e-6, "seed {seed} slack[{i}]");
+            }
+            // warm: the same QP again after a shift still solves to the same point
+            let mut c = QpSolution::new(n);
+            rq.solve(&qp, &mut c);
+            let ic = rq.solve(&qp, &mut c);
+            assert_eq!(ic.status, QpStatus::Solved);
+            for k in 0..n {
+                assert!((a.du[k] - c.du[k]).amax() < 1e-6, "seed {seed} warm du[{k}]");
+            }
+        }
     }
 
     #[test]

@@ -41,6 +41,10 @@ enum Command {
         /// Print nothing but errors.
         #[arg(long, short)]
         quiet: bool,
+        /// Override a field of the resolved world: PATH=VALUE (dotted path as in sweeps, the
+        /// value in TOML syntax, e.g. mpc.obstacle_method=constraints); repeatable.
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        sets: Vec<String>,
     },
     /// Evaluate the model: reads JSON lines {"x": [20], "u": [5]} on stdin, writes
     /// {"xdot": [20], "x_next": [20]} per line (x_next: one plain RK4 step of the world's dt).
@@ -80,6 +84,9 @@ enum Command {
         /// Print the world with every default filled in.
         #[arg(long)]
         resolved: bool,
+        /// Override a field of the resolved world (worlds only): PATH=VALUE; repeatable.
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        sets: Vec<String>,
     },
 }
 
@@ -166,6 +173,7 @@ fn cmd_run(
     out: Option<PathBuf>,
     plant: Option<PlantArg>,
     quiet: bool,
+    sets: &[String],
 ) -> Result<bool, CliError> {
     let mut w = match &from_sweep {
         Some((sweep, id)) => {
@@ -190,6 +198,7 @@ fn cmd_run(
         |p| std::fs::read_to_string(p).unwrap_or_default(),
     );
     let w = World::from_spec(w.spec, &text, &w.source).map_err(CliError::World)?;
+    let w = quadpulley::sweep::with_overrides(&w, sets).map_err(CliError::World)?;
     let dir = out.unwrap_or_else(|| PathBuf::from("out").join(&w.spec.name));
     let inputs: Vec<&std::path::Path> = world
         .iter()
@@ -289,6 +298,9 @@ struct BenchArgs {
     /// Compute the stage sensitivities on two threads.
     #[arg(long)]
     parallel_sensitivities: bool,
+    /// Override a field of the resolved world: PATH=VALUE; repeatable.
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    sets: Vec<String>,
 }
 
 fn cmd_bench(a: BenchArgs) -> Result<(), CliError> {
@@ -301,8 +313,10 @@ fn cmd_bench(a: BenchArgs) -> Result<(), CliError> {
         duration,
         json,
         parallel_sensitivities,
+        sets,
     } = a;
-    let mut w = load_world(world.as_ref())?;
+    let w = load_world(world.as_ref())?;
+    let mut w = quadpulley::sweep::with_overrides(&w, &sets).map_err(CliError::World)?;
     w.spec.mpc.parallel_sensitivities |= parallel_sensitivities;
     if horizons.contains(&0) {
         return Err(CliError::Input(
@@ -578,10 +592,15 @@ fn cmd_merge(dirs: Vec<PathBuf>, out: PathBuf, summary: Option<PathBuf>) -> Resu
     Ok(ok)
 }
 
-fn cmd_check(world: PathBuf, resolved: bool) -> Result<(), CliError> {
+fn cmd_check(world: PathBuf, resolved: bool, sets: &[String]) -> Result<(), CliError> {
     let text = std::fs::read_to_string(&world)
         .map_err(|e| CliError::Io(format!("{}: cannot read: {e}", world.display())))?;
     if quadpulley::sweep::is_sweep(&text) {
+        if !sets.is_empty() {
+            return Err(CliError::Input(
+                "--set applies to a world; a sweep varies its world with [[parameters]]".into(),
+            ));
+        }
         let plan = quadpulley::sweep::plan_file(&world).map_err(CliError::World)?;
         if resolved {
             for r in &plan.runs {
@@ -599,6 +618,7 @@ fn cmd_check(world: PathBuf, resolved: bool) -> Result<(), CliError> {
         return Ok(());
     }
     let w = World::from_path(&world).map_err(CliError::World)?;
+    let w = quadpulley::sweep::with_overrides(&w, sets).map_err(CliError::World)?;
     if resolved {
         emit(&w.resolved_toml())?;
     } else {
@@ -617,7 +637,8 @@ fn main() -> ExitCode {
             out,
             plant,
             quiet,
-        } => cmd_run(world, from_sweep.zip(id), out, plant, quiet)
+            sets,
+        } => cmd_run(world, from_sweep.zip(id), out, plant, quiet, &sets)
             .map(|pass| if pass { 0 } else { 1 }),
         Command::Model { world } => cmd_model(world).map(|_| 0),
         Command::Bench(a) => cmd_bench(a).map(|_| 0),
@@ -626,7 +647,11 @@ fn main() -> ExitCode {
         Command::Merge { dirs, out, summary } => {
             cmd_merge(dirs, out, summary).map(|ok| if ok { 0 } else { 1 })
         }
-        Command::Check { world, resolved } => cmd_check(world, resolved).map(|_| 0),
+        Command::Check {
+            world,
+            resolved,
+            sets,
+        } => cmd_check(world, resolved, &sets).map(|_| 0),
     };
     match result {
         Ok(code) => ExitCode::from(code),

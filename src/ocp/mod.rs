@@ -11,12 +11,16 @@
 //! `t_k = t + k dt` lets moving plates move along the horizon. The bound on `L_0` is dropped:
 //! `x_0` is fixed to the measurement.
 
+pub mod collision;
 pub mod potential;
+pub mod route;
 
 use crate::model::{Input, NU, NX, Params, Real, State, idx};
 use crate::world::World;
 use nalgebra::{SMatrix, SVector};
+pub use collision::Collision;
 pub use potential::Potential;
+pub use route::Route;
 
 /// Stage variable size `[x; u]`.
 pub const NZ: usize = NX + NU;
@@ -50,6 +54,12 @@ pub struct Ocp {
     pub input_lo: Input,
     /// Input upper bounds (`+inf` where unbounded).
     pub input_hi: Input,
+    /// Constraints on the true shapes and the optional tilt and rate rows (soft, l1).
+    pub collision: Option<Collision>,
+    /// Their l1 penalty per unit of violation.
+    pub constraint_penalty: f64,
+    /// The route through the free space that the constrained planner starts from.
+    pub route: Option<Route>,
 }
 
 impl Ocp {
@@ -65,7 +75,12 @@ impl Ocp {
             u_des: w.u_des(),
             stage_weights: std::array::from_fn(|i| m.stage_weights[i]),
             terminal_weights: std::array::from_fn(|i| m.terminal_weights[i]),
-            obstacle_weight: m.obstacle_weight,
+            // "constraints" plans on the true shapes alone: no potential in the cost
+            obstacle_weight: if m.obstacle_method.potential() {
+                m.obstacle_weight
+            } else {
+                0.0
+            },
             potential: Potential {
                 plates: w.plates.clone(),
                 alpha: m.alpha,
@@ -76,7 +91,19 @@ impl Ocp {
             length_bounds: [w.spec.cable.length_min, w.spec.cable.length_max],
             input_lo,
             input_hi,
+            collision: Collision::from_world(w),
+            constraint_penalty: m.constraint_penalty,
+            route: if m.obstacle_method.constraints() {
+                Route::plan(w)
+            } else {
+                None
+            },
         }
+    }
+
+    /// General rows per node of the QP (0 without constraints).
+    pub fn rows_per_node(&self) -> usize {
+        self.collision.as_ref().map_or(0, Collision::rows_per_node)
     }
 
     /// Size of the stage residual `h_k`.

@@ -8,7 +8,7 @@ use serde::Serialize;
 #[derive(Clone, Debug, Serialize)]
 pub struct Check {
     /// Stable identifier (`run_completed`, `clearance`, `collisions`, `slack_cable`, `goal`,
-    /// `qp_failures`, `step_time`).
+    /// `qp_failures`, `step_time`, `constraint_violations`, `self_collision`).
     pub name: &'static str,
     /// Whether it passed.
     pub passed: bool,
@@ -19,6 +19,9 @@ pub struct Check {
     /// Human-readable explanation with the numbers.
     pub message: String,
 }
+
+/// A slack of the soft stage rows above this (m, or the row's unit) counts as a violation.
+pub const SLACK_TOLERANCE: f64 = 1e-4;
 
 /// Evaluates every check.
 pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
@@ -118,6 +121,23 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
             g.goal_tolerance_m
         ),
     });
+    if let Some(max) = g.max_constraint_violations {
+        let steps = r
+            .samples
+            .iter()
+            .filter(|s| s.info.max_slack > SLACK_TOLERANCE)
+            .count();
+        let worst = r.samples.iter().map(|s| s.info.max_slack).fold(0.0, f64::max);
+        out.push(Check {
+            name: "constraint_violations",
+            passed: steps <= max,
+            value: Some(steps as f64),
+            threshold: Some(max as f64),
+            message: format!(
+                "{steps} steps whose plan accepts a violation of its constraints (largest slack {worst:.2e} m; at most {max} allowed)"
+            ),
+        });
+    }
     let fails: usize = r.samples.iter().map(|s| s.info.qp_failures).sum();
     out.push(Check {
         name: "qp_failures",

@@ -175,6 +175,12 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "mode": world.spec.mpc.mode,
             "qp_backend": r.qp_backend,
             "qp_failures": qp_failures,
+            "obstacle_method": world.spec.mpc.obstacle_method,
+            "constraint_violations": {
+                "steps": r.samples.iter().filter(|s| s.info.max_slack > gate::SLACK_TOLERANCE).count(),
+                "max_slack": r.samples.iter().map(|s| s.info.max_slack).fold(0.0, f64::max),
+                "tolerance": gate::SLACK_TOLERANCE,
+            },
             "steps_by_status": by_status,
             "qp_iterations": Stats::of(&qp_it),
             "sqp_iterations": Stats::of(&sqp_it),
@@ -239,6 +245,7 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
             "mismatch_load_position_m",
             "mismatch_attitude_rad",
             "mismatch_cable_length_m",
+            "constraint_slack",
         ]
         .iter()
         .map(|s| s.to_string()),
@@ -281,6 +288,7 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
                     .unwrap_or_default(),
             );
         }
+        row.push(format!("{:.3e}", s.info.max_slack));
         w.write_record(&row)?;
     }
     w.into_inner().map_err(|e| csv::Error::from(e.into_error()))

@@ -97,6 +97,9 @@ pub struct StepInfo {
     pub cost: f64,
     /// Largest shooting gap of the plan after the step (converged mode; RTI: of the linearization).
     pub max_gap: f64,
+    /// Largest slack of the soft stage rows in the last QP's solution (the violation of the
+    /// linearized constraints that the plan accepts; 0 without rows).
+    pub max_slack: f64,
 }
 
 /// All buffers of the SQP, allocated once.
@@ -136,8 +139,13 @@ impl Mpc {
         let n = ocp.horizon;
         let x_bounded = vec![idx::L];
         let u_bounded: Vec<usize> = (0..NU).filter(|&j| ocp.input_bounded(j)).collect();
-        let qp = OcpQp::new(n, x_bounded, u_bounded);
-        let ws = Workspace {
+        let ng = ocp.rows_per_node();
+        let qp = if ng > 0 {
+            OcpQp::with_constraints(n, x_bounded, u_bounded, ng, ocp.constraint_penalty)
+        } else {
+            OcpQp::new(n, x_bounded, u_bounded)
+        };
+        let mut ws = Workspace {
             x: vec![*x_init; n + 1],
             u: vec![*u_init; n],
             qp,
@@ -146,6 +154,13 @@ impl Mpc {
             x_trial: vec![*x_init; n + 1],
             u_trial: vec![*u_init; n],
         };
+        // the constrained planner starts on its route through the free space
+        if std::env::var_os("QP_DEBUG").is_some() { eprintln!("route: {}", ocp.route.is_some()); }
+        if let Some(r) = &ocp.route {
+            for k in 1..=n {
+                ws.x[k] = r.state_at(k as f64 * ocp.dt);
+            }
+        }
         Mpc {
             ocp,
             settings,
@@ -190,6 +205,7 @@ impl Mpc {
             feedback_ms: 0.0,
             cost: f64::NAN,
             max_gap: f64::NAN,
+            max_slack: 0.0,
         };
         match self.settings.mode {
             SolverMode::Rti if self.settings.converge_first_step && !self.started => {
@@ -239,6 +255,14 @@ impl Mpc {
         let q = self.solve_qp(info);
         if q.status.is_usable() {
             self.apply_step(1.0);
+            if std::env::var_os("QP_DEBUG").is_some()
+                && let Some(c) = &self.ocp.collision
+            {
+                let d: Vec<String> = (0..4)
+                    .map(|k| format!("{:.4}", c.distances(t + k as f64 * self.ocp.dt, &self.ws.x[k])[0]))
+                    .collect();
+                eprintln!("t {t:.2} plan box distances {}", d.join(" "));
+            }
         } else {
             info.status = StepStatus::QpFailed;
         }
@@ -353,6 +377,19 @@ impl Mpc {
             ws.qp.x_lo[k][idx::L] = ocp.length_bounds[0] - ws.x[k][idx::L];
             ws.qp.x_hi[k][idx::L] = ocp.length_bounds[1] - ws.x[k][idx::L];
         }
+        if let Some(col) = &ocp.collision {
+            let ng = ws.qp.ng;
+            for k in 0..=n {
+                let next = (k < n).then(|| {
+                    (&ws.x[k + 1], &ws.qp.a[k], &ws.qp.b[k], &ws.qp.c[k], ocp.dt)
+                });
+                let (rows, d) = (
+                    &mut ws.qp.gc[k * ng..(k + 1) * ng],
+                    &mut ws.qp.gd[k * ng..(k + 1) * ng],
+                );
+                col.node_rows(ocp.route.as_ref(), t + k as f64 * ocp.dt, k, &ws.x[k], next, rows, d);
+            }
+        }
         Ok(cost)
     }
 
@@ -371,6 +408,13 @@ impl Mpc {
         info.qp_status = q.status;
         if !q.status.is_usable() {
             info.qp_failures += 1;
+        } else if self.ws.qp.ng > 0 {
+            info.max_slack = self.ws.sol.max_slack();
+            if std::env::var_os("QP_DEBUG").is_some() {
+                let (i, v) = self.ws.sol.slack_g.iter().enumerate().fold((0, 0.0), |a, (i, &v)| if v > a.1 { (i, v) } else { a });
+                let ng = self.ws.qp.ng;
+                eprintln!("slack {v:.4} node {} row {} d {:.4} mu {:.3}", i / ng, i % ng, self.ws.qp.gd[i], self.ws.sol.mu_g[i]);
+            }
         }
         q
     }
@@ -468,6 +512,10 @@ impl Mpc {
         }
         let prev = ws.x[n - 1];
         ws.x[n] = model::rk4(&self.ocp.params, &prev, &ws.u[n - 1], self.ocp.dt).unwrap_or(prev);
+        if let Some(r) = &self.ocp.route {
+            // the new last node's height and cable length from the route at its progress
+            r.pull(&mut ws.x[n]);
+        }
         model::project(&mut ws.x[n]);
     }
 }

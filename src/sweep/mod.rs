@@ -244,6 +244,51 @@ fn set_path(root: &mut toml::Value, path: &str, value: toml::Value) -> Result<()
     Ok(())
 }
 
+/// A world with `--set PATH=VALUE` overrides applied (dotted paths of the resolved world, as in
+/// sweeps; the value in TOML syntax, a bare word taken as a string), validated as a file is.
+pub fn with_overrides(world: &World, sets: &[String]) -> Result<World, WorldError> {
+    if sets.is_empty() {
+        return Ok(world.clone());
+    }
+    let bad = |field: &str, m: String| WorldError {
+        file: "command line".into(),
+        line: None,
+        column: None,
+        field: field.into(),
+        message: m,
+    };
+    let mut value = toml::Value::try_from(&world.spec)
+        .map_err(|e| bad("--set", format!("cannot represent the world: {e}")))?;
+    for s in sets {
+        let Some((path, text)) = s.split_once('=') else {
+            return Err(bad("--set", format!("`{s}`: expected PATH=VALUE")));
+        };
+        let (path, text) = (path.trim(), text.trim());
+        let field = format!("--set {path}");
+        let v = toml::from_str::<toml::Table>(&format!("v = {text}"))
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .or_else(|| {
+                let word = !text.is_empty()
+                    && text.chars().all(|c| c.is_ascii_alphanumeric() || "-_".contains(c));
+                word.then(|| toml::Value::String(text.to_string()))
+            })
+            .ok_or_else(|| bad(&field, format!("`{text}` is not a TOML value")))?;
+        set_path(&mut value, path, v).map_err(|m| bad(&field, m))?;
+        // each override on its own, so that a bad one is named
+        value.clone().try_into::<WorldFile>().map_err(|e: toml::de::Error| {
+            bad(&field, crate::world::user_message(e.message()))
+        })?;
+    }
+    let spec: WorldFile = value.try_into().map_err(|e: toml::de::Error| {
+        bad("--set", crate::world::user_message(e.message()))
+    })?;
+    World::from_spec(spec, "", &world.source).map_err(|e| WorldError {
+        file: format!("{} with --set", world.source),
+        ..e
+    })
+}
+
 fn err(file: &str, text: &str, field: &str, message: String) -> SweepError {
     WorldError::at(text, file, field, message)
 }

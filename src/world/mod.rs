@@ -209,6 +209,12 @@ pub struct InputBoundsSpec {
     /// Pulley torque (N m).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub pulley_torque: Option<[f64; 2]>,
+    /// Largest tilt of the quadrotor, `acos(cos roll cos pitch)` (rad): a soft stage row.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tilt_rad: Option<f64>,
+    /// Largest body rate about each axis (rad/s): soft stage rows.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub body_rate_radps: Option<f64>,
 }
 
 impl InputBoundsSpec {
@@ -284,6 +290,43 @@ pub struct MpcSpec {
     /// RTI: solve the first control step to convergence before the real-time iterations
     /// (the paper's RTI starts from the hover guess: `false`).
     pub converge_first_step: bool,
+    /// How the planner avoids the plates: the paper's potential (default), constraints on the
+    /// true shapes, or both.
+    pub obstacle_method: ObstacleMethod,
+    /// Constraints: the smallest signed distance the plan keeps between every body and every
+    /// plate, and between the load and the quadrotor's box (m).
+    pub safety_margin: f64,
+    /// Constraints: samples checked between two nodes (besides the nodes), so that no body
+    /// passes a thin plate between them.
+    pub constraint_samples: usize,
+    /// Constraints: a body farther than this from a plate (m, beyond the margin) gets no row.
+    pub activation_distance: f64,
+    /// Constraints: the l1 penalty per metre of violation (exact once above the multipliers).
+    pub constraint_penalty: f64,
+}
+
+/// How the planner avoids the plates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ObstacleMethod {
+    /// The paper's potential over the cable points (eqs. 13-15).
+    Potential,
+    /// Signed-distance constraints on the true shapes (box, capsule, ball), linearized at the
+    /// plan from parry's witness points and normal (TrajOpt's convexification).
+    Constraints,
+    /// Both.
+    Both,
+}
+
+impl ObstacleMethod {
+    /// Whether the potential is in the cost.
+    pub fn potential(self) -> bool {
+        self != ObstacleMethod::Constraints
+    }
+    /// Whether the plan is constrained on the true shapes.
+    pub fn constraints(self) -> bool {
+        self != ObstacleMethod::Potential
+    }
 }
 
 impl Default for MpcSpec {
@@ -311,6 +354,11 @@ impl Default for MpcSpec {
             converged: ConvergedSpec::default(),
             parallel_sensitivities: false,
             converge_first_step: false,
+            obstacle_method: ObstacleMethod::Potential,
+            safety_margin: 0.02,
+            constraint_samples: 1,
+            activation_distance: 0.5,
+            constraint_penalty: 1000.0,
         }
     }
 }
@@ -557,6 +605,10 @@ pub struct GateSpec {
     pub max_step_ms: Option<f64>,
     /// Whether a slack cable fails the gate.
     pub fail_on_slack: bool,
+    /// Most control steps whose plan accepts a violation of its soft constraints (slack above
+    /// 1e-4); unset: not checked (the true clearance is the verdict on the geometry).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_constraint_violations: Option<usize>,
 }
 
 impl Default for GateSpec {
@@ -567,6 +619,7 @@ impl Default for GateSpec {
             max_qp_failures: 5,
             max_step_ms: None,
             fail_on_slack: true,
+            max_constraint_violations: None,
         }
     }
 }
@@ -727,7 +780,7 @@ pub fn parse_error(text: &str, file: &str, e: &toml::de::Error) -> WorldError {
 }
 
 /// A serde message in the user's words: no Rust type names.
-fn user_message(m: &str) -> String {
+pub fn user_message(m: &str) -> String {
     if m.contains("UDesSpec") {
         return "must be \"hover\", \"paper\" or five numbers [f, M_x, M_y, M_z, tau]".into();
     }
@@ -900,6 +953,32 @@ fn validate(w: &WorldFile) -> Result<(), Invalid> {
         ));
     }
     positive("mpc.beta", m.beta)?;
+    finite("mpc.safety_margin", &[m.safety_margin])?;
+    if m.safety_margin < 0.0 || m.safety_margin > 1.0 {
+        return Err((
+            "mpc.safety_margin".into(),
+            format!("must be in [0, 1] m, got {}", m.safety_margin),
+        ));
+    }
+    if m.constraint_samples > 16 {
+        return Err((
+            "mpc.constraint_samples".into(),
+            format!("at most 16 samples between two nodes, got {}", m.constraint_samples),
+        ));
+    }
+    positive("mpc.activation_distance", m.activation_distance)?;
+    positive("mpc.constraint_penalty", m.constraint_penalty)?;
+    if let Some(t) = m.bounds.tilt_rad
+        && !(t > 0.0 && t < std::f64::consts::FRAC_PI_2)
+    {
+        return Err((
+            "mpc.bounds.tilt_rad".into(),
+            format!("must be in (0, pi/2), got {t}"),
+        ));
+    }
+    if let Some(r) = m.bounds.body_rate_radps {
+        positive("mpc.bounds.body_rate_radps", r)?;
+    }
     positive("mpc.gamma", m.gamma)?;
     let b = &m.bounds;
     for (f, r) in [

@@ -1,0 +1,658 @@
+//! Constraints on the true shapes (`mpc.obstacle_method = "constraints"` or `"both"`).
+//!
+//! The bodies are those of the audit: the quadrotor's box (`vehicle.body_size`, at `x_Q = x_L -
+//! L p` and attitude `R(Phi)`), the cable as a capsule of radius `cable.radius` from `x_Q` to the
+//! load, and the load's ball. For each body and plate (a box of its thickness, where it is at the
+//! sample's time), and for the load against the quadrotor's box, the plan keeps
+//! ```text
+//! d(x) >= m      linearized at the plan as   n' J dx <= d(x) - m
+//! ```
+//! TrajOpt's convexification (Schulman et al., IJRR 2014): `d` and the witness point `w` on the
+//! body come from parry (`query::contact`, signed: negative in penetration), `n` is the contact
+//! normal from the body toward the plate, and `J = dw/dx` is the witness point's Jacobian
+//! through the model at a fixed body-frame witness: `dw/dx_L = I`, `dw/dp = -(1 - s) L I`,
+//! `dw/dL = -(1 - s) p` for a point at `s` along the cable (`s = 0` at the quadrotor; the box
+//! is `s = 0` plus `dR/dPhi` of its body-frame witness). Why this and not the potential: it is
+//! the audit's own geometry, so a plan that meets its rows clears the plates by the margin up to
+//! the linearization error, which the next iteration corrects.
+//!
+//! **Between the nodes** the state is sampled at `s = j / (samples + 1)` of each interval on
+//! the linearized dynamics, `dx(s) = (1 - s) dx_k + s (A_k dx_k + B_k du_k + c_k)`, so that each
+//! row stays on stage `k`'s variables; at 1.5 m/s a body moves 3 cm between two samples, less
+//! than a plate's thickness plus twice the margin.
+//!
+//! A pair whose bounding spheres are farther apart than `activation_distance` (beyond the
+//! margin) gets no row (it is off), which keeps the parry queries to the pairs that matter.
+//! Optional soft rows bound the tilt (`cos roll cos pitch >= cos tilt_max`) and the body rates.
+
+use crate::model::{NU, NX, State, idx, rotation};
+use crate::world::{Plate, World};
+use nalgebra::{SMatrix, SVector};
+use parry3d_f64::math::{Pose, Vector};
+use parry3d_f64::query;
+use parry3d_f64::shape::{Ball, Capsule, Cuboid};
+use rapier3d_f64::glamx::{DMat3, DQuat};
+
+use super::NZ;
+
+/// The bodies' shapes, the plates, and the constraint settings.
+#[derive(Clone, Debug)]
+pub struct Collision {
+    plates: Vec<Plate>,
+    plate_shapes: Vec<Cuboid>,
+    plate_radius: Vec<f64>,
+    body: Cuboid,
+    body_radius: f64,
+    cable_radius: f64,
+    load: Ball,
+    /// Whether the bodies are kept off the plates and the load off the quadrotor.
+    pub shapes: bool,
+    /// Smallest signed distance kept (m).
+    pub margin: f64,
+    /// Pairs farther apart than this beyond the margin get no row (m).
+    pub activation: f64,
+    /// Samples between two nodes.
+    pub samples: usize,
+    /// `cos` of the largest tilt, if bounded.
+    pub tilt_cos: Option<f64>,
+    /// Largest body rate (rad/s), if bounded.
+    pub rate: Option<f64>,
+}
+
+fn v(a: [f64; 3]) -> Vector {
+    Vector::new(a[0], a[1], a[2])
+}
+
+fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// `dR/droll`, `dR/dpitch`, `dR/dyaw` of [`rotation`] (rows), in closed form.
+pub fn rotation_derivatives(phi: &[f64; 3]) -> [[[f64; 3]; 3]; 3] {
+    let (sr, cr) = phi[0].sin_cos();
+    let (sp, cp) = phi[1].sin_cos();
+    let (sy, cy) = phi[2].sin_cos();
+    [
+        [
+            [0.0, cy * sp * cr + sy * sr, -cy * sp * sr + sy * cr],
+            [0.0, sy * sp * cr - cy * sr, -sy * sp * sr - cy * cr],
+            [0.0, cp * cr, -cp * sr],
+        ],
+        [
+            [-cy * sp, cy * cp * sr, cy * cp * cr],
+            [-sy * sp, sy * cp * sr, sy * cp * cr],
+            [-cp, -sp * sr, -sp * cr],
+        ],
+        [
+            [-sy * cp, -sy * sp * sr - cy * cr, -sy * sp * cr + cy * sr],
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [0.0, 0.0, 0.0],
+        ],
+    ]
+}
+
+/// The poses a state puts the bodies in.
+struct Pose3 {
+    q: [f64; 3],
+    load: [f64; 3],
+    r: [[f64; 3]; 3],
+    quad: Pose,
+}
+
+impl Pose3 {
+    fn of(x: &State) -> Self {
+        let l = x[idx::L];
+        let q = [x[0] - l * x[3], x[1] - l * x[4], x[2] - l * x[5]];
+        let r = rotation(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
+        let m = DMat3::from_cols(
+            v([r[0][0], r[1][0], r[2][0]]),
+            v([r[0][1], r[1][1], r[2][1]]),
+            v([r[0][2], r[1][2], r[2][2]]),
+        );
+        Pose3 {
+            q,
+            load: [x[0], x[1], x[2]],
+            r,
+            quad: Pose::from_parts(v(q), DQuat::from_mat3(&m).normalize()),
+        }
+    }
+
+    /// `R' (w - q)`: a world point in the quadrotor's frame.
+    fn body_frame(&self, w: &[f64; 3]) -> [f64; 3] {
+        let d = [w[0] - self.q[0], w[1] - self.q[1], w[2] - self.q[2]];
+        std::array::from_fn(|j| (0..3).map(|i| self.r[i][j] * d[i]).sum())
+    }
+}
+
+/// Rows per plate and sample: the ball, the cable's two ends, the box.
+const ROWS_PER_PLATE: usize = 4;
+
+/// One linearized distance: the value `d` and the row `g = -dd/dx` (so that `g' dx <= d - m`
+/// keeps `d + dd/dx dx >= m`).
+struct Lin {
+    d: f64,
+    g: SVector<f64, NX>,
+}
+
+impl Collision {
+    /// The constraints of a world, if it asks for any.
+    pub fn from_world(w: &World) -> Option<Self> {
+        let m = &w.spec.mpc;
+        let shapes = m.obstacle_method.constraints();
+        if !shapes && m.bounds.tilt_rad.is_none() && m.bounds.body_rate_radps.is_none() {
+            return None;
+        }
+        let vs = &w.spec.vehicle;
+        let half = vs.body_size.map(|s| 0.5 * s);
+        Some(Collision {
+            plate_shapes: w
+                .plates
+                .iter()
+                .map(|p| Cuboid::new(v(p.half_extents())))
+                .collect(),
+            plate_radius: w
+                .plates
+                .iter()
+                .map(|p| {
+                    let h = p.half_extents();
+                    dot(&h, &h).sqrt()
+                })
+                .collect(),
+            plates: w.plates.clone(),
+            body: Cuboid::new(v(half)),
+            body_radius: dot(&half, &half).sqrt(),
+            cable_radius: w.spec.cable.radius,
+            load: Ball::new(vs.load_radius),
+            shapes,
+            margin: m.safety_margin,
+            activation: m.activation_distance,
+            samples: m.constraint_samples,
+            tilt_cos: m.bounds.tilt_rad.map(f64::cos),
+            rate: m.bounds.body_rate_radps,
+        })
+    }
+
+    /// Rows of one sample: three bodies against every plate, and the load against the box.
+    fn rows_per_sample(&self) -> usize {
+        if self.shapes {
+            ROWS_PER_PLATE * self.plates.len() + 1
+        } else {
+            0
+        }
+    }
+
+    /// The corridor rows of one plate: separating planes between the plate and each body of
+    /// the route's pose at the sample's progress (`n' y >= c`, `n` from the plate toward the
+    /// body), and each body of `x` kept on the planes' far side by the margin through its
+    /// support points: the ball's lowest point, both ends of the cable, the box's corner
+    /// lowest along `n`. Exact for the convex bodies: a body beyond the plane cannot touch the
+    /// plate. Writes up to [`ROWS_PER_PLATE`] linearized rows through `put(slot, Lin)`.
+    fn corridor_rows(
+        &self,
+        x: &State,
+        ps: &Pose3,
+        route_pose: &Pose3,
+        route_l: f64,
+        pi: usize,
+        t: f64,
+        mut put: impl FnMut(usize, Lin),
+    ) {
+        let plate = &self.plates[pi];
+        let pp = Pose::from_translation(v(plate.center(t)));
+        let shape = &self.plate_shapes[pi];
+        let l = x[idx::L];
+        let p = [x[3], x[4], x[5]];
+        // the plate is a box: a body is clear of it when it is beyond one of its six faces.
+        // Each body takes the face that the route's pose is farthest beyond (the route is
+        // clear, so it is beyond one by the margin), and is kept beyond it through its support
+        // point: axis-aligned planes, so that a body sliding under a plate's edge meets the
+        // face it will be under, not a tilted plane through the edge.
+        let c = plate.center(t);
+        let h = plate.half_extents();
+        let rh = route_pose.load;
+        let rq = route_pose.q;
+        let bh = [self.body.half_extents.x, self.body.half_extents.y, self.body.half_extents.z];
+        let face = |body: usize| {
+            let mut best: Option<([f64; 3], f64, f64)> = None;
+            for a in 0..3 {
+                for sg in [-1.0, 1.0] {
+                    let mut n = [0.0; 3];
+                    n[a] = sg;
+                    let off = sg * c[a] + h[a];
+                    // the route pose is vertical and level: supports in closed form
+                    let sup = match body {
+                        0 => sg * rh[a] - self.load.radius,
+                        1 => (sg * rh[a]).min(sg * rq[a]) - self.cable_radius,
+                        _ => sg * rq[a] - bh[a],
+                    } - off;
+                    if best.is_none_or(|b| sup > b.2) {
+                        best = Some((n, off, sup));
+                    }
+                }
+            }
+            best.filter(|b| b.2 <= self.activation + self.margin)
+                .map(|(n, off, _)| (n, off))
+        };
+        let _ = (route_l, &pp, shape);
+        let (ball, cable, boxp) = (face(0), face(1), face(2));
+        // f(x) = n' y(x) - c - m >= 0 as the row g = -df/dx, bound f
+        let point_row = |n: &[f64; 3], c: f64, y: &[f64; 3], at_quad: bool, extra: f64| {
+            let mut g = SVector::<f64, NX>::zeros();
+            for i in 0..3 {
+                g[i] = -n[i];
+                if at_quad {
+                    g[idx::P + i] = l * n[i];
+                }
+            }
+            if at_quad {
+                g[idx::L] = dot(&p, n);
+            }
+            Lin {
+                d: dot(n, y) - extra - c,
+                g,
+            }
+        };
+        if let Some((n, c)) = ball {
+            put(0, point_row(&n, c, &ps.load, false, self.load.radius));
+        }
+        if let Some((n, c)) = cable {
+            put(1, point_row(&n, c, &ps.load, false, self.cable_radius));
+            put(2, point_row(&n, c, &ps.q, true, self.cable_radius));
+        }
+        if let Some((n, c)) = boxp {
+            // the corner of the box lowest along n, at the current attitude
+            let h = [self.body.half_extents.x, self.body.half_extents.y, self.body.half_extents.z];
+            let mut best = (f64::INFINITY, [0.0; 3]);
+            for corner in 0..8 {
+                let e = [
+                    if corner & 1 == 0 { -h[0] } else { h[0] },
+                    if corner & 2 == 0 { -h[1] } else { h[1] },
+                    if corner & 4 == 0 { -h[2] } else { h[2] },
+                ];
+                let we: [f64; 3] = std::array::from_fn(|i| dot(&ps.r[i], &e));
+                let proj = dot(&n, &we);
+                if proj < best.0 {
+                    best = (proj, e);
+                }
+            }
+            let e = best.1;
+            let y: [f64; 3] = std::array::from_fn(|i| ps.q[i] + dot(&ps.r[i], &e));
+            let mut lin = point_row(&n, c, &y, true, 0.0);
+            let dr = rotation_derivatives(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
+            for (a, m) in dr.iter().enumerate() {
+                let dw: [f64; 3] = std::array::from_fn(|i| dot(&m[i], &e));
+                lin.g[idx::PHI + a] = -dot(&n, &dw);
+            }
+            put(3, lin);
+        }
+    }
+
+    /// Rows per node: the node and its samples, the tilt row, the six rate rows.
+    pub fn rows_per_node(&self) -> usize {
+        (1 + self.samples) * self.rows_per_sample()
+            + usize::from(self.tilt_cos.is_some())
+            + if self.rate.is_some() { 6 } else { 0 }
+    }
+
+    /// Linearized signed distance of body `b` (0 box, 1 cable, 2 load) to plate `pi` at `t`,
+    /// or `None` when the pair is beyond the activation distance.
+    fn body_plate(&self, x: &State, ps: &Pose3, b: usize, pi: usize, t: f64) -> Option<Lin> {
+        let plate = &self.plates[pi];
+        let c = plate.center(t);
+        let l = x[idx::L];
+        // bounding spheres first: no query for a pair that is far apart
+        let (center, radius) = match b {
+            0 => (ps.q, self.body_radius),
+            1 => (
+                std::array::from_fn(|i| 0.5 * (ps.q[i] + ps.load[i])),
+                0.5 * l.abs() + self.cable_radius,
+            ),
+            _ => (ps.load, self.load.radius),
+        };
+        let dc = [center[0] - c[0], center[1] - c[1], center[2] - c[2]];
+        if dot(&dc, &dc).sqrt() - radius - self.plate_radius[pi] > self.activation + self.margin {
+            return None;
+        }
+        let pp = Pose::from_translation(v(c));
+        let shape = &self.plate_shapes[pi];
+        let contact = match b {
+            0 => query::contact(&ps.quad, &self.body, &pp, shape, f64::MAX),
+            1 => {
+                let cap = Capsule::new(v(ps.q), v(ps.load), self.cable_radius);
+                query::contact(&Pose::IDENTITY, &cap, &pp, shape, f64::MAX)
+            }
+            _ => query::contact(
+                &Pose::from_translation(v(ps.load)),
+                &self.load,
+                &pp,
+                shape,
+                f64::MAX,
+            ),
+        };
+        let ct = contact.ok().flatten()?;
+        if ct.dist > self.activation + self.margin {
+            return None;
+        }
+        let n = [ct.normal1.x, ct.normal1.y, ct.normal1.z];
+        let w = [ct.point1.x, ct.point1.y, ct.point1.z];
+        let mut g = SVector::<f64, NX>::zeros();
+        // the witness's motion: dw/dx_L = I always; the quadrotor end carries -(1 - s)(L dp + p dL)
+        let s_from_quad = match b {
+            0 => 0.0,
+            1 => {
+                let ab = [ps.load[0] - ps.q[0], ps.load[1] - ps.q[1], ps.load[2] - ps.q[2]];
+                let aw = [w[0] - ps.q[0], w[1] - ps.q[1], w[2] - ps.q[2]];
+                let len2 = dot(&ab, &ab);
+                if len2 > 0.0 {
+                    (dot(&aw, &ab) / len2).clamp(0.0, 1.0)
+                } else {
+                    1.0
+                }
+            }
+            _ => 1.0,
+        };
+        let p = [x[3], x[4], x[5]];
+        for i in 0..3 {
+            g[i] = n[i];
+            g[idx::P + i] = -(1.0 - s_from_quad) * l * n[i];
+        }
+        g[idx::L] = -(1.0 - s_from_quad) * dot(&p, &n);
+        if b == 0 {
+            let bl = ps.body_frame(&w);
+            let dr = rotation_derivatives(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
+            for (a, m) in dr.iter().enumerate() {
+                let dw: [f64; 3] = std::array::from_fn(|i| dot(&m[i], &bl));
+                g[idx::PHI + a] = dot(&n, &dw);
+            }
+        }
+        Some(Lin { d: ct.dist, g })
+    }
+
+    /// Linearized signed distance of the load's ball to the quadrotor's box.
+    fn load_box(&self, x: &State, ps: &Pose3) -> Option<Lin> {
+        let l = x[idx::L];
+        if l - self.load.radius - self.body_radius > self.activation + self.margin {
+            return None;
+        }
+        let ct = query::contact(
+            &Pose::from_translation(v(ps.load)),
+            &self.load,
+            &ps.quad,
+            &self.body,
+            f64::MAX,
+        )
+        .ok()
+        .flatten()?;
+        let n = [ct.normal1.x, ct.normal1.y, ct.normal1.z];
+        let w2 = [ct.point2.x, ct.point2.y, ct.point2.z];
+        // d changes by n' (dw_box - dw_load): x_L cancels, the box's end carries -(L dp + p dL)
+        let p = [x[3], x[4], x[5]];
+        let mut g = SVector::<f64, NX>::zeros();
+        for i in 0..3 {
+            g[idx::P + i] = l * n[i];
+        }
+        g[idx::L] = dot(&p, &n);
+        let bl = ps.body_frame(&w2);
+        let dr = rotation_derivatives(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
+        for (a, m) in dr.iter().enumerate() {
+            let dw: [f64; 3] = std::array::from_fn(|i| dot(&m[i], &bl));
+            g[idx::PHI + a] = -dot(&n, &dw);
+        }
+        Some(Lin { d: ct.dist, g })
+    }
+
+    /// The rows of node `k` of `n` at time `t_k`, into `rows`/`d` (length
+    /// [`Self::rows_per_node`]; a row that is off gets `d = inf`). `next` holds what the
+    /// samples between node `k` and `k + 1` need: `x_{k+1}`, `A_k`, `B_k`, `c_k`, `dt`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn node_rows(
+        &self,
+        route: Option<&super::Route>,
+        t_k: f64,
+        k: usize,
+        x_k: &State,
+        next: Option<(&State, &SMatrix<f64, NX, NX>, &SMatrix<f64, NX, NU>, &SVector<f64, NX>, f64)>,
+        rows: &mut [SVector<f64, NZ>],
+        d: &mut [f64],
+    ) {
+        for v in d.iter_mut() {
+            *v = f64::INFINITY;
+        }
+        let per = self.rows_per_sample();
+        let mut at = 0;
+        for j in 0..=self.samples {
+            let base = at;
+            at += per;
+            // the node itself (node 0 is the measurement: nothing to constrain), then samples
+            let (xs, s, dtn) = if j == 0 {
+                if k == 0 {
+                    continue;
+                }
+                (*x_k, 0.0, None)
+            } else {
+                let Some((x1, a, b, c, dt)) = next else {
+                    continue;
+                };
+                let s = j as f64 / (self.samples + 1) as f64;
+                let xs: State = std::array::from_fn(|i| (1.0 - s) * x_k[i] + s * x1[i]);
+                (xs, s, Some((a, b, c, dt)))
+            };
+            if per == 0 {
+                continue;
+            }
+            let t = t_k + dtn.map_or(0.0, |(.., dt)| s * dt);
+            let ps = Pose3::of(&xs);
+            let mut put = |slot: usize, lin: Lin| {
+                let (row, bound) = match dtn {
+                    None => {
+                        let mut r = SVector::<f64, NZ>::zeros();
+                        r.fixed_rows_mut::<NX>(0).copy_from(&lin.g);
+                        (r, lin.d - self.margin)
+                    }
+                    Some((a, b, c, _)) => {
+                        // g' ((1 - s) I + s A) on dx_k, s g' B on du_k, s g'c moved right
+                        let ga = a.tr_mul(&lin.g);
+                        let gb = b.tr_mul(&lin.g);
+                        let mut r = SVector::<f64, NZ>::zeros();
+                        for i in 0..NX {
+                            r[i] = (1.0 - s) * lin.g[i] + s * ga[i];
+                        }
+                        for i in 0..NU {
+                            r[NX + i] = s * gb[i];
+                        }
+                        (r, lin.d - self.margin - s * lin.g.dot(c))
+                    }
+                };
+                rows[slot] = row;
+                d[slot] = bound;
+            };
+            match route {
+                Some(r) => {
+                    // the corridor of the route's pose at this sample's progress
+                    let (zr, lr) = r.at(r.progress(&xs));
+                    let rx = crate::model::hanging_state([xs[0], xs[1], zr], lr);
+                    let rp = Pose3::of(&rx);
+                    for pi in 0..self.plates.len() {
+                        self.corridor_rows(&xs, &ps, &rp, lr, pi, t, |slot, lin| {
+                            put(base + ROWS_PER_PLATE * pi + slot, lin)
+                        });
+                    }
+                }
+                None => {
+                    // TrajOpt's linearization at the plan itself
+                    for pi in 0..self.plates.len() {
+                        for body in 0..3 {
+                            if let Some(lin) = self.body_plate(&xs, &ps, body, pi, t) {
+                                put(base + ROWS_PER_PLATE * pi + body, lin);
+                            }
+                        }
+                    }
+                }
+            }
+            if let Some(lin) = self.load_box(&xs, &ps) {
+                put(base + ROWS_PER_PLATE * self.plates.len(), lin);
+            }
+        }
+        if k == 0 {
+            return;
+        }
+        if let Some(ct) = self.tilt_cos {
+            // cos r cos p + d(cos r cos p) >= cos tilt_max
+            let (sr, cr) = x_k[idx::PHI].sin_cos();
+            let (sp, cp) = x_k[idx::PHI + 1].sin_cos();
+            let mut r = SVector::<f64, NZ>::zeros();
+            r[idx::PHI] = sr * cp;
+            r[idx::PHI + 1] = cr * sp;
+            rows[at] = r;
+            d[at] = cr * cp - ct;
+            at += 1;
+        }
+        if let Some(max) = self.rate {
+            for i in 0..3 {
+                let w = x_k[idx::BODY_RATES + i];
+                for (sign, slot) in [(1.0, at + 2 * i), (-1.0, at + 2 * i + 1)] {
+                    let mut r = SVector::<f64, NZ>::zeros();
+                    r[idx::BODY_RATES + i] = sign;
+                    rows[slot] = r;
+                    d[slot] = max - sign * w;
+                }
+            }
+        }
+    }
+
+    /// The true signed distances at a state (the rows' `d` before linearization): smallest over
+    /// the plates per body (box, cable, load) at `t`, and the load to the box.
+    pub fn distances(&self, t: f64, x: &State) -> [f64; 4] {
+        let ps = Pose3::of(x);
+        let mut out = [f64::INFINITY; 4];
+        let saved = Collision {
+            activation: f64::INFINITY,
+            ..self.clone()
+        };
+        for pi in 0..self.plates.len() {
+            for (b, o) in out.iter_mut().enumerate().take(3) {
+                if let Some(l) = saved.body_plate(x, &ps, b, pi, t) {
+                    *o = o.min(l.d);
+                }
+            }
+        }
+        if let Some(l) = saved.load_box(x, &ps) {
+            out[3] = l.d;
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::hanging_state;
+
+    fn world(method: &str) -> World {
+        World::from_str(
+            &format!(
+                "name = \"t\"\n[mpc]\nobstacle_method = \"{method}\"\nactivation_distance = 10.0\n[[obstacles.plates]]\nname = \"c\"\nnormal = \"z\"\nat = 1.8\nx = [2.0, 4.0]\ny = [-0.5, 0.5]\n[[obstacles.plates]]\nname = \"w\"\nnormal = \"x\"\nat = 3.0\ny = [-1.0, 1.0]\nz = [0.0, 1.0]\nthickness = 0.05\n"
+            ),
+            "t",
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn rotation_derivatives_match_finite_differences() {
+        let phi = [0.3, -0.7, 1.1];
+        let d = rotation_derivatives(&phi);
+        for a in 0..3 {
+            let (mut p1, mut p2) = (phi, phi);
+            p1[a] += 1e-6;
+            p2[a] -= 1e-6;
+            let (r1, r2) = (rotation(&p1), rotation(&p2));
+            for i in 0..3 {
+                for j in 0..3 {
+                    let fd = (r1[i][j] - r2[i][j]) / 2e-6;
+                    assert!((fd - d[a][i][j]).abs() < 1e-8, "{a} {i} {j}");
+                }
+            }
+        }
+    }
+
+    /// A tilted, swinging state near both plates.
+    fn state() -> State {
+        let mut x = hanging_state([2.6, 0.1, 1.2], 0.45);
+        let p = [0.3f64, -0.2, -0.93];
+        let n = dot(&p, &p).sqrt();
+        for i in 0..3 {
+            x[3 + i] = p[i] / n;
+        }
+        x[idx::PHI] = 0.2;
+        x[idx::PHI + 1] = -0.35;
+        x[idx::PHI + 2] = 0.4;
+        x
+    }
+
+    #[test]
+    fn distance_gradients_match_finite_differences_of_parry() {
+        let w = world("constraints");
+        let c = Collision::from_world(&w).unwrap();
+        let x = state();
+        let ps = Pose3::of(&x);
+        let mut checked = 0;
+        for pi in 0..2 {
+            for b in 0..3 {
+                let lin = c.body_plate(&x, &ps, b, pi, 0.0).unwrap();
+                for j in [0, 1, 2, 3, 4, 5, idx::PHI, idx::PHI + 1, idx::PHI + 2, idx::L] {
+                    let (mut xp, mut xm) = (x, x);
+                    xp[j] += 1e-6;
+                    xm[j] -= 1e-6;
+                    let dp = c.body_plate(&xp, &Pose3::of(&xp), b, pi, 0.0).unwrap().d;
+                    let dm = c.body_plate(&xm, &Pose3::of(&xm), b, pi, 0.0).unwrap().d;
+                    let fd = (dp - dm) / 2e-6;
+                    assert!(
+                        (fd + lin.g[j]).abs() < 1e-5,
+                        "plate {pi} body {b} state {j}: fd {fd} vs {}",
+                        lin.g[j]
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        let lin = c.load_box(&x, &ps).unwrap();
+        for j in [0, 3, 4, 5, idx::PHI, idx::PHI + 1, idx::PHI + 2, idx::L] {
+            let (mut xp, mut xm) = (x, x);
+            xp[j] += 1e-6;
+            xm[j] -= 1e-6;
+            let fd = (c.load_box(&xp, &Pose3::of(&xp)).unwrap().d
+                - c.load_box(&xm, &Pose3::of(&xm)).unwrap().d)
+                / 2e-6;
+            assert!((fd + lin.g[j]).abs() < 1e-5, "self {j}: fd {fd} vs {}", -lin.g[j]);
+        }
+        assert_eq!(checked, 60);
+    }
+
+    #[test]
+    fn load_to_box_distance_by_hand() {
+        // level box 0.4 x 0.4 x 0.1 at z = 2, ball r = 0.05 straight below at 2 - L
+        let w = world("constraints");
+        let c = Collision::from_world(&w).unwrap();
+        for (l, want) in [(0.1, 0.0), (0.101, 0.001), (0.5, 0.4)] {
+            let x = hanging_state([0.0, 0.0, 2.0 - l], l);
+            let d = c.distances(0.0, &x)[3];
+            assert!((d - want).abs() < 1e-9, "L = {l}: {d} vs {want}");
+        }
+    }
+
+    #[test]
+    fn row_counts_and_off_rows() {
+        let w = world("potential");
+        assert!(Collision::from_world(&w).is_none());
+        let c = Collision::from_world(&world("both")).unwrap();
+        assert_eq!(c.rows_per_node(), 2 * (4 * 2 + 1));
+        let mut rows = vec![SVector::<f64, NZ>::zeros(); c.rows_per_node()];
+        let mut d = vec![0.0; c.rows_per_node()];
+        // node 0 without a next node: nothing to constrain
+        c.node_rows(None, 0.0, 0, &state(), None, &mut rows, &mut d);
+        assert!(d.iter().all(|v| v.is_infinite()));
+        c.node_rows(None, 0.0, 3, &state(), None, &mut rows, &mut d);
+        assert_eq!(d.iter().filter(|v| v.is_finite()).count(), 7);
+    }
+}

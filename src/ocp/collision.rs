@@ -187,12 +187,12 @@ impl Collision {
     /// support points: the ball's lowest point, both ends of the cable, the box's corner
     /// lowest along `n`. Exact for the convex bodies: a body beyond the plane cannot touch the
     /// plate. Writes up to [`ROWS_PER_PLATE`] linearized rows through `put(slot, Lin)`.
+    #[allow(clippy::too_many_arguments)]
     fn corridor_rows(
         &self,
         x: &State,
         ps: &Pose3,
-        route_pose: &Pose3,
-        route_l: f64,
+        route: &super::Route,
         pi: usize,
         t: f64,
         mut put: impl FnMut(usize, Lin),
@@ -209,10 +209,20 @@ impl Collision {
         // face it will be under, not a tilted plane through the edge.
         let c = plate.center(t);
         let h = plate.half_extents();
-        let rh = route_pose.load;
-        let rq = route_pose.q;
         let bh = [self.body.half_extents.x, self.body.half_extents.y, self.body.half_extents.z];
+        // the route's pose where each body is along the line: the load's, the cable's middle,
+        // the quadrotor's
+        let route_at = |y: &[f64; 3]| {
+            let mut probe = *x;
+            probe[0] = y[0];
+            probe[1] = y[1];
+            let (zr, lr) = route.at(route.progress(&probe));
+            ([y[0], y[1], zr], [y[0], y[1], zr + lr])
+        };
+        let mid: [f64; 3] = std::array::from_fn(|i| 0.5 * (ps.load[i] + ps.q[i]));
+        let poses = [route_at(&ps.load), route_at(&mid), route_at(&ps.q)];
         let face = |body: usize| {
+            let (rh, rq) = poses[body];
             let mut best: Option<([f64; 3], f64, f64)> = None;
             for a in 0..3 {
                 for sg in [-1.0, 1.0] {
@@ -233,7 +243,7 @@ impl Collision {
             best.filter(|b| b.2 <= self.activation + self.margin)
                 .map(|(n, off, _)| (n, off))
         };
-        let _ = (route_l, &pp, shape);
+        let _ = (&pp, shape);
         let (ball, cable, boxp) = (face(0), face(1), face(2));
         // f(x) = n' y(x) - c - m >= 0 as the row g = -df/dx, bound f
         let point_row = |n: &[f64; 3], c: f64, y: &[f64; 3], at_quad: bool, extra: f64| {
@@ -468,12 +478,9 @@ impl Collision {
             };
             match route {
                 Some(r) => {
-                    // the corridor of the route's pose at this sample's progress
-                    let (zr, lr) = r.at(r.progress(&xs));
-                    let rx = crate::model::hanging_state([xs[0], xs[1], zr], lr);
-                    let rp = Pose3::of(&rx);
+                    // the faces the route's poses are beyond
                     for pi in 0..self.plates.len() {
-                        self.corridor_rows(&xs, &ps, &rp, lr, pi, t, |slot, lin| {
+                        self.corridor_rows(&xs, &ps, r, pi, t, |slot, lin| {
                             put(base + ROWS_PER_PLATE * pi + slot, lin)
                         });
                     }

@@ -68,24 +68,46 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
             message: "no obstacles".into(),
         },
     });
+    let (own, plates): (Vec<_>, Vec<_>) = r
+        .collisions
+        .iter()
+        .partition(|c| c.obstacle == crate::sim::audit::SELF_OBSTACLE);
     out.push(Check {
         name: "collisions",
-        passed: r.collisions.is_empty(),
-        value: Some(r.collisions.len() as f64),
+        passed: plates.is_empty(),
+        value: Some(plates.len() as f64),
         threshold: Some(0.0),
-        message: if r.collisions.is_empty() {
-            "no collision".into()
+        message: if plates.is_empty() {
+            "no collision with a plate".into()
         } else {
-            let c = &r.collisions[0];
+            let c = plates[0];
             format!(
-                "{} collision(s); first: {} with `{}` at t = {:.3} s for {:.3} s, {:.4} m deep",
-                r.collisions.len(),
+                "{} collision(s) with plates; first: {} with `{}` at t = {:.3} s for {:.3} s, {:.4} m deep",
+                plates.len(),
                 c.body,
                 c.obstacle,
                 c.start_s,
                 c.duration_s,
                 c.max_penetration_m
             )
+        },
+    });
+    let closest = r.self_clearance.as_ref().map(|m| m.min_m);
+    out.push(Check {
+        name: "self_collision",
+        passed: own.is_empty(),
+        value: Some(own.len() as f64),
+        threshold: Some(0.0),
+        message: match (own.first(), closest) {
+            (Some(c), _) => format!(
+                "the load entered the quadrotor's box {} time(s); first at t = {:.3} s for {:.3} s, {:.4} m deep",
+                own.len(),
+                c.start_s,
+                c.duration_s,
+                c.max_penetration_m
+            ),
+            (None, Some(d)) => format!("the load stayed out of the quadrotor's box (closest {d:.4} m)"),
+            (None, None) => "the load stayed out of the quadrotor's box".into(),
         },
     });
     if g.fail_on_slack || !r.cable.slack_events.is_empty() {

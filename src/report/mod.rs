@@ -160,6 +160,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "obstacle": overall.map(|(_, m)| m.obstacle.clone()),
             "threshold_m": world.spec.gate.min_clearance_m,
             "bodies": bodies,
+            "load_to_quadrotor": r.self_clearance,
             "point": {
                 "kind": "the paper's: cable points against the plate planes, inside their footprints",
                 "min_m": r.point_clearance.as_ref().map(|c| c.min_m),
@@ -353,6 +354,12 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
                 m.obstacle
             );
         }
+    }
+    if let Some(m) = &r.self_clearance {
+        out += &format!(
+            "  load to quadrotor box    {:>8.4} m at t = {:.2} s\n",
+            m.min_m, m.t_s
+        );
     }
     if let Some(c) = &r.point_clearance {
         out += &format!(

@@ -6,6 +6,12 @@
 //! (`vehicle.load_radius`). Each plate is a box of its thickness, where it is at that time. A
 //! negative distance is a penetration depth; a collision event runs from the first step with a
 //! distance at or below zero to the last, with its deepest penetration.
+//!
+//! **Self-collision**: the load's ball against the quadrotor's box, at every physics step, is a
+//! collision event like the others (body `load`, obstacle [`SELF_OBSTACLE`]) and its smallest
+//! distance is kept in [`Audit::self_min`]. The cable's capsule leaves the box at the
+//! attachment point (the centre of mass plus `attachment_offset`), inside the box, so it always
+//! touches the box there; it is not checked against it.
 
 use super::Bodies;
 use crate::world::{Plate, World};
@@ -17,6 +23,9 @@ use serde::Serialize;
 
 /// The audited bodies.
 pub const BODY_NAMES: [&str; 3] = ["quadrotor", "cable", "load"];
+
+/// The obstacle name of a load-quadrotor contact.
+pub const SELF_OBSTACLE: &str = "quadrotor (self)";
 
 /// Smallest clearance of one body.
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -70,6 +79,9 @@ pub struct Audit {
     /// Closed collision events.
     pub collisions: Vec<Collision>,
     open: Vec<Option<Collision>>,
+    /// The smallest distance of the load's ball to the quadrotor's box.
+    pub self_min: Option<BodyMin>,
+    open_self: Option<Collision>,
     /// Per body: the minimum over the current control interval.
     interval: [f64; 3],
     /// Wall time spent in queries (s).
@@ -97,6 +109,8 @@ impl Audit {
             minima: [None, None, None],
             collisions: Vec::new(),
             open: vec![None; 3 * world.plates.len()],
+            self_min: None,
+            open_self: None,
             interval: [f64::INFINITY; 3],
             wall_s: 0.0,
         }
@@ -140,9 +154,58 @@ impl Audit {
         }
     }
 
+    /// The load's ball against the quadrotor's box: distance and witnesses (on the load, on
+    /// the box).
+    fn self_query(&self, b: &Bodies) -> (f64, [f64; 3], [f64; 3]) {
+        let r = b.quad_rotation;
+        let m = DMat3::from_cols(
+            v([r[0][0], r[1][0], r[2][0]]),
+            v([r[0][1], r[1][1], r[2][1]]),
+            v([r[0][2], r[1][2], r[2][2]]),
+        );
+        let pose = Pose::from_parts(v(b.quad_position), DQuat::from_mat3(&m).normalize());
+        match query::contact(
+            &Pose::from_translation(v(b.load)),
+            &self.load,
+            &pose,
+            &self.body,
+            f64::MAX,
+        ) {
+            Ok(Some(c)) => (c.dist, a3(c.point1), a3(c.point2)),
+            _ => (f64::INFINITY, [f64::NAN; 3], [f64::NAN; 3]),
+        }
+    }
+
     /// Audits the bodies at time `t`.
     pub fn observe(&mut self, t: f64, b: &Bodies, h: f64) {
         let start = std::time::Instant::now();
+        let (d, wl, wq) = self.self_query(b);
+        if self.self_min.as_ref().is_none_or(|m| d < m.min_m) {
+            self.self_min = Some(BodyMin {
+                min_m: d,
+                t_s: t,
+                obstacle: SELF_OBSTACLE.into(),
+                witness_body: wl,
+                witness_obstacle: wq,
+            });
+        }
+        if d <= 0.0 {
+            let c = self.open_self.get_or_insert_with(|| Collision {
+                body: "load".into(),
+                obstacle: SELF_OBSTACLE.into(),
+                start_s: t,
+                duration_s: 0.0,
+                max_penetration_m: 0.0,
+                at: wl,
+            });
+            c.duration_s = t - c.start_s + h;
+            if -d > c.max_penetration_m {
+                c.max_penetration_m = -d;
+                c.at = wl;
+            }
+        } else if let Some(c) = self.open_self.take() {
+            self.collisions.push(c);
+        }
         for (pi, plate) in self.plates.iter().enumerate() {
             let pose = Pose::from_translation(v(plate.center(t)));
             for body in 0..3 {
@@ -182,6 +245,9 @@ impl Audit {
 
     /// Closes open collision events at the end of a run.
     pub fn finish(&mut self) {
+        if let Some(c) = self.open_self.take() {
+            self.collisions.push(c);
+        }
         for slot in &mut self.open {
             if let Some(c) = slot.take() {
                 self.collisions.push(c);
@@ -260,6 +326,33 @@ mod tests {
             "{q:?} vs {}",
             1.795 - top
         );
+    }
+
+    #[test]
+    fn load_against_the_box_by_hand() {
+        let w = tunnel_world();
+        // level 0.4 x 0.4 x 0.1 box at z = 3; ball r = 0.05 below it: touching at L = 0.1,
+        // 1 mm clear at L = 0.101, 0.2 m at L = 0.3
+        for (l, want) in [(0.1, 0.0), (0.101, 0.001), (0.3, 0.2)] {
+            let mut a = Audit::new(&w);
+            a.observe(0.0, &level([0.0, 0.0, 3.0], [0.0, 0.0, 3.0 - l]), 1e-3);
+            let m = a.self_min.clone().unwrap();
+            assert!((m.min_m - want).abs() < 1e-9, "L = {l}: {m:?}");
+            a.finish();
+            if want > 0.0 {
+                assert!(a.collisions.is_empty(), "L = {l}");
+            }
+        }
+        // inside the box: a collision with its depth
+        let mut a = Audit::new(&w);
+        a.observe(0.0, &level([0.0, 0.0, 3.0], [0.0, 0.0, 2.98]), 1e-3);
+        a.observe(1e-3, &level([0.0, 0.0, 3.0], [0.0, 0.0, 2.98]), 1e-3);
+        a.finish();
+        let c = &a.collisions[0];
+        assert_eq!((c.body.as_str(), c.obstacle.as_str()), ("load", SELF_OBSTACLE));
+        // the nearest face is the bottom one, 0.03 below the centre: 0.03 + r deep
+        assert!((c.max_penetration_m - 0.08).abs() < 1e-9, "{c:?}");
+        assert!((c.duration_s - 2e-3).abs() < 1e-12);
     }
 
     #[test]

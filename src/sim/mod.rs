@@ -212,7 +212,9 @@ pub struct RunResult {
     pub point_clearance: Option<ClearanceMin>,
     /// True-geometry minimum per body (quadrotor, cable, load); `None` without obstacles.
     pub body_clearance: [Option<BodyMin>; 3],
-    /// Collision events.
+    /// The smallest distance of the load's ball to the quadrotor's box (self-collision).
+    pub self_clearance: Option<BodyMin>,
+    /// Collision events (with plates, and the load with the quadrotor's box).
     pub collisions: Vec<Collision>,
     /// Model mismatch summary (JSON).
     pub mismatch: serde_json::Value,
@@ -372,6 +374,7 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         outcome,
         point_clearance: clearance.min.clone(),
         body_clearance: audit.minima.clone(),
+        self_clearance: audit.self_min.clone(),
         collisions: audit.collisions.clone(),
         mismatch: mismatch.summary(),
         cable: CableStats {

@@ -21,6 +21,10 @@ use qp::{OcpQp, QpInfo, QpSolution, QpSolver, QpStatus};
 use serde::Serialize;
 use std::time::Instant;
 
+/// Largest step of a QP solution that the plan takes (states and inputs, infinity norm): the
+/// plan of one horizon spans a few metres, newtons and radians.
+const MAX_STEP: f64 = 50.0;
+
 /// SQP settings.
 #[derive(Clone, Debug)]
 pub struct SqpSettings {
@@ -406,6 +410,16 @@ impl Mpc {
         info.qp_ms += t0.elapsed().as_secs_f64() * 1e3;
         info.qp_iterations += q.iterations;
         info.qp_status = q.status;
+        if q.status.is_usable() && self.step_norm() > MAX_STEP {
+            // a solution that moves the plan by more than the world's size: numerically
+            // solved, physically meaningless (an infeasible linearization bought with slack)
+            info.qp_status = QpStatus::NumericalError;
+            info.qp_failures += 1;
+            return QpInfo {
+                status: QpStatus::NumericalError,
+                iterations: q.iterations,
+            };
+        }
         if !q.status.is_usable() {
             info.qp_failures += 1;
         } else if self.ws.qp.ng > 0 {

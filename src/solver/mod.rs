@@ -21,8 +21,8 @@ use qp::{OcpQp, QpInfo, QpSolution, QpSolver, QpStatus};
 use serde::Serialize;
 use std::time::Instant;
 
-/// Largest step of a QP solution that the plan takes (states and inputs, infinity norm): the
-/// plan of one horizon spans a few metres, newtons and radians.
+/// Largest step of a QP solution with soft rows that the plan takes (states and inputs,
+/// infinity norm): the plan of one horizon spans a few metres, newtons and radians.
 const MAX_STEP: f64 = 50.0;
 
 /// SQP settings.
@@ -159,7 +159,6 @@ impl Mpc {
             u_trial: vec![*u_init; n],
         };
         // the constrained planner starts on its route through the free space
-        if std::env::var_os("QP_DEBUG").is_some() { eprintln!("route: {}", ocp.route.is_some()); }
         if let Some(r) = &ocp.route {
             for k in 1..=n {
                 ws.x[k] = r.state_at(k as f64 * ocp.dt);
@@ -259,14 +258,6 @@ impl Mpc {
         let q = self.solve_qp(info);
         if q.status.is_usable() {
             self.apply_step(1.0);
-            if std::env::var_os("QP_DEBUG").is_some()
-                && let Some(c) = &self.ocp.collision
-            {
-                let d: Vec<String> = (0..4)
-                    .map(|k| format!("{:.4}", c.distances(t + k as f64 * self.ocp.dt, &self.ws.x[k])[0]))
-                    .collect();
-                eprintln!("t {t:.2} plan box distances {}", d.join(" "));
-            }
         } else {
             info.status = StepStatus::QpFailed;
         }
@@ -410,9 +401,10 @@ impl Mpc {
         info.qp_ms += t0.elapsed().as_secs_f64() * 1e3;
         info.qp_iterations += q.iterations;
         info.qp_status = q.status;
-        if q.status.is_usable() && self.step_norm() > MAX_STEP {
-            // a solution that moves the plan by more than the world's size: numerically
-            // solved, physically meaningless (an infeasible linearization bought with slack)
+        if q.status.is_usable() && self.ws.qp.ng > 0 && self.step_norm() > MAX_STEP {
+            // with soft rows, a solution that moves the plan by more than the world's size is
+            // numerically solved and physically meaningless (an infeasible linearization bought
+            // with slack); the paper's problem has no rows and keeps every solution
             info.qp_status = QpStatus::NumericalError;
             info.qp_failures += 1;
             return QpInfo {
@@ -424,11 +416,6 @@ impl Mpc {
             info.qp_failures += 1;
         } else if self.ws.qp.ng > 0 {
             info.max_slack = self.ws.sol.max_slack();
-            if std::env::var_os("QP_DEBUG").is_some() {
-                let (i, v) = self.ws.sol.slack_g.iter().enumerate().fold((0, 0.0), |a, (i, &v)| if v > a.1 { (i, v) } else { a });
-                let ng = self.ws.qp.ng;
-                eprintln!("slack {v:.4} node {} row {} d {:.4} mu {:.3}", i / ng, i % ng, self.ws.qp.gd[i], self.ws.sol.mu_g[i]);
-            }
         }
         q
     }

@@ -221,27 +221,37 @@ impl Collision {
         };
         let mid: [f64; 3] = std::array::from_fn(|i| 0.5 * (ps.load[i] + ps.q[i]));
         let poses = [route_at(&ps.load), route_at(&mid), route_at(&ps.q)];
+        // the plan's own supports along each face's normal (the box rotated)
+        let own = |body: usize, a: usize, sg: f64| match body {
+            0 => sg * ps.load[a] - self.load.radius,
+            1 => (sg * ps.load[a]).min(sg * ps.q[a]) - self.cable_radius,
+            _ => sg * ps.q[a] - (0..3).map(|j| ps.r[a][j].abs() * bh[j]).sum::<f64>(),
+        };
+        // the face that both the plan's pose and the route's are farthest beyond: where the
+        // plan is clear it keeps a face it is beyond; where it is not, the route's side wins
         let face = |body: usize| {
             let (rh, rq) = poses[body];
-            let mut best: Option<([f64; 3], f64, f64)> = None;
+            let mut best: Option<([f64; 3], f64, f64, f64)> = None;
             for a in 0..3 {
                 for sg in [-1.0, 1.0] {
                     let mut n = [0.0; 3];
                     n[a] = sg;
                     let off = sg * c[a] + h[a];
                     // the route pose is vertical and level: supports in closed form
-                    let sup = match body {
+                    let route_sup = match body {
                         0 => sg * rh[a] - self.load.radius,
                         1 => (sg * rh[a]).min(sg * rq[a]) - self.cable_radius,
                         _ => sg * rq[a] - bh[a],
                     } - off;
-                    if best.is_none_or(|b| sup > b.2) {
-                        best = Some((n, off, sup));
+                    let plan_sup = own(body, a, sg) - off;
+                    let score = route_sup.min(plan_sup);
+                    if best.is_none_or(|b| score > b.2) {
+                        best = Some((n, off, score, plan_sup));
                     }
                 }
             }
-            best.filter(|b| b.2 <= self.activation + self.margin)
-                .map(|(n, off, _)| (n, off))
+            best.filter(|b| b.3 <= self.activation + self.margin)
+                .map(|(n, off, ..)| (n, off))
         };
         let _ = (&pp, shape);
         let (ball, cable, boxp) = (face(0), face(1), face(2));

@@ -127,6 +127,9 @@ impl Pose3 {
 /// Rows per plate and sample: the ball, the cable's two ends, the box.
 const ROWS_PER_PLATE: usize = 4;
 
+/// Ranks a face the plan is already beyond by the margin above every other (m).
+const BEYOND: f64 = 1e3;
+
 /// One linearized distance: the value `d` and the row `g = -dd/dx` (so that `g' dx <= d - m`
 /// keeps `d + dd/dx dx >= m`).
 struct Lin {
@@ -227,8 +230,9 @@ impl Collision {
             1 => (sg * ps.load[a]).min(sg * ps.q[a]) - self.cable_radius,
             _ => sg * ps.q[a] - (0..3).map(|j| ps.r[a][j].abs() * bh[j]).sum::<f64>(),
         };
-        // the face that both the plan's pose and the route's are farthest beyond: where the
-        // plan is clear it keeps a face it is beyond; where it is not, the route's side wins
+        // the face that both the plan's pose and the route's are farthest beyond, among those
+        // the plan is beyond by the margin; if there is none, the face the route is farthest
+        // beyond
         let face = |body: usize| {
             let (rh, rq) = poses[body];
             let mut best: Option<([f64; 3], f64, f64, f64)> = None;
@@ -244,7 +248,13 @@ impl Collision {
                         _ => sg * rq[a] - bh[a],
                     } - off;
                     let plan_sup = own(body, a, sg) - off;
-                    let score = route_sup.min(plan_sup);
+                    // a face the plan is beyond by the margin counts with the route's; near an
+                    // edge (within the margin of two faces) or inside, the route's side decides
+                    let score = if plan_sup >= self.margin {
+                        route_sup.min(plan_sup) + BEYOND
+                    } else {
+                        route_sup
+                    };
                     if best.is_none_or(|b| score > b.2) {
                         best = Some((n, off, score, plan_sup));
                     }

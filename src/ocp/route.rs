@@ -26,6 +26,9 @@ const DZ: f64 = 0.025;
 const DL: f64 = 0.05;
 const SPACING: f64 = 0.02;
 const MAX_SAMPLES: usize = 2_000;
+/// The speed at which the route expects the flight along the line, for moving plates (m/s):
+/// the MPC's flights of the shipped worlds cross their 6 m in about 3 s.
+const NOMINAL_SPEED: f64 = 2.0;
 
 /// A route: load positions and cable lengths at samples along the line.
 #[derive(Clone, Debug)]
@@ -139,7 +142,8 @@ impl Route {
         let mut free = vec![false; states];
         for i in 1..n {
             let (x, y, f) = pos(i);
-            let t = f * duration;
+            // moving plates where they are when the flight gets there, at a nominal speed
+            let t = f * length / NOMINAL_SPEED;
             let z_line = a[2] + f * (b[2] - a[2]);
             let q_line = z_line + s.cable_length + f * (g.cable_length - s.cable_length);
             for (si, fr) in free.iter_mut().enumerate() {

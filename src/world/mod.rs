@@ -356,7 +356,7 @@ impl Default for MpcSpec {
             converge_first_step: false,
             obstacle_method: ObstacleMethod::Potential,
             safety_margin: 0.02,
-            constraint_samples: 1,
+            constraint_samples: 2,
             activation_distance: 0.5,
             constraint_penalty: 1000.0,
         }

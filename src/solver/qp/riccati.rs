@@ -70,6 +70,9 @@ impl Default for RiccatiSettings {
     }
 }
 
+/// Floor of the warm-started general-row multipliers.
+const ROW_FLOOR: f64 = 1e-4;
+
 /// Whether the backend warm starts by default (see the README's benchmark for the measurement).
 const WARM_START_DEFAULT: bool = true;
 
@@ -996,10 +999,14 @@ impl Work {
         let rho = qp.soft_l1;
         for i in 0..self.g_s.len() {
             if qp.gd[i].is_finite() {
-                // multipliers kept within (0, rho); slacks at the row's distance at dw = 0
-                self.g_l[i] = self.g_l[i].clamp(floor.min(0.5 * rho), (rho - floor).max(0.5 * rho));
-                self.g_nu[i] = (rho - self.g_l[i]).max(floor.min(0.5 * rho));
-                self.g_sig[i] = self.g_sig[i].max(floor);
+                // multipliers kept within (0, rho); slacks at the row's distance at dw = 0.
+                // The l1 slack's multiplier is about rho where the row holds, so its slack
+                // starts at a floor scaled by 1/rho: the product sig nu starts near the floor
+                // of the others, not rho times it (2-3 fewer iterations, `quadpulley bench`)
+                let lf = ROW_FLOOR.min(0.5 * rho);
+                self.g_l[i] = self.g_l[i].clamp(lf, (rho - lf).max(0.5 * rho));
+                self.g_nu[i] = (rho - self.g_l[i]).max(lf);
+                self.g_sig[i] = self.g_sig[i].max(floor * ROW_FLOOR / rho.max(1.0));
                 self.g_s[i] = (qp.gd[i] + self.g_sig[i]).max(floor);
             }
         }

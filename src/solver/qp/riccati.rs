@@ -200,6 +200,8 @@ struct Work {
     hn_eff: Mx,
     // whether the iterate holds a usable previous solution
     warm: bool,
+    // whether this solve started from it
+    started_warm: bool,
     // whether `prepare` left the starting point and its factorization for the next solve
     prepared: bool,
 }
@@ -246,6 +248,7 @@ impl Work {
             sig_x: vec![Vx::zeros(); n + 1],
             sig_u: vec![Vu::zeros(); n],
             warm: false,
+            started_warm: false,
             prepared: false,
         }
     }
@@ -327,7 +330,8 @@ impl RiccatiQp {
         }
         let st = &self.settings;
         let w = self.w.as_mut().expect("allocated above");
-        if st.warm_start && w.warm {
+        w.started_warm = st.warm_start && w.warm;
+        if w.started_warm {
             w.warm_start(qp, st.warm_floor);
         } else {
             w.cold_start(qp);
@@ -1136,6 +1140,28 @@ impl QpSolver for RiccatiQp {
             self.start(qp)
         };
         w.prepared = false;
+        let (mut status, mut iterations) = w.iterate(qp, &st, prepared);
+        if !status.is_usable() && w.started_warm {
+            // a warm start can sit in a bad corner (a row switched on far from its old value):
+            // the same QP once more from a cold start
+            w.cold_start(qp);
+            w.started_warm = false;
+            let (s2, i2) = w.iterate(qp, &st, false);
+            status = s2;
+            iterations += i2;
+        }
+        w.export(qp, sol);
+        let status = super::checked(status, sol);
+        w.warm = status.is_usable();
+        QpInfo { status, iterations }
+    }
+}
+
+impl Work {
+    /// The interior-point iterations from the current iterate; `prepared`: its first
+    /// factorization is already done.
+    fn iterate(&mut self, qp: &OcpQp, st: &RiccatiSettings, prepared: bool) -> (QpStatus, u32) {
+        let w = self;
         let gscale = 1.0 + qp.g.iter().map(|g| g.amax()).fold(qp.g_n.amax(), f64::max);
         let mut status = QpStatus::MaxIterations;
         let mut iterations = 0;
@@ -1171,10 +1197,7 @@ impl QpSolver for RiccatiQp {
             let a = (st.step_fraction * w.step_length(qp)).min(1.0);
             w.take_step(qp, a);
         }
-        w.export(qp, sol);
-        let status = super::checked(status, sol);
-        w.warm = status.is_usable();
-        QpInfo { status, iterations }
+        (status, iterations)
     }
 }
 

@@ -1,0 +1,196 @@
+//! The planner on the true geometry (`mpc.obstacle_method = "constraints"`): the QPs of its
+//! real RTI loop against Clarabel, its closed loop on the rapier plant cleared by the audit, the
+//! world that no plan can pass, and `--set`.
+
+mod common;
+
+use common::{bin, fixture, tmp};
+use quadpulley::ocp::Ocp;
+use quadpulley::sim;
+use quadpulley::solver::qp::{QpSolution, QpSolver, QpStatus, kkt_residual, riccati::RiccatiQp};
+use quadpulley::solver::{self as qsolver, Mpc, qp::clarabel::ClarabelQp};
+use quadpulley::sweep::with_overrides;
+use quadpulley::world::World;
+use std::path::Path;
+
+fn world(name: &str, sets: &[&str]) -> World {
+    let w = World::from_path(&Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds").join(name))
+        .unwrap();
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    with_overrides(&w, &sets).unwrap()
+}
+
+#[test]
+fn riccati_and_clarabel_agree_on_the_qps_of_the_constrained_rti_loop() {
+    let w = world("paper-fig4c.toml", &["mpc.obstacle_method=constraints"]);
+    let mut mpc = sim::controller(&w);
+    let mut plant = sim::plant(&w);
+    let n = w.spec.mpc.horizon;
+    let mut riccati = RiccatiQp::new();
+    riccati.settings.tol_comp = 1e-13;
+    riccati.settings.tol_stat = 1e-10;
+    let mut reference = ClarabelQp::with_tolerance(1e-11);
+    let (mut sa, mut sb) = (QpSolution::new(n), QpSolution::new(n));
+    let sub = (w.spec.mpc.dt / w.spec.simulation.step).round() as usize;
+    let (mut active, mut rows_on, mut worst) = (0usize, 0usize, 0.0f64);
+    // 1.6 s: the approach, the reeling in and the tunnel's entrance, where the rows bite
+    for i in 0..40 {
+        let t = i as f64 * w.spec.mpc.dt;
+        let x = plant.measure();
+        let (u, info) = mpc.step(t, &x);
+        assert!(info.qp_status.is_usable(), "step {i}: {info:?}");
+        let qp = mpc.last_qp();
+        assert!(qp.ng > 0);
+        rows_on += (0..qp.gd.len()).filter(|&j| qp.gd[j].is_finite()).count();
+        assert_eq!(riccati.solve(qp, &mut sa).status, QpStatus::Solved, "step {i}");
+        assert_eq!(reference.solve(qp, &mut sb).status, QpStatus::Solved, "step {i}");
+        let r = kkt_residual(qp, &sa);
+        assert!(r.bounds < 1e-7 && r.dual_sign < 1e-9, "step {i}: {r:?}");
+        active += sa.mu_g.iter().filter(|m| **m > 1e-3).count();
+        // relative to the step's size, as the unconstrained cross-check (tests/backends.rs)
+        let scale = sa
+            .du
+            .iter()
+            .map(|v| v.amax())
+            .chain(sa.dx.iter().map(|v| v.amax()))
+            .fold(1.0, f64::max);
+        for k in 0..n {
+            let d = (sa.du[k] - sb.du[k]).amax() / scale;
+            worst = worst.max(d);
+            assert!(
+                d < 1e-6,
+                "step {i} du[{k}]: {} vs {} (scale {scale}); kkt {:?} vs {:?}",
+                sa.du[k],
+                sb.du[k],
+                r,
+                kkt_residual(qp, &sb)
+            );
+        }
+        for _ in 0..sub {
+            plant
+                .advance(&u, &quadpulley::sim::ExternalForces::default())
+                .unwrap();
+        }
+    }
+    // the comparison covered rows that were on and active
+    assert!(rows_on > 1000 && active > 20, "rows on {rows_on}, active {active}");
+    eprintln!("largest relative input difference {worst:.2e} over 40 constrained QPs");
+}
+
+/// Runs a world through the CLI; returns the exit code and report.json.
+fn run(world_path: &Path, sets: &[&str], name: &str) -> (i32, serde_json::Value) {
+    let dir = tmp(name);
+    let mut c = bin();
+    c.arg("run").arg(world_path).arg("--out").arg(&dir).arg("-q");
+    for s in sets {
+        c.arg("--set").arg(s);
+    }
+    let o = c.output().unwrap();
+    let rep = serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    (o.status.code().unwrap(), rep)
+}
+
+fn worlds(name: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds").join(name)
+}
+
+#[test]
+fn the_constrained_planner_clears_the_plates_where_the_paper_s_cuts_them() {
+    // paper-fig4c: the paper's planner cuts a plate with its cable; on the true geometry every
+    // body clears every plate by the margin less 5 mm, and the load stays out of the box
+    let (code, paper) = run(&worlds("paper-fig4c.toml"), &[], "fig4c-potential");
+    assert_eq!(code, 1);
+    assert!(paper["clearance"]["min_m"].as_f64().unwrap() < 0.0);
+    let (code, rep) = run(
+        &worlds("paper-fig4c.toml"),
+        &["mpc.obstacle_method=constraints"],
+        "fig4c-constraints",
+    );
+    assert_eq!(code, 0, "{:?}", rep["reasons"]);
+    let margin = rep["world"]["mpc"]["safety_margin"].as_f64().unwrap();
+    for b in ["quadrotor", "cable", "load"] {
+        let m = rep["clearance"]["bodies"][b]["min_m"].as_f64().unwrap();
+        assert!(m >= margin - 0.005, "{b}: {m}");
+    }
+    let own = rep["clearance"]["load_to_quadrotor"]["min_m"].as_f64().unwrap();
+    assert!(own >= margin - 0.005, "load to box {own}");
+    assert_eq!(rep["solver"]["obstacle_method"], "constraints");
+    assert!(rep["solver"]["constraint_violations"]["steps"].is_u64());
+}
+
+#[test]
+fn a_world_that_no_plan_can_pass_fails_under_both_planners() {
+    for method in ["potential", "constraints"] {
+        let (code, rep) = run(
+            &worlds("low-tunnel-must-fail.toml"),
+            &[&format!("mpc.obstacle_method={method}")],
+            &format!("must-fail-{method}"),
+        );
+        assert_eq!(code, 1, "{method}");
+        assert_eq!(rep["verdict"], "fail");
+        let failed: Vec<&str> = rep["checks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|c| c["passed"] == false)
+            .map(|c| c["name"].as_str().unwrap())
+            .collect();
+        assert!(failed.contains(&"collisions"), "{method}: {failed:?}");
+        if method == "constraints" {
+            // to get through it reels the load into the box: the audit catches that too
+            assert!(failed.contains(&"self_collision"), "{failed:?}");
+        }
+    }
+}
+
+#[test]
+fn set_overrides_are_checked_like_the_file() {
+    let w = fixture("short-hover.toml");
+    for (set, needle) in [
+        ("mpc.obstacle_method=sideways", "--set mpc.obstacle_method"),
+        ("mpc.no_such=1", "--set mpc.no_such"),
+        ("mpc.safety_margin=-1", "mpc.safety_margin"),
+        ("mpc.bounds.tilt_rad=2", "mpc.bounds.tilt_rad"),
+        ("obstacles.plates[3].at=1", "index 3"),
+        ("mpc.horizon", "PATH=VALUE"),
+    ] {
+        let o = bin()
+            .args(["check", w.to_str().unwrap(), "--set", set])
+            .output()
+            .unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{set}: {e}");
+        assert!(e.contains(needle), "{set}: {e}");
+    }
+    let o = bin()
+        .args([
+            "check",
+            w.to_str().unwrap(),
+            "--resolved",
+            "--set",
+            "mpc.obstacle_method=both",
+            "--set",
+            "mpc.safety_margin=0.03",
+        ])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("obstacle_method = \"both\"") && text.contains("safety_margin = 0.03"));
+}
+
+#[test]
+fn without_constraints_the_qp_has_no_rows_and_the_route_is_not_planned() {
+    let w = world("paper-fig2.toml", &[]);
+    let ocp = Ocp::from_world(&w);
+    assert!(ocp.collision.is_none() && ocp.route.is_none());
+    let u = ocp.u_des;
+    let m = Mpc::new(
+        ocp,
+        qsolver::settings(&w),
+        Box::new(RiccatiQp::new()),
+        &w.spec.initial.state(),
+        &u,
+    );
+    assert_eq!(m.last_qp().ng, 0);
+}

@@ -527,13 +527,19 @@ fn cmd_sweep(a: SweepArgs) -> Result<bool, CliError> {
         }
         None => errln!("[{done}/{total}] {} {}", exec::run_label(s), s.verdict),
     };
-    let fresh = exec::run_all(&todo, partial.stage.path(), jobs, partial.done.len(), &progress)
-        .map_err(|e| {
-            CliError::Io(format!(
-                "{e}; the runs done are kept in {}, and the same command resumes them",
-                partial.stage.path().display()
-            ))
-        })?;
+    let fresh = exec::run_all(
+        &todo,
+        partial.stage.path(),
+        jobs,
+        partial.done.len(),
+        &progress,
+    )
+    .map_err(|e| {
+        CliError::Io(format!(
+            "{e}; the runs done are kept in {}, and the same command resumes them",
+            partial.stage.path().display()
+        ))
+    })?;
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
@@ -561,9 +567,8 @@ fn cmd_sweep(a: SweepArgs) -> Result<bool, CliError> {
         .commit(&[exec::PARTIAL, exec::LOCK])
         .map_err(CliError::Io)?;
     if let Some(p) = &a.summary {
-        exec::write_markdown(p, &info, &summaries).map_err(|e| {
-            CliError::Io(format!("--summary {}: cannot write: {e}", p.display()))
-        })?;
+        exec::write_markdown(p, &info, &summaries)
+            .map_err(|e| CliError::Io(format!("--summary {}: cannot write: {e}", p.display())))?;
     }
     let (_, rate) = exec::gate(&summaries, &info.gate);
     let wall = start.elapsed().as_secs_f64();

@@ -78,7 +78,8 @@ fn run_writes_outputs_and_passes() {
         assert!(dir.join(f).is_file(), "{f} missing");
     }
     // every file the README's table of `run` outputs names is written
-    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
+    let readme =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
     let table = readme.split("## Outputs of `run`").nth(1).unwrap();
     let rows: Vec<&str> = table
         .lines()
@@ -88,7 +89,10 @@ fn run_writes_outputs_and_passes() {
     assert!(rows.len() >= 10, "{rows:?}");
     for r in rows {
         let name = r.split('`').nth(1).unwrap();
-        assert!(dir.join(name).is_file(), "the README lists {name}, the run did not write it");
+        assert!(
+            dir.join(name).is_file(),
+            "the README lists {name}, the run did not write it"
+        );
     }
     let names: Vec<String> = std::fs::read_dir(&dir)
         .unwrap()

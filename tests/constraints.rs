@@ -14,8 +14,12 @@ use quadpulley::world::World;
 use std::path::Path;
 
 fn world(name: &str, sets: &[&str]) -> World {
-    let w = World::from_path(&Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds").join(name))
-        .unwrap();
+    let w = World::from_path(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("worlds")
+            .join(name),
+    )
+    .unwrap();
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
     with_overrides(&w, &sets).unwrap()
 }
@@ -42,8 +46,16 @@ fn riccati_and_clarabel_agree_on_the_qps_of_the_constrained_rti_loop() {
         let qp = mpc.last_qp();
         assert!(qp.ng > 0);
         rows_on += (0..qp.gd.len()).filter(|&j| qp.gd[j].is_finite()).count();
-        assert_eq!(riccati.solve(qp, &mut sa).status, QpStatus::Solved, "step {i}");
-        assert_eq!(reference.solve(qp, &mut sb).status, QpStatus::Solved, "step {i}");
+        assert_eq!(
+            riccati.solve(qp, &mut sa).status,
+            QpStatus::Solved,
+            "step {i}"
+        );
+        assert_eq!(
+            reference.solve(qp, &mut sb).status,
+            QpStatus::Solved,
+            "step {i}"
+        );
         let r = kkt_residual(qp, &sa);
         assert!(r.bounds < 1e-7 && r.dual_sign < 1e-9, "step {i}: {r:?}");
         active += sa.mu_g.iter().filter(|m| **m > 1e-3).count();
@@ -73,7 +85,10 @@ fn riccati_and_clarabel_agree_on_the_qps_of_the_constrained_rti_loop() {
         }
     }
     // the comparison covered rows that were on and active
-    assert!(rows_on > 1000 && active > 20, "rows on {rows_on}, active {active}");
+    assert!(
+        rows_on > 1000 && active > 20,
+        "rows on {rows_on}, active {active}"
+    );
     eprintln!("largest relative input difference {worst:.2e} over 40 constrained QPs");
 }
 
@@ -81,7 +96,11 @@ fn riccati_and_clarabel_agree_on_the_qps_of_the_constrained_rti_loop() {
 fn run(world_path: &Path, sets: &[&str], name: &str) -> (i32, serde_json::Value) {
     let dir = tmp(name);
     let mut c = bin();
-    c.arg("run").arg(world_path).arg("--out").arg(&dir).arg("-q");
+    c.arg("run")
+        .arg(world_path)
+        .arg("--out")
+        .arg(&dir)
+        .arg("-q");
     for s in sets {
         c.arg("--set").arg(s);
     }
@@ -92,7 +111,9 @@ fn run(world_path: &Path, sets: &[&str], name: &str) -> (i32, serde_json::Value)
 }
 
 fn worlds(name: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("worlds")
+        .join(name)
 }
 
 #[test]
@@ -113,7 +134,9 @@ fn the_constrained_planner_clears_the_plates_where_the_paper_s_cuts_them() {
         let m = rep["clearance"]["bodies"][b]["min_m"].as_f64().unwrap();
         assert!(m >= margin - 0.005, "{b}: {m}");
     }
-    let own = rep["clearance"]["load_to_quadrotor"]["min_m"].as_f64().unwrap();
+    let own = rep["clearance"]["load_to_quadrotor"]["min_m"]
+        .as_f64()
+        .unwrap();
     assert!(own >= margin - 0.005, "load to box {own}");
     assert_eq!(rep["solver"]["obstacle_method"], "constraints");
     assert!(rep["solver"]["constraint_violations"]["steps"].is_u64());

@@ -106,7 +106,10 @@ fn merge_never_deletes_the_users_files() {
     assert_refused(&merge(&root, &root.join("s1")), "current folder");
     assert_refused(&merge(&s1, Path::new("/")), "holds the input");
     assert_refused(&merge(&root, Path::new("/")), "holds the input");
-    assert_refused(&merge(&s1.join("inner"), Path::new("/")), "inside the input");
+    assert_refused(
+        &merge(&s1.join("inner"), Path::new("/")),
+        "inside the input",
+    );
     assert_eq!(snapshot(&root), before, "a refused merge changed files");
     // a new folder works, and a second merge into it replaces only its own files
     let good = root.join("merged");
@@ -139,7 +142,10 @@ fn run_and_sweep_never_delete_the_users_files() {
         None,
     );
     assert_refused(&o, "notes.txt");
-    let o = run(&[os("run"), w.as_os_str(), os("--out"), os(".")], Some(&root));
+    let o = run(
+        &[os("run"), w.as_os_str(), os("--out"), os(".")],
+        Some(&root),
+    );
     assert_refused(&o, "current folder");
     let o = run(
         &[os("run"), w.as_os_str(), os("--out"), root.as_os_str()],
@@ -183,16 +189,30 @@ fn a_closed_pipe_is_quiet_and_a_full_stdout_is_exit_2() {
     let out = root.join("o");
     let sout = root.join("s");
     let cases: Vec<(Vec<&std::ffi::OsStr>, i32)> = vec![
-        (vec![os("run"), hover.as_os_str(), os("--out"), out.as_os_str()], 0),
+        (
+            vec![os("run"), hover.as_os_str(), os("--out"), out.as_os_str()],
+            0,
+        ),
         (vec![os("check"), hover.as_os_str(), os("--resolved")], 0),
         (vec![os("plan"), sweep.as_os_str(), os("--json")], 0),
-        (vec![os("sweep"), sweep.as_os_str(), os("--out"), sout.as_os_str()], 0),
+        (
+            vec![
+                os("sweep"),
+                sweep.as_os_str(),
+                os("--out"),
+                sout.as_os_str(),
+            ],
+            0,
+        ),
     ];
     for (args, code) in &cases {
         let o = closed_pipe(args);
         let e = stderr(&o);
         assert_eq!(o.status.code(), Some(*code), "{args:?}: {e}");
-        assert!(!e.contains("panicked") && !e.contains("failed printing"), "{e}");
+        assert!(
+            !e.contains("panicked") && !e.contains("failed printing"),
+            "{e}"
+        );
     }
     let full = std::fs::File::create("/dev/full");
     if let Ok(f) = full {
@@ -220,11 +240,31 @@ fn files_that_would_exhaust_the_machine_are_refused_before_any_work() {
     let root = tmp("limits");
     std::fs::create_dir_all(&root).unwrap();
     let cases = [
-        ("t-final", "name = \"t\"\n[simulation]\nt_final = 1e9\n", "simulation.t_final"),
-        ("delay", "name = \"t\"\n[sensor]\ndelay_steps = 1000000000\n", "sensor.delay_steps"),
-        ("horizon", "name = \"t\"\n[mpc]\nhorizon = 10000\n", "mpc.horizon"),
-        ("points", "name = \"t\"\n[mpc]\ncable_points = 100000000\n", "mpc.cable_points"),
-        ("work", "name = \"t\"\n[mpc]\nhorizon = 1000\n[simulation]\nt_final = 900\n", "mpc.horizon"),
+        (
+            "t-final",
+            "name = \"t\"\n[simulation]\nt_final = 1e9\n",
+            "simulation.t_final",
+        ),
+        (
+            "delay",
+            "name = \"t\"\n[sensor]\ndelay_steps = 1000000000\n",
+            "sensor.delay_steps",
+        ),
+        (
+            "horizon",
+            "name = \"t\"\n[mpc]\nhorizon = 10000\n",
+            "mpc.horizon",
+        ),
+        (
+            "points",
+            "name = \"t\"\n[mpc]\ncable_points = 100000000\n",
+            "mpc.cable_points",
+        ),
+        (
+            "work",
+            "name = \"t\"\n[mpc]\nhorizon = 1000\n[simulation]\nt_final = 900\n",
+            "mpc.horizon",
+        ),
     ];
     for (name, text, field) in cases {
         let w = world_with(&root, name, text);
@@ -249,9 +289,16 @@ fn files_that_would_exhaust_the_machine_are_refused_before_any_work() {
     );
     let o = run(&[os("plan"), draws.as_os_str()], None);
     assert_refused(&o, "random_draws");
-    let v: Vec<String> = (0..65536).map(|i| format!("{}", 0.1 + i as f64 * 1e-7)).collect();
+    let v: Vec<String> = (0..65536)
+        .map(|i| format!("{}", 0.1 + i as f64 * 1e-7))
+        .collect();
     let mut grid = String::new();
-    for p in ["mass_load", "mass_quadrotor", "pulley_inertia", "pulley_radius"] {
+    for p in [
+        "mass_load",
+        "mass_quadrotor",
+        "pulley_inertia",
+        "pulley_radius",
+    ] {
         grid += &format!(
             "[[parameters]]\npath = \"plant_vehicle.{p}\"\nvalues = [{}]\n",
             v.join(", ")
@@ -360,7 +407,10 @@ fn a_killed_sweep_resumes_to_the_same_result() {
         }
         std::fs::remove_dir_all(&out).unwrap();
     }
-    assert!(killed, "the sweep always finished before it could be killed");
+    assert!(
+        killed,
+        "the sweep always finished before it could be killed"
+    );
     assert!(partial.join("runs.jsonl.partial").is_file());
     // a torn last line, as a kill in the middle of a write would leave
     let mut f = std::fs::OpenOptions::new()
@@ -373,7 +423,10 @@ fn a_killed_sweep_resumes_to_the_same_result() {
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{e}");
     assert!(e.contains("resuming") && e.contains("already done"), "{e}");
-    assert!(!partial.exists(), "the unfinished folder is gone once committed");
+    assert!(
+        !partial.exists(),
+        "the unfinished folder is gone once committed"
+    );
     assert_eq!(results(&out), results(&whole));
     let a = std::fs::read_to_string(out.join("summary.csv")).unwrap();
     assert_eq!(a.lines().count(), 9);
@@ -509,7 +562,10 @@ fn a_full_disk_is_exit_2_and_keeps_the_previous_outputs() {
     // stage a second copy beside them
     let out = fs.0.join("run");
     let w = fixture("short-hover.toml");
-    let o = run(&[os("run"), w.as_os_str(), os("--out"), out.as_os_str()], None);
+    let o = run(
+        &[os("run"), w.as_os_str(), os("--out"), out.as_os_str()],
+        None,
+    );
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let before = snapshot(&out);
     let ballast = fs.0.join("ballast");
@@ -528,7 +584,10 @@ fn a_full_disk_is_exit_2_and_keeps_the_previous_outputs() {
     let keep = 40_000u64;
     let fill = free(&fs.0).saturating_sub(keep);
     std::fs::write(&ballast, vec![0u8; fill as usize]).unwrap();
-    let o = run(&[os("run"), w.as_os_str(), os("--out"), out.as_os_str()], None);
+    let o = run(
+        &[os("run"), w.as_os_str(), os("--out"), out.as_os_str()],
+        None,
+    );
     assert_refused(&o, "cannot write");
     assert_eq!(snapshot(&out), before, "the old outputs changed");
     let stray: Vec<_> = std::fs::read_dir(&fs.0)

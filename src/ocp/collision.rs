@@ -212,7 +212,11 @@ impl Collision {
         // face it will be under, not a tilted plane through the edge.
         let c = plate.center(t);
         let h = plate.half_extents();
-        let bh = [self.body.half_extents.x, self.body.half_extents.y, self.body.half_extents.z];
+        let bh = [
+            self.body.half_extents.x,
+            self.body.half_extents.y,
+            self.body.half_extents.z,
+        ];
         // the route's pose where each body is along the line: the load's, the cable's middle,
         // the quadrotor's
         let route_at = |y: &[f64; 3]| {
@@ -291,7 +295,11 @@ impl Collision {
         }
         if let Some((n, c)) = boxp {
             // the corner of the box lowest along n, at the current attitude
-            let h = [self.body.half_extents.x, self.body.half_extents.y, self.body.half_extents.z];
+            let h = [
+                self.body.half_extents.x,
+                self.body.half_extents.y,
+                self.body.half_extents.z,
+            ];
             let mut best = (f64::INFINITY, [0.0; 3]);
             for corner in 0..8 {
                 let e = [
@@ -370,7 +378,11 @@ impl Collision {
         let s_from_quad = match b {
             0 => 0.0,
             1 => {
-                let ab = [ps.load[0] - ps.q[0], ps.load[1] - ps.q[1], ps.load[2] - ps.q[2]];
+                let ab = [
+                    ps.load[0] - ps.q[0],
+                    ps.load[1] - ps.q[1],
+                    ps.load[2] - ps.q[2],
+                ];
                 let aw = [w[0] - ps.q[0], w[1] - ps.q[1], w[2] - ps.q[2]];
                 let len2 = dot(&ab, &ab);
                 if len2 > 0.0 {
@@ -441,7 +453,13 @@ impl Collision {
         t_k: f64,
         k: usize,
         x_k: &State,
-        next: Option<(&State, &SMatrix<f64, NX, NX>, &SMatrix<f64, NX, NU>, &SVector<f64, NX>, f64)>,
+        next: Option<(
+            &State,
+            &SMatrix<f64, NX, NX>,
+            &SMatrix<f64, NX, NU>,
+            &SVector<f64, NX>,
+            f64,
+        )>,
         rows: &mut [SVector<f64, NZ>],
         d: &mut [f64],
     ) {
@@ -627,7 +645,18 @@ mod tests {
         for pi in 0..2 {
             for b in 0..3 {
                 let lin = c.body_plate(&x, &ps, b, pi, 0.0).unwrap();
-                for j in [0, 1, 2, 3, 4, 5, idx::PHI, idx::PHI + 1, idx::PHI + 2, idx::L] {
+                for j in [
+                    0,
+                    1,
+                    2,
+                    3,
+                    4,
+                    5,
+                    idx::PHI,
+                    idx::PHI + 1,
+                    idx::PHI + 2,
+                    idx::L,
+                ] {
                     let (mut xp, mut xm) = (x, x);
                     xp[j] += 1e-6;
                     xm[j] -= 1e-6;
@@ -651,7 +680,11 @@ mod tests {
             let fd = (c.load_box(&xp, &Pose3::of(&xp)).unwrap().d
                 - c.load_box(&xm, &Pose3::of(&xm)).unwrap().d)
                 / 2e-6;
-            assert!((fd + lin.g[j]).abs() < 1e-5, "self {j}: fd {fd} vs {}", -lin.g[j]);
+            assert!(
+                (fd + lin.g[j]).abs() < 1e-5,
+                "self {j}: fd {fd} vs {}",
+                -lin.g[j]
+            );
         }
         assert_eq!(checked, 60);
     }
@@ -673,7 +706,7 @@ mod tests {
         let w = world("potential");
         assert!(Collision::from_world(&w).is_none());
         let c = Collision::from_world(&world("both")).unwrap();
-        assert_eq!(c.rows_per_node(), 2 * (4 * 2 + 1));
+        assert_eq!(c.rows_per_node(), (1 + c.samples) * (4 * 2 + 1));
         let mut rows = vec![SVector::<f64, NZ>::zeros(); c.rows_per_node()];
         let mut d = vec![0.0; c.rows_per_node()];
         // node 0 without a next node: nothing to constrain

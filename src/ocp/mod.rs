@@ -17,8 +17,8 @@ pub mod route;
 
 use crate::model::{Input, NU, NX, Params, Real, State, idx};
 use crate::world::World;
-use nalgebra::{SMatrix, SVector};
 pub use collision::Collision;
+use nalgebra::{SMatrix, SVector};
 pub use potential::Potential;
 pub use route::Route;
 

@@ -55,7 +55,11 @@ fn aabb_distance(c1: &[f64; 3], h1: &[f64; 3], c2: &[f64; 3], h2: &[f64; 3]) -> 
             min_overlap = min_overlap.min(-gap);
         }
     }
-    if out2 > 0.0 { out2.sqrt() } else { -min_overlap }
+    if out2 > 0.0 {
+        out2.sqrt()
+    } else {
+        -min_overlap
+    }
 }
 
 struct Shapes<'a> {
@@ -287,7 +291,10 @@ mod tests {
             if ceiling == 1.8 {
                 // through: the load above the floor, the box below the ceiling
                 assert!(z - 0.05 >= 1.205 + 0.02, "{ceiling}: z {z}");
-                assert!(z + l + 0.05 <= ceiling - 0.005 - 0.02, "{ceiling}: z {z} L {l}");
+                assert!(
+                    z + l + 0.05 <= ceiling - 0.005 - 0.02,
+                    "{ceiling}: z {z} L {l}"
+                );
             }
             // every sample clear of every plate by the margin (the same check, exactly)
             let sh = Shapes {
@@ -299,7 +306,10 @@ mod tests {
             };
             for (i, &(z, l)) in r.points.iter().enumerate() {
                 let x = 6.0 * i as f64 / (r.points.len() - 1) as f64;
-                assert!(sh.clear(x, 0.0, z, l, 0.0), "{ceiling}: sample {i} at x = {x}");
+                assert!(
+                    sh.clear(x, 0.0, z, l, 0.0),
+                    "{ceiling}: sample {i} at x = {x}"
+                );
             }
             assert_eq!(r.at(0.0), (1.0, 1.0));
             assert_eq!(r.at(6.0), (1.0, 1.0));
@@ -310,7 +320,10 @@ mod tests {
     fn a_gap_too_low_for_the_system_is_flown_over() {
         let r = Route::plan(&world(1.4)).expect("a route over");
         let (z, _) = r.at(3.0);
-        assert!(z - 0.05 > 1.405 + 0.02, "the load passes over the ceiling: {z}");
+        assert!(
+            z - 0.05 > 1.405 + 0.02,
+            "the load passes over the ceiling: {z}"
+        );
     }
 
     #[test]

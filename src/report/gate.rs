@@ -149,7 +149,11 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
             .iter()
             .filter(|s| s.info.max_slack > SLACK_TOLERANCE)
             .count();
-        let worst = r.samples.iter().map(|s| s.info.max_slack).fold(0.0, f64::max);
+        let worst = r
+            .samples
+            .iter()
+            .map(|s| s.info.max_slack)
+            .fold(0.0, f64::max);
         out.push(Check {
             name: "constraint_violations",
             passed: steps <= max,

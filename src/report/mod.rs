@@ -169,6 +169,11 @@ pub fn build(world: &World, r: &RunResult) -> Report {
                 "cable_point": r.point_clearance.as_ref().map(|c| c.point),
             },
         },
+        "motion": {
+            "max_tilt_rad": r.samples.iter().map(|s| (s.x[idx::PHI].cos() * s.x[idx::PHI + 1].cos()).clamp(-1.0, 1.0).acos()).fold(0.0, f64::max),
+            "max_moment_nm": r.samples.iter().map(|s| s.u[1].abs().max(s.u[2].abs())).fold(0.0, f64::max),
+            "max_body_rate_radps": r.samples.iter().map(|s| (0..3).map(|i| s.x[idx::BODY_RATES + i].abs()).fold(0.0, f64::max)).fold(0.0, f64::max),
+        },
         "collisions": r.collisions,
         "model_mismatch": r.mismatch,
         "cable": r.cable,

@@ -188,7 +188,10 @@ pub fn check_target(out: &Path, kind: &str, inputs: &[&Path]) -> Result<Target, 
 /// Refuses when `files` (of `dir`) has one that `marker` does not list.
 fn foreign_file(dir: &Path, marker: &Marker, files: &[String]) -> Result<(), String> {
     let own: std::collections::HashSet<&str> = marker.files.iter().map(|s| s.as_str()).collect();
-    if let Some(f) = files.iter().find(|f| *f != MARKER && !own.contains(f.as_str())) {
+    if let Some(f) = files
+        .iter()
+        .find(|f| *f != MARKER && !own.contains(f.as_str()))
+    {
         return Err(format!(
             "{}: holds `{f}`, which quadpulley did not write; move it, or give another folder",
             dir.display()
@@ -227,12 +230,7 @@ impl Staging {
         remove_stale(parent, &format!(".{name}.quadpulley-{kind}-"));
         std::fs::create_dir_all(parent)
             .and_then(|_| std::fs::create_dir(&dir))
-            .map_err(|e| {
-                format!(
-                    "{}: cannot create the output folder: {e}",
-                    target.display()
-                )
-            })?;
+            .map_err(|e| format!("{}: cannot create the output folder: {e}", target.display()))?;
         Ok(Staging {
             dir,
             target: abs,
@@ -323,7 +321,8 @@ fn remove_stale(parent: &Path, prefix: &str) {
         else {
             continue;
         };
-        let alive = Path::new(&format!("/proc/{pid}")).exists() || !Path::new("/proc/self").exists();
+        let alive =
+            Path::new(&format!("/proc/{pid}")).exists() || !Path::new("/proc/self").exists();
         if !alive && e.file_type().is_ok_and(|t| t.is_dir()) {
             let _ = std::fs::remove_dir_all(e.path());
         }
@@ -358,7 +357,9 @@ fn exchange(a: &Path, b: &Path) -> std::io::Result<()> {
     // fallback: b -> aside, a -> b, aside -> a
     let aside = b.with_file_name(format!(
         ".{}.quadpulley-old-{}",
-        b.file_name().map(|n| n.to_string_lossy()).unwrap_or_default(),
+        b.file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default(),
         std::process::id()
     ));
     std::fs::rename(b, &aside)?;
@@ -449,7 +450,10 @@ mod tests {
         std::fs::write(out.join("notes.txt"), "mine").unwrap();
         let e = stage_and_commit(&out, &[("a.txt", "2")]).unwrap_err();
         assert!(e.contains("notes.txt"), "{e}");
-        assert_eq!(std::fs::read_to_string(out.join("notes.txt")).unwrap(), "mine");
+        assert_eq!(
+            std::fs::read_to_string(out.join("notes.txt")).unwrap(),
+            "mine"
+        );
         assert_eq!(std::fs::read_to_string(out.join("a.txt")).unwrap(), "1");
         let user = d.join("user");
         std::fs::create_dir_all(&user).unwrap();
@@ -474,17 +478,37 @@ mod tests {
         let d = tmp("inputs");
         let inp = d.join("world.toml");
         std::fs::write(&inp, "").unwrap();
-        assert!(check_target(&d, "run", &[&inp]).unwrap_err().contains("holds the input"));
+        assert!(
+            check_target(&d, "run", &[&inp])
+                .unwrap_err()
+                .contains("holds the input")
+        );
         assert!(check_target(&d.join("x/.."), "run", &[&inp]).is_err());
-        assert!(check_target(Path::new("."), "run", &[]).unwrap_err().contains("current folder"));
+        assert!(
+            check_target(Path::new("."), "run", &[])
+                .unwrap_err()
+                .contains("current folder")
+        );
         assert!(check_target(Path::new(".."), "run", &[]).is_err());
-        assert!(check_target(&inp, "run", &[]).unwrap_err().contains("not a folder"));
+        assert!(
+            check_target(&inp, "run", &[])
+                .unwrap_err()
+                .contains("not a folder")
+        );
         let shard = d.join("shard");
         std::fs::create_dir_all(&shard).unwrap();
-        assert!(check_target(&shard.join("m"), "merge", &[&shard]).unwrap_err().contains("inside the input"));
+        assert!(
+            check_target(&shard.join("m"), "merge", &[&shard])
+                .unwrap_err()
+                .contains("inside the input")
+        );
         let out = d.join("out");
         stage_and_commit(&out, &[("a.txt", "1")]).unwrap();
-        assert!(check_target(&out, "sweep", &[]).unwrap_err().contains("quadpulley run"));
+        assert!(
+            check_target(&out, "sweep", &[])
+                .unwrap_err()
+                .contains("quadpulley run")
+        );
         std::fs::remove_dir_all(&d).unwrap();
     }
 

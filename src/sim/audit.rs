@@ -349,7 +349,10 @@ mod tests {
         a.observe(1e-3, &level([0.0, 0.0, 3.0], [0.0, 0.0, 2.98]), 1e-3);
         a.finish();
         let c = &a.collisions[0];
-        assert_eq!((c.body.as_str(), c.obstacle.as_str()), ("load", SELF_OBSTACLE));
+        assert_eq!(
+            (c.body.as_str(), c.obstacle.as_str()),
+            ("load", SELF_OBSTACLE)
+        );
         // the nearest face is the bottom one, 0.03 below the centre: 0.03 + r deep
         assert!((c.max_penetration_m - 0.08).abs() < 1e-9, "{c:?}");
         assert!((c.duration_s - 2e-3).abs() < 1e-12);

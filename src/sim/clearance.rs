@@ -3,7 +3,10 @@
 //! A point's clearance to a plate counts only while the point is inside the plate's footprint.
 //! It is the distance to the plate's plane, signed positive on the side the point was on when it
 //! entered the footprint (or at the start, if it began inside), so it turns negative once the
-//! point has crossed the plate. Checked at every plant step.
+//! point has crossed the plate. And a cable segment between two neighbouring points that crosses
+//! a plate's plane inside its footprint is a crossing whatever side it came from: its clearance is
+//! minus the distance of its nearer end to the plane (a cable that enters a footprint already
+//! straddling the plate reads negative). Checked at every plant step.
 
 use crate::model::{State, idx};
 use crate::world::Plate;
@@ -78,6 +81,38 @@ impl PointClearance {
                     });
                 }
             }
+            // segments that cross the plane inside the footprint
+            let point = |k: usize| {
+                let s = k as f64 / (self.n_points - 1) as f64 * x[idx::L];
+                [x[0] - s * x[3], x[1] - s * x[4], x[2] - s * x[5]]
+            };
+            for k in 0..self.n_points - 1 {
+                let (a, b) = (point(k), point(k + 1));
+                let (da, db) = (plate.normal_offset(&a, t), plate.normal_offset(&b, t));
+                if da * db >= 0.0 {
+                    continue;
+                }
+                let f = da / (da - db);
+                let cross: [f64; 3] = std::array::from_fn(|i| a[i] + f * (b[i] - a[i]));
+                if !plate.in_footprint(&cross, t) {
+                    continue;
+                }
+                inside_any = true;
+                let (c, near) = if da.abs() <= db.abs() {
+                    (-da.abs(), k)
+                } else {
+                    (-db.abs(), k + 1)
+                };
+                self.interval_min = self.interval_min.min(c);
+                if self.min.as_ref().is_none_or(|m| c < m.min_m) {
+                    self.min = Some(ClearanceMin {
+                        min_m: c,
+                        t_s: t,
+                        obstacle: plate.name.clone(),
+                        point: near,
+                    });
+                }
+            }
         }
         self.interval_inside |= inside_any;
         inside_any
@@ -114,5 +149,19 @@ mod tests {
         let iv = c.take_interval_min().unwrap();
         assert!((iv + 0.05).abs() < 1e-12, "{iv}");
         assert_eq!(c.take_interval_min(), None);
+    }
+
+    #[test]
+    fn a_cable_that_enters_straddling_the_plate_reads_negative() {
+        let mut c = PointClearance::new(&[Plate::paper_floor()], 11);
+        // the cable spans z = 1.0 .. 2.0 and slides in from x < 2 at once: points 1 and 2 are
+        // 0.1 m apart, at 1.1 and 1.2 (1.2 is on the plane), 1.3: the segment from 1.1 to 1.3
+        // crosses the floor (z = 1.2); every point is at least 0 from it but it is a crossing
+        c.observe(0.0, &hanging_state([1.9, 0.0, 1.0], 1.0));
+        c.observe(0.1, &hanging_state([2.5, 0.0, 1.03], 1.0));
+        let m = c.min.clone().unwrap();
+        // the points at 1.13 and 1.23 straddle the plane: the nearer, 1.23, is 0.03 from it
+        assert!((m.min_m + 0.03).abs() < 1e-9, "{m:?}");
+        assert_eq!(m.point, 2);
     }
 }

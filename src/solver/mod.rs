@@ -375,14 +375,21 @@ impl Mpc {
         if let Some(col) = &ocp.collision {
             let ng = ws.qp.ng;
             for k in 0..=n {
-                let next = (k < n).then(|| {
-                    (&ws.x[k + 1], &ws.qp.a[k], &ws.qp.b[k], &ws.qp.c[k], ocp.dt)
-                });
+                let next =
+                    (k < n).then(|| (&ws.x[k + 1], &ws.qp.a[k], &ws.qp.b[k], &ws.qp.c[k], ocp.dt));
                 let (rows, d) = (
                     &mut ws.qp.gc[k * ng..(k + 1) * ng],
                     &mut ws.qp.gd[k * ng..(k + 1) * ng],
                 );
-                col.node_rows(ocp.route.as_ref(), t + k as f64 * ocp.dt, k, &ws.x[k], next, rows, d);
+                col.node_rows(
+                    ocp.route.as_ref(),
+                    t + k as f64 * ocp.dt,
+                    k,
+                    &ws.x[k],
+                    next,
+                    rows,
+                    d,
+                );
             }
         }
         Ok(cost)
@@ -417,11 +424,26 @@ impl Mpc {
         } else if self.ws.qp.ng > 0 {
             info.max_slack = self.ws.sol.max_slack();
             if std::env::var_os("QP_DEBUG").is_some() {
-                let (i, v) = self.ws.sol.slack_g.iter().enumerate().fold((0, 0.0), |a, (i, &v)| if v > a.1 { (i, v) } else { a });
+                let (i, v) = self
+                    .ws
+                    .sol
+                    .slack_g
+                    .iter()
+                    .enumerate()
+                    .fold((0, 0.0), |a, (i, &v)| if v > a.1 { (i, v) } else { a });
                 let ng = self.ws.qp.ng;
                 let k = i / ng;
                 let x = &self.ws.x[k];
-                eprintln!("slack {v:.4} node {k} row {} d {:.4} mu {:.3} node xL {:.3} {:.3} L {:.3} pz {:.3}", i % ng, self.ws.qp.gd[i], self.ws.sol.mu_g[i], x[0], x[2], x[18], x[5]);
+                eprintln!(
+                    "slack {v:.4} node {k} row {} d {:.4} mu {:.3} node xL {:.3} {:.3} L {:.3} pz {:.3}",
+                    i % ng,
+                    self.ws.qp.gd[i],
+                    self.ws.sol.mu_g[i],
+                    x[0],
+                    x[2],
+                    x[18],
+                    x[5]
+                );
             }
         }
         q

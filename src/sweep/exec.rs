@@ -555,9 +555,8 @@ pub fn open_partial(
             ));
         }
     } else {
-        std::fs::create_dir_all(&dir).map_err(|e| {
-            format!("{}: cannot create the output folder: {e}", out.display())
-        })?;
+        std::fs::create_dir_all(&dir)
+            .map_err(|e| format!("{}: cannot create the output folder: {e}", out.display()))?;
     }
     let lock = std::fs::OpenOptions::new()
         .create(true)

@@ -121,7 +121,11 @@ pub struct SweepFile {
     /// Sweep name.
     pub name: String,
     /// Base world: a path relative to the sweep file, or `"builtin"`.
-    pub base: String,
+    #[serde(default)]
+    pub base: Option<String>,
+    /// Several base worlds instead of one: the slowest dimension of the grid, labelled `world`.
+    #[serde(default)]
+    pub bases: Option<Vec<String>>,
     /// Master seed.
     #[serde(default)]
     pub seed: u64,
@@ -185,7 +189,8 @@ pub const MAX_RUNS: usize = 100_000;
 
 /// Whether a TOML text is a sweep file (it has a top-level `base`).
 pub fn is_sweep(text: &str) -> bool {
-    toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key("base"))
+    toml::from_str::<toml::Table>(text)
+        .is_ok_and(|t| t.contains_key("base") || t.contains_key("bases"))
 }
 
 enum Seg {
@@ -270,19 +275,22 @@ pub fn with_overrides(world: &World, sets: &[String]) -> Result<World, WorldErro
             .and_then(|mut t| t.remove("v"))
             .or_else(|| {
                 let word = !text.is_empty()
-                    && text.chars().all(|c| c.is_ascii_alphanumeric() || "-_".contains(c));
+                    && text
+                        .chars()
+                        .all(|c| c.is_ascii_alphanumeric() || "-_".contains(c));
                 word.then(|| toml::Value::String(text.to_string()))
             })
             .ok_or_else(|| bad(&field, format!("`{text}` is not a TOML value")))?;
         set_path(&mut value, path, v).map_err(|m| bad(&field, m))?;
         // each override on its own, so that a bad one is named
-        value.clone().try_into::<WorldFile>().map_err(|e: toml::de::Error| {
-            bad(&field, crate::world::user_message(e.message()))
-        })?;
+        value
+            .clone()
+            .try_into::<WorldFile>()
+            .map_err(|e: toml::de::Error| bad(&field, crate::world::user_message(e.message())))?;
     }
-    let spec: WorldFile = value.try_into().map_err(|e: toml::de::Error| {
-        bad("--set", crate::world::user_message(e.message()))
-    })?;
+    let spec: WorldFile = value
+        .try_into()
+        .map_err(|e: toml::de::Error| bad("--set", crate::world::user_message(e.message())))?;
     World::from_spec(spec, "", &world.source).map_err(|e| WorldError {
         file: format!("{} with --set", world.source),
         ..e
@@ -309,9 +317,19 @@ pub fn plan_file(path: &Path) -> Result<Plan, SweepError> {
 pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> {
     if let Ok(t) = toml::from_str::<toml::Table>(text)
         && !t.contains_key("base")
-        && ["vehicle", "cable", "mpc", "initial", "goal", "obstacles", "simulation", "gate"]
-            .iter()
-            .any(|k| t.contains_key(*k))
+        && !t.contains_key("bases")
+        && [
+            "vehicle",
+            "cable",
+            "mpc",
+            "initial",
+            "goal",
+            "obstacles",
+            "simulation",
+            "gate",
+        ]
+        .iter()
+        .any(|k| t.contains_key(*k))
     {
         return Err(err(
             file,
@@ -333,25 +351,50 @@ pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> 
             "must be in [0, 1]".into(),
         ));
     }
-    let base = if spec.base == "builtin" {
-        World::default_world()
-    } else {
-        let p: PathBuf = dir.join(&spec.base);
-        World::from_path(&p).map_err(|e| {
-            if e.field == "<file>" {
-                err(
-                    file,
-                    text,
-                    "base",
-                    format!("{}: {}", p.display(), e.message),
-                )
-            } else {
-                e
-            }
-        })?
+    let names: Vec<(String, String)> = match (&spec.base, &spec.bases) {
+        (Some(b), None) => vec![("base".to_string(), b.clone())],
+        (None, Some(bs)) if !bs.is_empty() => bs
+            .iter()
+            .enumerate()
+            .map(|(i, b)| (format!("bases[{i}]"), b.clone()))
+            .collect(),
+        (Some(_), Some(_)) => {
+            return Err(err(
+                file,
+                text,
+                "bases",
+                "give `base` or `bases`, not both".into(),
+            ));
+        }
+        _ => {
+            return Err(err(
+                file,
+                text,
+                "base",
+                "a sweep names its base world: `base = \"world.toml\"` (or `bases = [...]`)".into(),
+            ));
+        }
     };
-    let base_value =
-        toml::Value::try_from(&base.spec).map_err(|e| err(file, text, "base", e.to_string()))?;
+    let mut bases: Vec<(String, toml::Value)> = Vec::new();
+    for (field, name) in &names {
+        let w = if name == "builtin" {
+            World::default_world()
+        } else {
+            let p: PathBuf = dir.join(name);
+            World::from_path(&p).map_err(|e| {
+                if e.field == "<file>" {
+                    err(file, text, field, format!("{}: {}", p.display(), e.message))
+                } else {
+                    e
+                }
+            })?
+        };
+        let v =
+            toml::Value::try_from(&w.spec).map_err(|e| err(file, text, field, e.to_string()))?;
+        bases.push((w.spec.name.clone(), v));
+    }
+    let many = spec.bases.is_some();
+    let base_value = bases[0].1.clone();
 
     // each parameter: its paths, and either grid values or a sampler
     let mut grid: Vec<(usize, Vec<toml::Value>)> = Vec::new();
@@ -464,96 +507,116 @@ pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> 
         .iter()
         .try_fold(1usize, |acc, (_, v)| acc.checked_mul(v.len()))
         .and_then(|g| g.checked_mul(spec.random_draws).map(|t| (g, t)))
+        .and_then(|(g, t)| t.checked_mul(bases.len()).map(|t| (g, t)))
         .filter(|(_, t)| *t <= MAX_RUNS);
     let Some((grid_points, total)) = total else {
-        let approx: f64 = grid.iter().map(|(_, v)| v.len() as f64).product::<f64>()
-            * spec.random_draws as f64;
+        let approx: f64 =
+            grid.iter().map(|(_, v)| v.len() as f64).product::<f64>() * spec.random_draws as f64;
         return Err(err(
             file,
             text,
-            if spec.random_draws > MAX_RUNS { "random_draws" } else { "parameters" },
+            if spec.random_draws > MAX_RUNS {
+                "random_draws"
+            } else {
+                "parameters"
+            },
             format!("{approx:.3e} runs is beyond what one plan holds (at most {MAX_RUNS})"),
         ));
     };
 
+    if many {
+        labels.insert(0, "world".to_string());
+    }
     let mut runs = Vec::with_capacity(total);
     let mut ids = std::collections::HashSet::new();
-    for g in 0..grid_points {
-        // mixed-radix digits, first parameter slowest
-        let mut rem = g;
-        let mut choice = vec![0usize; grid.len()];
-        for (slot, (_, vals)) in grid.iter().enumerate().rev() {
-            choice[slot] = rem % vals.len();
-            rem /= vals.len();
-        }
-        for d in 0..spec.random_draws {
-            let mut value = base_value.clone();
-            let mut params = Vec::new();
-            let mut assigned: Vec<(usize, toml::Value)> = grid
-                .iter()
-                .zip(&choice)
-                .map(|((i, vals), c)| (*i, vals[*c].clone()))
-                .collect();
-            for &i in &random {
-                let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(
-                    spec.seed,
-                    1_000 + (g * spec.random_draws + d) as u64 * 1_000 + i as u64,
-                ));
-                assigned.push((i, toml::Value::Float(sample(&spec.parameters[i], &mut rng))));
+    for (bi, (bname, bvalue)) in bases.iter().enumerate() {
+        for g0 in 0..grid_points {
+            // the random streams of base `bi` follow those of the bases before it
+            let g = bi * grid_points + g0;
+            // mixed-radix digits, first parameter slowest
+            let mut rem = g0;
+            let mut choice = vec![0usize; grid.len()];
+            for (slot, (_, vals)) in grid.iter().enumerate().rev() {
+                choice[slot] = rem % vals.len();
+                rem /= vals.len();
             }
-            assigned.sort_by_key(|a| a.0);
-            for (i, v) in assigned {
-                for path in param_paths(&spec.parameters[i]).expect("checked") {
-                    set_path(&mut value, &path, v.clone())
-                        .map_err(|m| err(file, text, &format!("parameters[{i}]"), m))?;
+            for d in 0..spec.random_draws {
+                let mut value = bvalue.clone();
+                let mut params = Vec::new();
+                if many {
+                    params.push((
+                        "world".to_string(),
+                        serde_json::Value::String(bname.clone()),
+                    ));
                 }
-                params.push((labels[i].clone(), json_of(&v)));
-            }
-            let index = runs.len();
-            let field = format!(
-                "parameters (run {index}: {})",
-                params
+                let mut assigned: Vec<(usize, toml::Value)> = grid
                     .iter()
-                    .map(|(k, v)| format!("{k} = {v}"))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            );
-            let mut wf: WorldFile = value
-                .try_into()
-                .map_err(|e: toml::de::Error| err(file, text, &field, e.message().to_string()))?;
-            wf.simulation.seed = 0;
-            let world = World::from_spec(wf, "", &format!("{file} run {index}"))
-                .map_err(|e| err(file, text, &field, format!("`{}`: {}", e.field, e.message)))?;
-            let id = fnv_hex(world.resolved_toml().as_bytes());
-            if !ids.insert(id.clone()) {
-                return Err(err(
-                    file,
-                    text,
-                    "parameters",
-                    format!("run {index} repeats another run's world (ID {id})"),
-                ));
+                    .zip(&choice)
+                    .map(|((i, vals), c)| (*i, vals[*c].clone()))
+                    .collect();
+                for &i in &random {
+                    let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(
+                        spec.seed,
+                        1_000 + (g * spec.random_draws + d) as u64 * 1_000 + i as u64,
+                    ));
+                    assigned.push((i, toml::Value::Float(sample(&spec.parameters[i], &mut rng))));
+                }
+                assigned.sort_by_key(|a| a.0);
+                for (i, v) in assigned {
+                    for path in param_paths(&spec.parameters[i]).expect("checked") {
+                        set_path(&mut value, &path, v.clone())
+                            .map_err(|m| err(file, text, &format!("parameters[{i}]"), m))?;
+                    }
+                    params.push((labels[i + usize::from(many)].clone(), json_of(&v)));
+                }
+                let index = runs.len();
+                let field = format!(
+                    "parameters (run {index}: {})",
+                    params
+                        .iter()
+                        .map(|(k, v)| format!("{k} = {v}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+                let mut wf: WorldFile = value.try_into().map_err(|e: toml::de::Error| {
+                    err(file, text, &field, e.message().to_string())
+                })?;
+                wf.simulation.seed = 0;
+                let world =
+                    World::from_spec(wf, "", &format!("{file} run {index}")).map_err(|e| {
+                        err(file, text, &field, format!("`{}`: {}", e.field, e.message))
+                    })?;
+                let id = fnv_hex(world.resolved_toml().as_bytes());
+                if !ids.insert(id.clone()) {
+                    return Err(err(
+                        file,
+                        text,
+                        "parameters",
+                        format!("run {index} repeats another run's world (ID {id})"),
+                    ));
+                }
+                let seed = stream_seed(spec.seed, u64::from_str_radix(&id, 16).expect("hex"));
+                let mut world = world;
+                world.spec.simulation.seed = seed;
+                // name the run after the sweep (set after the ID: the ID names the physics only)
+                world.spec.name = format!("{}-{}", spec.name, id);
+                world.spec.description = format!(
+                    "sweep {} run {index}: {}",
+                    spec.name,
+                    params
+                        .iter()
+                        .map(|(k, v)| format!("{k} = {v}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+                runs.push(PlannedRun {
+                    index,
+                    id,
+                    seed,
+                    params,
+                    world,
+                });
             }
-            let seed = stream_seed(spec.seed, u64::from_str_radix(&id, 16).expect("hex"));
-            let mut world = world;
-            world.spec.simulation.seed = seed;
-            // name the run after the sweep (set after the ID: the ID names the physics only)
-            world.spec.name = format!("{}-{}", spec.name, id);
-            world.spec.description = format!(
-                "sweep {} run {index}: {}",
-                spec.name,
-                params
-                    .iter()
-                    .map(|(k, v)| format!("{k} = {v}"))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            );
-            runs.push(PlannedRun {
-                index,
-                id,
-                seed,
-                params,
-                world,
-            });
         }
     }
     if runs.is_empty() {

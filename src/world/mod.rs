@@ -356,7 +356,7 @@ impl Default for MpcSpec {
             converge_first_step: false,
             obstacle_method: ObstacleMethod::Potential,
             safety_margin: 0.02,
-            constraint_samples: 2,
+            constraint_samples: 3,
             activation_distance: 0.5,
             constraint_penalty: 1000.0,
         }
@@ -963,7 +963,10 @@ fn validate(w: &WorldFile) -> Result<(), Invalid> {
     if m.constraint_samples > 16 {
         return Err((
             "mpc.constraint_samples".into(),
-            format!("at most 16 samples between two nodes, got {}", m.constraint_samples),
+            format!(
+                "at most 16 samples between two nodes, got {}",
+                m.constraint_samples
+            ),
         ));
     }
     positive("mpc.activation_distance", m.activation_distance)?;
@@ -1318,11 +1321,22 @@ fn check_start_clear(w: &World) -> Result<(), Invalid> {
             let shape = Cuboid::new(v(plate.half_extents()));
             let d = |r: Result<query::ShapeDistance, _>| r.map_or(f64::INFINITY, |s| s.distance);
             let dists = [
-                ("quadrotor's box", d(query::distance(&quad_pose, &body, &pp, &shape))),
-                ("cable", d(query::distance(&Pose::IDENTITY, &cable, &pp, &shape))),
+                (
+                    "quadrotor's box",
+                    d(query::distance(&quad_pose, &body, &pp, &shape)),
+                ),
+                (
+                    "cable",
+                    d(query::distance(&Pose::IDENTITY, &cable, &pp, &shape)),
+                ),
                 (
                     "load's ball",
-                    d(query::distance(&Pose::from_translation(v(load)), &ball, &pp, &shape)),
+                    d(query::distance(
+                        &Pose::from_translation(v(load)),
+                        &ball,
+                        &pp,
+                        &shape,
+                    )),
                 ),
             ];
             if let Some((b, _)) = dists.iter().find(|(_, dist)| *dist <= 0.0) {
@@ -1331,7 +1345,11 @@ fn check_start_clear(w: &World) -> Result<(), Invalid> {
                     format!(
                         "the {name} state puts the {b} inside or against plate `{}` (obstacles.plates[{i}]{})",
                         plate.name,
-                        if t > 0.0 { format!(", where it is at t = {t} s") } else { String::new() }
+                        if t > 0.0 {
+                            format!(", where it is at t = {t} s")
+                        } else {
+                            String::new()
+                        }
                     ),
                 ));
             }

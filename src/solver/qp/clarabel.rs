@@ -150,7 +150,11 @@ fn visit_a(qp: &OcpQp, rows: &Rows, mut f: impl FnMut(usize, usize, f64)) {
             }
             for r in 0..qp.ng {
                 let i = k * qp.ng + r;
-                f(col, rows.g_row(i), if qp.row_on(k, r) { qp.gc[i][j] } else { 0.0 });
+                f(
+                    col,
+                    rows.g_row(i),
+                    if qp.row_on(k, r) { qp.gc[i][j] } else { 0.0 },
+                );
             }
         }
         if k < n {
@@ -165,7 +169,11 @@ fn visit_a(qp: &OcpQp, rows: &Rows, mut f: impl FnMut(usize, usize, f64)) {
                 }
                 for r in 0..qp.ng {
                     let i = k * qp.ng + r;
-                    let v = if qp.row_on(k, r) { qp.gc[i][NX + j] } else { 0.0 };
+                    let v = if qp.row_on(k, r) {
+                        qp.gc[i][NX + j]
+                    } else {
+                        0.0
+                    };
                     f(col, rows.g_row(i), v);
                 }
             }

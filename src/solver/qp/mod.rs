@@ -303,7 +303,10 @@ pub fn kkt_residual(qp: &OcpQp, sol: &QpSolution) -> KktResidual {
                 }
             }
             let rho = qp.soft_l1;
-            r.bounds = r.bounds.max((gw - qp.gd[i] - sig).max(0.0)).max((-sig).max(0.0));
+            r.bounds = r
+                .bounds
+                .max((gw - qp.gd[i] - sig).max(0.0))
+                .max((-sig).max(0.0));
             r.dual_sign = r.dual_sign.max((-mu).max(0.0)).max((mu - rho).max(0.0));
             r.complementarity = r
                 .complementarity

@@ -325,7 +325,11 @@ impl RiccatiQp {
     /// The workspace for `qp`'s horizon, at the starting point (warm or cold), with the
     /// transposes of [`Work::transpose_dynamics`].
     fn start(&mut self, qp: &OcpQp) -> &mut Work {
-        if self.w.as_ref().is_none_or(|w| w.n != qp.horizon || w.ng != qp.ng) {
+        if self
+            .w
+            .as_ref()
+            .is_none_or(|w| w.n != qp.horizon || w.ng != qp.ng)
+        {
             self.w = Some(Work::new(qp.horizon, qp.ng));
         }
         let st = &self.settings;
@@ -1276,7 +1280,8 @@ mod tests {
     /// some rows active, some violated at any price below `rho` (slack > 0), some off.
     fn random_constrained_qp(n: usize, seed: u64, ng: usize, rho: f64) -> OcpQp {
         let base = random_qp(n, seed);
-        let mut qp = OcpQp::with_constraints(n, base.x_bounded.clone(), base.u_bounded.clone(), ng, rho);
+        let mut qp =
+            OcpQp::with_constraints(n, base.x_bounded.clone(), base.u_bounded.clone(), ng, rho);
         qp.h = base.h.clone();
         qp.g = base.g.clone();
         qp.h_n = base.h_n;
@@ -1349,18 +1354,34 @@ mod tests {
                     r.stationarity < 1e-6 && r.equality < 1e-8 && r.bounds < 1e-8,
                     "seed {seed}: {r:?}"
                 );
-                assert!(r.dual_sign < 1e-8 && r.complementarity < 1e-6, "seed {seed}: {r:?}");
+                assert!(
+                    r.dual_sign < 1e-8 && r.complementarity < 1e-6,
+                    "seed {seed}: {r:?}"
+                );
             }
             // the rows matter: some are active, some take slack
-            assert!(a.mu_g.iter().any(|m| *m > 1e-3), "seed {seed}: no active row");
-            assert!((a.slack_g[0] - 1.0).abs() < 1e-8, "seed {seed}: {}", a.slack_g[0]);
+            assert!(
+                a.mu_g.iter().any(|m| *m > 1e-3),
+                "seed {seed}: no active row"
+            );
+            assert!(
+                (a.slack_g[0] - 1.0).abs() < 1e-8,
+                "seed {seed}: {}",
+                a.slack_g[0]
+            );
             for k in 0..n {
                 assert!((a.du[k] - b.du[k]).amax() < 1e-6, "seed {seed} du[{k}]");
                 assert!((a.dx[k] - b.dx[k]).amax() < 1e-6, "seed {seed} dx[{k}]");
             }
             for i in 0..a.mu_g.len() {
-                assert!((a.mu_g[i] - b.mu_g[i]).abs() < 1e-5, "seed {seed} mu_g[{i}]");
-                assert!((a.slack_g[i] - b.slack_g[i]).abs() < 1e-6, "seed {seed} slack[{i}]");
+                assert!(
+                    (a.mu_g[i] - b.mu_g[i]).abs() < 1e-5,
+                    "seed {seed} mu_g[{i}]"
+                );
+                assert!(
+                    (a.slack_g[i] - b.slack_g[i]).abs() < 1e-6,
+                    "seed {seed} slack[{i}]"
+                );
             }
             // warm: the same QP again after a shift still solves to the same point
             let mut c = QpSolution::new(n);
@@ -1368,7 +1389,10 @@ mod tests {
             let ic = rq.solve(&qp, &mut c);
             assert_eq!(ic.status, QpStatus::Solved);
             for k in 0..n {
-                assert!((a.du[k] - c.du[k]).amax() < 1e-6, "seed {seed} warm du[{k}]");
+                assert!(
+                    (a.du[k] - c.du[k]).amax() < 1e-6,
+                    "seed {seed} warm du[{k}]"
+                );
             }
         }
     }

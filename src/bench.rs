@@ -3,12 +3,14 @@
 
 use crate::report::Stats;
 use crate::sim;
-use crate::world::{QpBackend, SolverMode, World};
+use crate::world::{ObstacleMethod, QpBackend, SolverMode, World};
 use serde::Serialize;
 
 /// One benchmark case and its measurements.
 #[derive(Clone, Debug, Serialize)]
 pub struct Case {
+    /// How the planner avoids the plates.
+    pub method: ObstacleMethod,
     /// QP backend.
     pub backend: QpBackend,
     /// Solver mode.
@@ -35,12 +37,14 @@ pub struct Case {
 /// Runs one case.
 pub fn run_case(
     base: &World,
+    method: ObstacleMethod,
     backend: QpBackend,
     mode: SolverMode,
     horizon: usize,
     duration: Option<f64>,
 ) -> Case {
     let mut w = base.clone();
+    w.spec.mpc.obstacle_method = method;
     w.spec.mpc.qp = backend;
     w.spec.mpc.mode = mode;
     w.spec.mpc.horizon = horizon;
@@ -55,6 +59,7 @@ pub fn run_case(
     let rep = crate::report::build(&w, &r);
     let col = |f: fn(&sim::Sample) -> f64| Stats::of(&r.samples.iter().map(f).collect::<Vec<_>>());
     Case {
+        method,
         backend,
         mode,
         horizon,
@@ -76,12 +81,13 @@ pub fn run_case(
 /// A table of cases for the terminal.
 pub fn table(cases: &[Case]) -> String {
     let mut s = String::from(
-        "backend   mode       N    steps  step ms: mean  median    p99     max | linearize med | qp med  qp it | prep med  feedback med | pass  RTF\n",
+        "method       backend   mode       N    steps  step ms: mean  median    p99     max | linearize med | qp med  qp it | prep med  feedback med | pass  RTF\n",
     );
     for c in cases {
         let ph = |k: &str| c.phases[k]["median"].as_f64().unwrap_or(f64::NAN);
         s += &format!(
-            "{:<9} {:<9} {:>4} {:>7} {:>13.2} {:>7.2} {:>6.2} {:>7.2} | {:>13.2} | {:>6.2} {:>6.1} | {:>8.2} {:>13.2} | {:<5} {:.1}\n",
+            "{:<12} {:<9} {:<9} {:>4} {:>7} {:>13.2} {:>7.2} {:>6.2} {:>7.2} | {:>13.2} | {:>6.2} {:>6.1} | {:>8.2} {:>13.2} | {:<5} {:.1}\n",
+            format!("{:?}", c.method).to_lowercase(),
             format!("{:?}", c.backend).to_lowercase(),
             format!("{:?}", c.mode).to_lowercase(),
             c.horizon,

@@ -105,6 +105,13 @@ enum BackendArg {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+enum MethodArg {
+    Potential,
+    Constraints,
+    Both,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 enum ModeArg {
     Rti,
     Converged,
@@ -286,6 +293,9 @@ struct BenchArgs {
     /// Solver modes.
     #[arg(long, value_delimiter = ',', default_value = "rti,converged")]
     modes: Vec<ModeArg>,
+    /// Obstacle handling: the paper's potential, constraints on the true shapes, or both.
+    #[arg(long, value_delimiter = ',', default_value = "potential,constraints")]
+    methods: Vec<MethodArg>,
     /// Horizons N (the world's dt is kept).
     #[arg(long, value_delimiter = ',', default_value = "30,60,120")]
     horizons: Vec<usize>,
@@ -309,6 +319,7 @@ fn cmd_bench(a: BenchArgs) -> Result<(), CliError> {
         world,
         backends,
         modes,
+        methods,
         horizons,
         duration,
         json,
@@ -345,21 +356,30 @@ fn cmd_bench(a: BenchArgs) -> Result<(), CliError> {
         })?;
     }
     let mut cases = Vec::new();
-    for &b in &backends {
-        for &m in &modes {
-            for &n in &horizons {
-                let backend = match b {
-                    BackendArg::Clarabel => QpBackend::Clarabel,
-                    BackendArg::Riccati => QpBackend::Riccati,
-                };
-                let mode = match m {
-                    ModeArg::Rti => SolverMode::Rti,
-                    ModeArg::Converged => SolverMode::Converged,
-                };
-                if !json {
-                    errln!("bench: {backend:?} {mode:?} N = {n} ...");
+    for &me in &methods {
+        let method = match me {
+            MethodArg::Potential => quadpulley::world::ObstacleMethod::Potential,
+            MethodArg::Constraints => quadpulley::world::ObstacleMethod::Constraints,
+            MethodArg::Both => quadpulley::world::ObstacleMethod::Both,
+        };
+        for &b in &backends {
+            for &m in &modes {
+                for &n in &horizons {
+                    let backend = match b {
+                        BackendArg::Clarabel => QpBackend::Clarabel,
+                        BackendArg::Riccati => QpBackend::Riccati,
+                    };
+                    let mode = match m {
+                        ModeArg::Rti => SolverMode::Rti,
+                        ModeArg::Converged => SolverMode::Converged,
+                    };
+                    if !json {
+                        errln!("bench: {method:?} {backend:?} {mode:?} N = {n} ...");
+                    }
+                    cases.push(quadpulley::bench::run_case(
+                        &w, method, backend, mode, n, duration,
+                    ));
                 }
-                cases.push(quadpulley::bench::run_case(&w, backend, mode, n, duration));
             }
         }
     }

@@ -97,6 +97,17 @@ pub fn run_page(world: &World, r: &RunResult, rep: &Report) -> String {
             }
         }
     }
+    if let Some(m) = &r.self_clearance {
+        b += &format!(
+            "<tr><td class=l>load to quadrotor's box</td><td class=\"{}\">{:.4}</td><td>{:.3}</td><td class=l>{}</td><td class=l>{:.3?}</td><td class=l>{:.3?}</td></tr>\n",
+            if m.min_m > 0.0 { "pass" } else { "fail" },
+            m.min_m,
+            m.t_s,
+            esc(&m.obstacle),
+            m.witness_body,
+            m.witness_obstacle
+        );
+    }
     b += "</table>\n";
     if let Some(c) = &r.point_clearance {
         b += &format!(

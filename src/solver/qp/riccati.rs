@@ -70,6 +70,9 @@ impl Default for RiccatiSettings {
     }
 }
 
+/// A row whose barrier curvature `S` is below this adds nothing to the Newton matrix.
+const ROW_CURVATURE_FLOOR: f64 = 1e-10;
+
 /// Floor of the warm-started general-row multipliers.
 const ROW_FLOOR: f64 = 1e-4;
 
@@ -195,9 +198,11 @@ struct Work {
     g_dl: Vec<f64>,
     g_dsig: Vec<f64>,
     g_dnu: Vec<f64>,
-    // Hessians with `G' S G` added (used only when there are rows)
+    // Hessians with `G' S G` added (used only when there are rows), and their scratch
     h_eff: Vec<StageHessian>,
     hn_eff: Mx,
+    hn_tmp: [[f64; NZ]; NX],
+    g_w: Vec<[f64; NZ]>,
     // whether the iterate holds a usable previous solution
     warm: bool,
     // whether this solve started from it
@@ -224,6 +229,8 @@ impl Work {
             g_dnu: vec![0.0; m],
             h_eff: vec![StageHessian::zeros(); if ng > 0 { n } else { 0 }],
             hn_eff: Mx::zeros(),
+            hn_tmp: [[0.0; NZ]; NX],
+            g_w: vec![[0.0; NZ]; ng],
             dx: vec![Vx::zeros(); n + 1],
             du: vec![Vu::zeros(); n],
             lam: vec![Vx::zeros(); n + 1],
@@ -679,38 +686,55 @@ impl Work {
     fn add_row_curvature(&mut self, qp: &OcpQp) {
         let n = self.n;
         for k in 0..=n {
-            if k < n {
-                self.h_eff[k] = qp.h[k];
-            } else {
-                self.hn_eff = qp.h_n;
-            }
+            // the rows that matter, scaled by sqrt(S): H += W'W on the lower triangle, mirrored
+            let mut m = 0;
             for r in 0..self.ng {
                 let i = k * self.ng + r;
                 if !qp.gd[i].is_finite() {
                     continue;
                 }
                 let sv = self.row_newton(i, 0.0, false).0;
+                // a row far from active adds nothing the iteration can see (its residuals stay
+                // exact: only the Newton direction is approximate)
+                if !(sv > ROW_CURVATURE_FLOOR) {
+                    continue;
+                }
+                let q = sv.sqrt();
                 let row = &qp.gc[i];
-                if k < n {
-                    let h = &mut self.h_eff[k].data.0;
-                    for (c, hc) in h.iter_mut().enumerate() {
-                        let w = sv * row[c];
-                        if w != 0.0 {
-                            for (rr, v) in hc.iter_mut().enumerate() {
-                                *v += w * row[rr];
-                            }
-                        }
+                let dst = &mut self.g_w[m];
+                for c in 0..NZ {
+                    dst[c] = q * row[c];
+                }
+                m += 1;
+            }
+            let dim = if k < n { NZ } else { NX };
+            let h: &mut [[f64; NZ]] = if k < n {
+                self.h_eff[k] = qp.h[k];
+                &mut self.h_eff[k].data.0
+            } else {
+                self.hn_eff = qp.h_n;
+                // the terminal Hessian is NX x NX: view its columns through the first NX entries
+                self.hn_tmp = [[0.0; NZ]; NX];
+                for (d, s) in self.hn_tmp.iter_mut().zip(self.hn_eff.data.0.iter()) {
+                    d[..NX].copy_from_slice(s);
+                }
+                &mut self.hn_tmp
+            };
+            for c in 0..dim {
+                for rr in c..dim {
+                    let mut acc = 0.0;
+                    for w in &self.g_w[..m] {
+                        acc += w[c] * w[rr];
                     }
-                } else {
-                    let h = &mut self.hn_eff.data.0;
-                    for (c, hc) in h.iter_mut().enumerate() {
-                        let w = sv * row[c];
-                        if w != 0.0 {
-                            for (rr, v) in hc.iter_mut().enumerate() {
-                                *v += w * row[rr];
-                            }
-                        }
+                    h[c][rr] += acc;
+                    if rr != c {
+                        h[rr][c] += acc;
                     }
+                }
+            }
+            if k == n {
+                for (d, s) in self.hn_eff.data.0.iter_mut().zip(self.hn_tmp.iter()) {
+                    d.copy_from_slice(&s[..NX]);
                 }
             }
         }

@@ -160,6 +160,47 @@ fn riccati_closed_loop_passes_like_clarabel_and_allocates_nothing_per_step() {
 }
 
 #[test]
+fn the_constrained_control_step_allocates_nothing_either() {
+    let w = World::from_path(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/paper-fig4c.toml"),
+    )
+    .unwrap();
+    let w = quadpulley::sweep::with_overrides(
+        &w,
+        &[
+            "mpc.obstacle_method=constraints".into(),
+            "mpc.bounds.tilt_rad=0.8".into(),
+            "mpc.bounds.body_rate_radps=20.0".into(),
+        ],
+    )
+    .unwrap();
+    let mut mpc = sim::controller(&w);
+    let mut plant = sim::plant(&w);
+    let sub = (w.spec.mpc.dt / w.spec.simulation.step).round() as usize;
+    let (mut counted, mut rows) = (0, 0);
+    // through the tunnel's entrance, where the rows are on
+    for i in 0..50 {
+        let t = i as f64 * w.spec.mpc.dt;
+        let x = plant.measure();
+        let before = ALLOCS.with(|c| c.get());
+        let (u, info) = mpc.step(t, &x);
+        if i >= 5 {
+            counted += ALLOCS.with(|c| c.get()) - before;
+            rows += mpc.last_qp().gd.iter().filter(|d| d.is_finite()).count();
+        }
+        assert!(info.qp_status.is_usable(), "step {i}");
+        for _ in 0..sub {
+            plant.advance(&u, &Default::default()).unwrap();
+        }
+    }
+    assert!(rows > 1000, "the rows were on: {rows}");
+    assert_eq!(
+        counted, 0,
+        "the constrained step allocated {counted} times in 45 steps"
+    );
+}
+
+#[test]
 fn both_backends_give_the_same_verdict_on_every_shipped_world() {
     use rayon::prelude::*;
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds");

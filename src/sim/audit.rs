@@ -67,6 +67,17 @@ fn a3(v: Vector) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
+/// The quadrotor's pose (its rotation's rows are body -> inertial).
+fn quad_pose(b: &Bodies) -> Pose {
+    let r = b.quad_rotation;
+    let m = DMat3::from_cols(
+        v([r[0][0], r[1][0], r[2][0]]),
+        v([r[0][1], r[1][1], r[2][1]]),
+        v([r[0][2], r[1][2], r[2][2]]),
+    );
+    Pose::from_parts(v(b.quad_position), DQuat::from_mat3(&m).normalize())
+}
+
 /// The audit's shapes and running results.
 pub struct Audit {
     plates: Vec<Plate>,
@@ -125,16 +136,7 @@ impl Audit {
         plate: &Cuboid,
     ) -> (f64, [f64; 3], [f64; 3]) {
         let c = match body {
-            0 => {
-                let r = b.quad_rotation;
-                let m = DMat3::from_cols(
-                    v([r[0][0], r[1][0], r[2][0]]),
-                    v([r[0][1], r[1][1], r[2][1]]),
-                    v([r[0][2], r[1][2], r[2][2]]),
-                );
-                let pose = Pose::from_parts(v(b.quad_position), DQuat::from_mat3(&m).normalize());
-                query::contact(&pose, &self.body, plate_pose, plate, f64::MAX)
-            }
+            0 => query::contact(&quad_pose(b), &self.body, plate_pose, plate, f64::MAX),
             1 => {
                 let cap = Capsule::new(v(b.attach), v(b.load), self.cable_radius);
                 query::contact(&Pose::IDENTITY, &cap, plate_pose, plate, f64::MAX)
@@ -157,17 +159,10 @@ impl Audit {
     /// The load's ball against the quadrotor's box: distance and witnesses (on the load, on
     /// the box).
     fn self_query(&self, b: &Bodies) -> (f64, [f64; 3], [f64; 3]) {
-        let r = b.quad_rotation;
-        let m = DMat3::from_cols(
-            v([r[0][0], r[1][0], r[2][0]]),
-            v([r[0][1], r[1][1], r[2][1]]),
-            v([r[0][2], r[1][2], r[2][2]]),
-        );
-        let pose = Pose::from_parts(v(b.quad_position), DQuat::from_mat3(&m).normalize());
         match query::contact(
             &Pose::from_translation(v(b.load)),
             &self.load,
-            &pose,
+            &quad_pose(b),
             &self.body,
             f64::MAX,
         ) {

@@ -40,6 +40,26 @@ pub struct PointClearance {
     interval_inside: bool,
 }
 
+/// Keeps `c` in the interval's and the run's minima.
+fn record(
+    interval: &mut f64,
+    min: &mut Option<ClearanceMin>,
+    c: f64,
+    t: f64,
+    plate: &Plate,
+    point: usize,
+) {
+    *interval = interval.min(c);
+    if min.as_ref().is_none_or(|m| c < m.min_m) {
+        *min = Some(ClearanceMin {
+            min_m: c,
+            t_s: t,
+            obstacle: plate.name.clone(),
+            point,
+        });
+    }
+}
+
 impl PointClearance {
     /// A tracker for these plates and `n_points` cable points.
     pub fn new(plates: &[Plate], n_points: usize) -> Self {
@@ -71,15 +91,7 @@ impl PointClearance {
                     *slot = if d >= 0.0 { 1.0 } else { -1.0 };
                 }
                 let c = *slot * d;
-                self.interval_min = self.interval_min.min(c);
-                if self.min.as_ref().is_none_or(|m| c < m.min_m) {
-                    self.min = Some(ClearanceMin {
-                        min_m: c,
-                        t_s: t,
-                        obstacle: plate.name.clone(),
-                        point: k,
-                    });
-                }
+                record(&mut self.interval_min, &mut self.min, c, t, plate, k);
             }
             // segments that cross the plane inside the footprint
             let point = |k: usize| {
@@ -103,15 +115,7 @@ impl PointClearance {
                 } else {
                     (-db.abs(), k + 1)
                 };
-                self.interval_min = self.interval_min.min(c);
-                if self.min.as_ref().is_none_or(|m| c < m.min_m) {
-                    self.min = Some(ClearanceMin {
-                        min_m: c,
-                        t_s: t,
-                        obstacle: plate.name.clone(),
-                        point: near,
-                    });
-                }
+                record(&mut self.interval_min, &mut self.min, c, t, plate, near);
             }
         }
         self.interval_inside |= inside_any;

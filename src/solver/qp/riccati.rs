@@ -70,6 +70,18 @@ impl Default for RiccatiSettings {
     }
 }
 
+/// A soft row's Newton coefficients (module docs): its curvature `S = b e/(b + e)`, gradient
+/// term `gamma`, and what its slack and multiplier steps need.
+struct RowNewton {
+    curvature: f64,
+    gamma: f64,
+    a: f64,
+    f: f64,
+    be: f64,
+    rc_s: f64,
+    rc_sig: f64,
+}
+
 /// A row whose barrier curvature `S` is below this adds nothing to the Newton matrix.
 const ROW_CURVATURE_FLOOR: f64 = 1e-10;
 
@@ -506,9 +518,8 @@ impl Work {
     }
 
     /// Row `i`'s Newton coefficients for the complementarity target `sigma_mu` (and the
-    /// predictor's steps when `corrector`): `(S, gamma, a, f, b + e)`, `gamma = (a e - b f)/(b + e)`
-    /// the gradient term (see the module docs).
-    fn row_newton(&self, i: usize, sigma_mu: f64, corrector: bool) -> (f64, f64, f64, f64, f64) {
+    /// predictor's steps when `corrector`), see the module docs.
+    fn row_newton(&self, i: usize, sigma_mu: f64, corrector: bool) -> RowNewton {
         let (s, l, sig, nu) = (self.g_s[i], self.g_l[i], self.g_sig[i], self.g_nu[i]);
         let mut rc_s = sigma_mu - s * l;
         let mut rc_sig = sigma_mu - sig * nu;
@@ -520,7 +531,15 @@ impl Work {
         let a = (rc_s + l * self.g_rp[i]) / s;
         let f = rc_sig / sig - self.g_rsig[i];
         let be = b + e;
-        (b * e / be, (a * e - b * f) / be, a, f, be)
+        RowNewton {
+            curvature: b * e / be,
+            gamma: (a * e - b * f) / be,
+            a,
+            f,
+            be,
+            rc_s,
+            rc_sig,
+        }
     }
 
     /// Riccati factorization with the barrier diagonals; `false` on a non-SPD `Q_uu`.
@@ -693,7 +712,7 @@ impl Work {
                 if !qp.gd[i].is_finite() {
                     continue;
                 }
-                let sv = self.row_newton(i, 0.0, false).0;
+                let sv = self.row_newton(i, 0.0, false).curvature;
                 // a row far from active adds nothing the iteration can see (its residuals stay
                 // exact: only the Newton direction is approximate)
                 if !(sv > ROW_CURVATURE_FLOOR) {
@@ -802,7 +821,7 @@ impl Work {
                 if !qp.gd[i].is_finite() {
                     continue;
                 }
-                let gamma = self.row_newton(i, sigma_mu, corrector).1;
+                let gamma = self.row_newton(i, sigma_mu, corrector).gamma;
                 let row = &qp.gc[i];
                 for j in 0..NX {
                     self.q_x[k][j] += row[j] * gamma;
@@ -872,14 +891,15 @@ impl Work {
                 if !qp.gd[i].is_finite() {
                     continue;
                 }
-                let (_, _, a, f, be) = self.row_newton(i, sigma_mu, corrector);
+                let RowNewton {
+                    a,
+                    f,
+                    be,
+                    rc_s,
+                    rc_sig,
+                    ..
+                } = self.row_newton(i, sigma_mu, corrector);
                 let (s, l, sig, nu) = (self.g_s[i], self.g_l[i], self.g_sig[i], self.g_nu[i]);
-                let mut rc_s = sigma_mu - s * l;
-                let mut rc_sig = sigma_mu - sig * nu;
-                if corrector {
-                    rc_s -= self.g_ds[i] * self.g_dl[i];
-                    rc_sig -= self.g_dsig[i] * self.g_dnu[i];
-                }
                 // G dw, from the step alone
                 let gdw = {
                     let row = &qp.gc[i];

@@ -231,3 +231,30 @@ fn without_constraints_the_qp_has_no_rows_and_the_route_is_not_planned() {
     );
     assert_eq!(m.last_qp().ng, 0);
 }
+
+#[test]
+fn the_paper_s_planner_flies_the_default_world_as_in_the_last_release() {
+    // the default (potential) is untouched by the constrained planner: the true clearances and
+    // the one-step mismatch of the built-in world, as the last release's README reported them
+    let dir = tmp("default-as-before");
+    let o = bin()
+        .args(["run", "--out"])
+        .arg(&dir)
+        .arg("-q")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0));
+    let rep: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(rep["solver"]["obstacle_method"], "potential");
+    let b = &rep["clearance"]["bodies"];
+    for (body, was) in [("quadrotor", 0.0398), ("cable", 0.0774), ("load", 0.0294)] {
+        let m = b[body]["min_m"].as_f64().unwrap();
+        assert!((m - was).abs() < 5e-5, "{body}: {m} (was {was})");
+    }
+    let mm = rep["model_mismatch"]["one_step"]["load_position_m"]["rms"]
+        .as_f64()
+        .unwrap();
+    assert!((mm - 5.13e-5).abs() < 5e-8, "{mm}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -10,6 +10,7 @@
 pub mod bench;
 pub mod model;
 pub mod ocp;
+pub mod provenance;
 pub mod report;
 pub mod sim;
 pub mod solver;

@@ -3,9 +3,9 @@
 
 use super::Report;
 use super::plot;
+use super::summary::{RunSummary, ShardInfo, worst_key};
 use crate::sim::RunResult;
 use crate::sim::audit::BODY_NAMES;
-use crate::sweep::exec::{RunSummary, ShardInfo, worst_key};
 use crate::world::World;
 
 const STYLE: &str = "body{font-family:sans-serif;margin:24px;color:#222;max-width:1100px}\
@@ -425,7 +425,7 @@ pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f6
     b += &format!(
         "<p>Gate mode {:?}{}; plan {}, master seed {}, shard {}/{}.</p>\n",
         info.gate.mode,
-        if info.gate.mode == crate::sweep::GateMode::PassRate {
+        if info.gate.mode == super::summary::GateMode::PassRate {
             format!(", at least {:.1} %", 100.0 * info.gate.min_pass_rate)
         } else {
             String::new()

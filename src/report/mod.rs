@@ -7,6 +7,9 @@
 pub mod gate;
 pub mod html;
 pub mod output;
+pub mod summary;
+
+pub use crate::provenance::{dep_version, versions};
 pub mod plot;
 
 use crate::model::{NU, NX, idx};
@@ -51,31 +54,6 @@ impl Stats {
             max: s[s.len() - 1],
         }
     }
-}
-
-/// Version of a linked crate, as recorded from Cargo.lock at build time.
-pub fn dep_version(name: &str) -> &'static str {
-    env!("QUADPULLEY_DEP_VERSIONS")
-        .split(',')
-        .filter_map(|kv| kv.split_once('='))
-        .find(|(k, _)| *k == name)
-        .map_or("?", |(_, v)| v)
-}
-
-/// Versions of this tool and the engines it links.
-pub fn versions() -> Value {
-    let mut m = serde_json::Map::new();
-    m.insert("quadpulley".into(), json!(env!("CARGO_PKG_VERSION")));
-    for kv in env!("QUADPULLEY_DEP_VERSIONS")
-        .split(',')
-        .filter(|s| !s.is_empty())
-    {
-        if let Some((k, v)) = kv.split_once('=') {
-            m.insert(k.into(), json!(v));
-        }
-    }
-    m.insert("rustc".into(), json!(env!("QUADPULLEY_RUSTC")));
-    Value::Object(m)
 }
 
 /// The evaluated run: verdict, checks and the JSON report.

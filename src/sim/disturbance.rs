@@ -77,7 +77,7 @@ impl Disturbances {
 
     /// Whether any disturbance is configured.
     pub fn any(spec: &DisturbanceSpec) -> bool {
-        spec.wind_force_n != [0.0; 3] || spec.gust_std_n > 0.0 || !spec.pushes.is_empty()
+        spec.any()
     }
 }
 

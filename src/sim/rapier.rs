@@ -217,7 +217,7 @@ impl Plant for RapierPlant {
     fn engine(&self) -> String {
         format!(
             "rapier3d-f64 {} (multibody: free quadrotor, spherical joint, prismatic winch with armature I_p/r^2)",
-            crate::report::dep_version("rapier3d-f64")
+            crate::provenance::dep_version("rapier3d-f64")
         )
     }
     fn step_size(&self) -> f64 {

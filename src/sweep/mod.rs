@@ -21,6 +21,7 @@
 pub mod exec;
 pub mod merge;
 
+pub use crate::report::summary::{GateMode, SweepGate};
 use crate::sim::disturbance::stream_seed;
 use crate::world::{World, WorldError, WorldFile};
 use rand::{RngExt, SeedableRng};
@@ -30,35 +31,6 @@ use std::path::{Path, PathBuf};
 
 /// An error in a sweep file (or in a world it builds): file, line, field and why.
 pub type SweepError = WorldError;
-
-/// How the sweep's verdict follows from its runs.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SweepGate {
-    /// `"every"` (every run must pass) or `"pass_rate"`.
-    pub mode: GateMode,
-    /// With `pass_rate`: the smallest admissible fraction of passing runs.
-    pub min_pass_rate: f64,
-}
-
-impl Default for SweepGate {
-    fn default() -> Self {
-        Self {
-            mode: GateMode::Every,
-            min_pass_rate: 1.0,
-        }
-    }
-}
-
-/// Gate modes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum GateMode {
-    /// Every run passes.
-    Every,
-    /// The pass rate reaches `min_pass_rate`.
-    PassRate,
-}
 
 /// An inclusive range of values.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

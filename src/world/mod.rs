@@ -543,6 +543,13 @@ pub struct DisturbanceSpec {
     pub pushes: Vec<PushSpec>,
 }
 
+impl DisturbanceSpec {
+    /// Whether any external force acts.
+    pub fn any(&self) -> bool {
+        self.wind_force_n != [0.0; 3] || self.gust_std_n > 0.0 || !self.pushes.is_empty()
+    }
+}
+
 /// Sensor noise (standard deviations, seeded) and delay of the state given to the planner.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
@@ -1166,7 +1173,7 @@ fn validate(w: &WorldFile) -> Result<(), Invalid> {
         )?;
         finite(&format!("disturbances.pushes[{i}].force_n"), &p.force_n)?;
     }
-    if s.plant == PlantKind::Model && crate::sim::disturbance::Disturbances::any(d) {
+    if s.plant == PlantKind::Model && d.any() {
         return Err(("disturbances".into(), "external forces need simulation.plant = \"rapier\" (the analytic model has no force inputs)".into()));
     }
     let se = &w.sensor;

@@ -1,0 +1,28 @@
+//! Provenance: the versions of this tool and of the engines it links, for every output.
+
+use serde_json::{Value, json};
+
+/// Version of a linked crate, as recorded from Cargo.lock at build time.
+pub fn dep_version(name: &str) -> &'static str {
+    env!("QUADPULLEY_DEP_VERSIONS")
+        .split(',')
+        .filter_map(|kv| kv.split_once('='))
+        .find(|(k, _)| *k == name)
+        .map_or("?", |(_, v)| v)
+}
+
+/// Versions of this tool and the engines it links.
+pub fn versions() -> Value {
+    let mut m = serde_json::Map::new();
+    m.insert("quadpulley".into(), json!(env!("CARGO_PKG_VERSION")));
+    for kv in env!("QUADPULLEY_DEP_VERSIONS")
+        .split(',')
+        .filter(|s| !s.is_empty())
+    {
+        if let Some((k, v)) = kv.split_once('=') {
+            m.insert(k.into(), json!(v));
+        }
+    }
+    m.insert("rustc".into(), json!(env!("QUADPULLEY_RUSTC")));
+    Value::Object(m)
+}

@@ -1,0 +1,575 @@
+//! Validation of a parsed world: every field's range, the limits a machine can hold, the plates,
+//! and the start and goal clear of every plate on the true shapes.
+
+use super::*;
+use crate::model::{self, NU, NX, idx};
+
+/// What one run may ask of the machine, checked before any work. Memory grows with the control
+/// steps (one sample each), the physics steps (the sensor's delay line) and the horizon
+/// (the QP's stages); time with control steps x horizon x cable points.
+pub mod limits {
+    /// Largest `mpc.horizon` (the paper's is 60).
+    pub const MAX_HORIZON: usize = 1_000;
+    /// Largest `mpc.cable_points` (the paper's is 11).
+    pub const MAX_CABLE_POINTS: usize = 1_000;
+    /// Most control steps of one run (`t_final / dt`; 4,000 s at the paper's 0.04 s).
+    pub const MAX_CONTROL_STEPS: usize = 100_000;
+    /// Most physics steps of one run (`t_final / step`; 1,000 s at 1 ms).
+    pub const MAX_PHYSICS_STEPS: usize = 1_000_000;
+    /// Largest control steps x horizon x (1 + cable points / 20): about 10 minutes of RTI
+    /// steps on the project's machine (the paper's Fig. 2 run is 19,800).
+    pub const MAX_WORK: f64 = 2.0e7;
+}
+
+type Invalid = (String, String);
+
+fn positive(field: &str, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err((field.into(), format!("must be a positive number, got {v}")))
+    }
+}
+
+fn finite(field: &str, v: &[f64]) -> Result<(), Invalid> {
+    match v.iter().find(|x| !x.is_finite()) {
+        Some(x) => Err((field.into(), format!("must be finite, got {x}"))),
+        None => Ok(()),
+    }
+}
+
+fn range(field: &str, r: [f64; 2]) -> Result<(), Invalid> {
+    finite(field, &r)?;
+    if r[1] > r[0] {
+        Ok(())
+    } else {
+        Err((
+            field.into(),
+            format!("must be [lo, hi] with hi > lo, got {r:?}"),
+        ))
+    }
+}
+
+pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
+    if w.name.trim().is_empty() {
+        return Err(("name".into(), "must not be empty".into()));
+    }
+    if w.name.starts_with('.')
+        || !w
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+    {
+        return Err((
+            "name".into(),
+            "must be a plain file name: letters, digits, '-', '_' and '.', not starting with '.' (it names the output folder)".into(),
+        ));
+    }
+    let v = &w.vehicle;
+    positive("vehicle.mass_quadrotor", v.mass_quadrotor)?;
+    positive("vehicle.mass_load", v.mass_load)?;
+    for (i, x) in v.inertia.iter().enumerate() {
+        positive(&format!("vehicle.inertia[{i}]"), *x)?;
+    }
+    positive("vehicle.pulley_inertia", v.pulley_inertia)?;
+    positive("vehicle.pulley_radius", v.pulley_radius)?;
+    positive("vehicle.gravity", v.gravity)?;
+    for (i, x) in v.body_size.iter().enumerate() {
+        positive(&format!("vehicle.body_size[{i}]"), *x)?;
+    }
+    positive("vehicle.load_radius", v.load_radius)?;
+
+    let c = &w.cable;
+    finite("cable.length_min", &[c.length_min])?;
+    if c.length_min < 0.0 {
+        return Err((
+            "cable.length_min".into(),
+            format!("must be >= 0, got {}", c.length_min),
+        ));
+    }
+    positive("cable.length_max", c.length_max)?;
+    if c.length_max <= c.length_min {
+        return Err((
+            "cable.length_max".into(),
+            format!(
+                "must exceed cable.length_min ({} <= {})",
+                c.length_max, c.length_min
+            ),
+        ));
+    }
+
+    let m = &w.mpc;
+    if m.horizon == 0 {
+        return Err(("mpc.horizon".into(), "must be at least 1".into()));
+    }
+    if m.horizon > limits::MAX_HORIZON {
+        return Err((
+            "mpc.horizon".into(),
+            format!(
+                "{} intervals is beyond what this tool plans (at most {})",
+                m.horizon,
+                limits::MAX_HORIZON
+            ),
+        ));
+    }
+    positive("mpc.dt", m.dt)?;
+    if let UDesSpec::Values(u) = &m.u_des {
+        finite("mpc.u_des", u)?;
+    }
+    if m.stage_weights.len() != NX + NU {
+        return Err((
+            "mpc.stage_weights".into(),
+            format!(
+                "needs {} entries (20 states, then 5 inputs), got {}",
+                NX + NU,
+                m.stage_weights.len()
+            ),
+        ));
+    }
+    if m.terminal_weights.len() != NX {
+        return Err((
+            "mpc.terminal_weights".into(),
+            format!("needs {NX} entries, got {}", m.terminal_weights.len()),
+        ));
+    }
+    for (f, ws) in [
+        ("mpc.stage_weights", &m.stage_weights),
+        ("mpc.terminal_weights", &m.terminal_weights),
+    ] {
+        finite(f, ws)?;
+        if let Some(x) = ws.iter().find(|x| **x < 0.0) {
+            return Err((f.into(), format!("weights must be >= 0, got {x}")));
+        }
+    }
+    finite("mpc.obstacle_weight", &[m.obstacle_weight])?;
+    if m.obstacle_weight < 0.0 {
+        return Err(("mpc.obstacle_weight".into(), "must be >= 0".into()));
+    }
+    if m.cable_points < 2 {
+        return Err((
+            "mpc.cable_points".into(),
+            "must be at least 2 (load and quadrotor)".into(),
+        ));
+    }
+    if m.cable_points > limits::MAX_CABLE_POINTS {
+        return Err((
+            "mpc.cable_points".into(),
+            format!(
+                "{} is more than this tool evaluates (at most {}; the paper uses 11)",
+                m.cable_points,
+                limits::MAX_CABLE_POINTS
+            ),
+        ));
+    }
+    finite("mpc.alpha", &[m.alpha])?;
+    if m.alpha < 2.0 {
+        return Err((
+            "mpc.alpha".into(),
+            format!("must be >= 2 so that eq. 13 is smooth, got {}", m.alpha),
+        ));
+    }
+    positive("mpc.beta", m.beta)?;
+    finite("mpc.safety_margin", &[m.safety_margin])?;
+    if m.safety_margin < 0.0 || m.safety_margin > 1.0 {
+        return Err((
+            "mpc.safety_margin".into(),
+            format!("must be in [0, 1] m, got {}", m.safety_margin),
+        ));
+    }
+    if m.constraint_samples > 16 {
+        return Err((
+            "mpc.constraint_samples".into(),
+            format!(
+                "at most 16 samples between two nodes, got {}",
+                m.constraint_samples
+            ),
+        ));
+    }
+    positive("mpc.activation_distance", m.activation_distance)?;
+    positive("mpc.constraint_penalty", m.constraint_penalty)?;
+    if let Some(t) = m.bounds.tilt_rad
+        && !(t > 0.0 && t < std::f64::consts::FRAC_PI_2)
+    {
+        return Err((
+            "mpc.bounds.tilt_rad".into(),
+            format!("must be in (0, pi/2), got {t}"),
+        ));
+    }
+    if let Some(r) = m.bounds.body_rate_radps {
+        positive("mpc.bounds.body_rate_radps", r)?;
+    }
+    positive("mpc.gamma", m.gamma)?;
+    let b = &m.bounds;
+    for (f, r) in [
+        ("mpc.bounds.thrust", b.thrust),
+        ("mpc.bounds.moment_x", b.moment_x),
+        ("mpc.bounds.moment_y", b.moment_y),
+        ("mpc.bounds.moment_z", b.moment_z),
+        ("mpc.bounds.pulley_torque", b.pulley_torque),
+    ] {
+        if let Some(r) = r {
+            range(f, r)?;
+        }
+    }
+    if m.converged.max_iterations == 0 {
+        return Err((
+            "mpc.converged.max_iterations".into(),
+            "must be at least 1".into(),
+        ));
+    }
+    positive("mpc.converged.tolerance", m.converged.tolerance)?;
+
+    for (name, s) in [("initial", &w.initial), ("goal", &w.goal)] {
+        let x = s.state();
+        finite(name, &x)?;
+        let pn = (s.cable_direction.iter().map(|v| v * v).sum::<f64>()).sqrt();
+        if (pn - 1.0).abs() > 1e-6 {
+            return Err((
+                format!("{name}.cable_direction"),
+                format!("must be a unit vector, its norm is {pn}"),
+            ));
+        }
+        let pw: f64 = (0..3)
+            .map(|i| s.cable_direction[i] * s.cable_angular_velocity[i])
+            .sum();
+        if pw.abs() > 1e-6 {
+            return Err((
+                format!("{name}.cable_angular_velocity"),
+                format!("must be perpendicular to the cable (p . omega = {pw})"),
+            ));
+        }
+        if s.cable_direction[2] >= 0.0 {
+            return Err((
+                format!("{name}.cable_direction"),
+                format!(
+                    "must point down from the quadrotor to the load (a negative z), got {:?}: a cable holds a load below it",
+                    s.cable_direction
+                ),
+            ));
+        }
+        if s.attitude[1].cos().abs() < 1e-3 {
+            return Err((
+                format!("{name}.attitude"),
+                "pitch at +-90 degrees is an Euler-angle singularity".into(),
+            ));
+        }
+        if s.cable_length < c.length_min || s.cable_length > c.length_max {
+            return Err((
+                format!("{name}.cable_length"),
+                format!(
+                    "{} is outside [cable.length_min, cable.length_max] = [{}, {}]",
+                    s.cable_length, c.length_min, c.length_max
+                ),
+            ));
+        }
+        if s.cable_length < model::MIN_CABLE_LENGTH {
+            return Err((
+                format!("{name}.cable_length"),
+                "must be positive (eq. 4 divides by it)".into(),
+            ));
+        }
+    }
+
+    let s = &w.simulation;
+    positive("simulation.t_final", s.t_final)?;
+    positive("simulation.step", s.step)?;
+    if s.t_final < m.dt * (1.0 - 1e-9) {
+        return Err((
+            "simulation.t_final".into(),
+            format!(
+                "{} s is shorter than one control interval (mpc.dt = {} s): the run would take no step",
+                s.t_final, m.dt
+            ),
+        ));
+    }
+    let control_steps = (s.t_final / m.dt).round();
+    let physics_steps = (s.t_final / s.step).round();
+    if control_steps > limits::MAX_CONTROL_STEPS as f64 {
+        return Err((
+            "simulation.t_final".into(),
+            format!(
+                "{} s is {control_steps:.0} control steps of {} s, more than this tool runs (at most {})",
+                s.t_final,
+                m.dt,
+                limits::MAX_CONTROL_STEPS
+            ),
+        ));
+    }
+    if physics_steps > limits::MAX_PHYSICS_STEPS as f64 {
+        return Err((
+            "simulation.t_final".into(),
+            format!(
+                "{} s is {physics_steps:.0} physics steps of {} s, more than this tool runs (at most {})",
+                s.t_final,
+                s.step,
+                limits::MAX_PHYSICS_STEPS
+            ),
+        ));
+    }
+    let work = control_steps * m.horizon as f64 * (1.0 + m.cable_points as f64 / 20.0);
+    if work > limits::MAX_WORK {
+        return Err((
+            "mpc.horizon".into(),
+            format!(
+                "{control_steps:.0} control steps x {} intervals x {} cable points is more work than this tool takes on for one run (shorten simulation.t_final or the horizon)",
+                m.horizon, m.cable_points
+            ),
+        ));
+    }
+    if s.step > m.dt {
+        return Err((
+            "simulation.step".into(),
+            format!("must not exceed mpc.dt ({} > {})", s.step, m.dt),
+        ));
+    }
+    let ratio = m.dt / s.step;
+    if (ratio - ratio.round()).abs() > 1e-9 * ratio {
+        return Err((
+            "simulation.step".into(),
+            format!(
+                "mpc.dt ({}) must be a whole multiple of it ({})",
+                m.dt, s.step
+            ),
+        ));
+    }
+
+    let g = &w.gate;
+    finite("gate.min_clearance_m", &[g.min_clearance_m])?;
+    positive("gate.goal_tolerance_m", g.goal_tolerance_m)?;
+    if let Some(ms) = g.max_step_ms {
+        positive("gate.max_step_ms", ms)?;
+    }
+    finite("cable.radius", &[c.radius])?;
+    if c.radius < 0.0 {
+        return Err(("cable.radius".into(), "must be >= 0".into()));
+    }
+
+    let pv = &w.plant_vehicle;
+    for (f, v) in [
+        ("plant_vehicle.mass_quadrotor", pv.mass_quadrotor),
+        ("plant_vehicle.mass_load", pv.mass_load),
+        ("plant_vehicle.pulley_inertia", pv.pulley_inertia),
+        ("plant_vehicle.pulley_radius", pv.pulley_radius),
+    ] {
+        if let Some(v) = v {
+            positive(f, v)?;
+        }
+    }
+    if let Some(i) = pv.inertia {
+        for (k, v) in i.iter().enumerate() {
+            positive(&format!("plant_vehicle.inertia[{k}]"), *v)?;
+        }
+    }
+    finite("plant_vehicle.attachment_offset", &pv.attachment_offset)?;
+    if s.plant == PlantKind::Model && pv.attachment_offset != [0.0; 3] {
+        return Err(("plant_vehicle.attachment_offset".into(), "needs simulation.plant = \"rapier\" (the analytic model attaches the cable at the centre of mass)".into()));
+    }
+
+    let d = &w.disturbances;
+    finite("disturbances.wind_force_n", &d.wind_force_n)?;
+    finite("disturbances.gust_std_n", &[d.gust_std_n])?;
+    if d.gust_std_n < 0.0 {
+        return Err(("disturbances.gust_std_n".into(), "must be >= 0".into()));
+    }
+    if d.gust_std_n > 0.0 {
+        positive("disturbances.gust_time_constant_s", d.gust_time_constant_s)?;
+    }
+    for (i, p) in d.pushes.iter().enumerate() {
+        finite(&format!("disturbances.pushes[{i}].t_s"), &[p.t_s])?;
+        positive(
+            &format!("disturbances.pushes[{i}].duration_s"),
+            p.duration_s,
+        )?;
+        finite(&format!("disturbances.pushes[{i}].force_n"), &p.force_n)?;
+    }
+    if s.plant == PlantKind::Model && d.any() {
+        return Err(("disturbances".into(), "external forces need simulation.plant = \"rapier\" (the analytic model has no force inputs)".into()));
+    }
+    let se = &w.sensor;
+    if se.delay_steps as f64 > physics_steps {
+        return Err((
+            "sensor.delay_steps".into(),
+            format!(
+                "{} physics steps is longer than the run ({physics_steps:.0} steps): the planner would never see a measurement",
+                se.delay_steps
+            ),
+        ));
+    }
+    for (f, v) in [
+        ("sensor.position_std_m", se.position_std_m),
+        ("sensor.direction_std", se.direction_std),
+        ("sensor.attitude_std_rad", se.attitude_std_rad),
+        ("sensor.velocity_std_mps", se.velocity_std_mps),
+        ("sensor.rate_std_radps", se.rate_std_radps),
+        ("sensor.length_std_m", se.length_std_m),
+        ("sensor.length_rate_std_mps", se.length_rate_std_mps),
+    ] {
+        finite(f, &[v])?;
+        if v < 0.0 {
+            return Err((f.into(), format!("must be >= 0, got {v}")));
+        }
+    }
+    if s.plant == PlantKind::Rapier {
+        let st = &w.initial;
+        for (f, v) in [
+            ("initial.load_velocity", st.load_velocity),
+            ("initial.cable_angular_velocity", st.cable_angular_velocity),
+            ("initial.body_rates", st.body_rates),
+        ] {
+            if v != [0.0; 3] {
+                return Err((f.into(), "the rapier plant starts at rest: give zero velocities (or use simulation.plant = \"model\")".into()));
+            }
+        }
+        if st.cable_length_rate != 0.0 {
+            return Err((
+                "initial.cable_length_rate".into(),
+                "the rapier plant starts at rest".into(),
+            ));
+        }
+    }
+    Ok(())
+}
+
+pub(super) fn resolve_plates(w: &WorldFile) -> Result<Vec<Plate>, Invalid> {
+    let mut names = std::collections::HashSet::new();
+    w.obstacles
+        .plates
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let f = |k: &str| format!("obstacles.plates[{i}].{k}");
+            if p.name.trim().is_empty() {
+                return Err((f("name"), "must not be empty".into()));
+            }
+            if !names.insert(p.name.clone()) {
+                return Err((f("name"), format!("`{}` names another plate too", p.name)));
+            }
+            finite(&f("at"), &[p.at])?;
+            finite(&f("velocity"), &p.velocity)?;
+            positive(&f("thickness"), p.thickness)?;
+            let given = [p.x, p.y, p.z];
+            let axis = ["x", "y", "z"];
+            let n = p.normal.index();
+            if given[n].is_some() {
+                return Err((
+                    f(axis[n]),
+                    format!(
+                        "a plate with normal `{}` has no range along its normal; give `at` instead",
+                        axis[n]
+                    ),
+                ));
+            }
+            let [a, b] = p.normal.in_plane();
+            let mut span = [[0.0; 2]; 2];
+            for (j, ax) in [a, b].into_iter().enumerate() {
+                let r = given[ax].ok_or_else(|| {
+                    (
+                        f(axis[ax]),
+                        format!(
+                            "a plate with normal `{}` needs its range along {}",
+                            axis[n], axis[ax]
+                        ),
+                    )
+                })?;
+                range(&f(axis[ax]), r)?;
+                span[j] = r;
+            }
+            Ok(Plate {
+                name: p.name.clone(),
+                normal: p.normal,
+                at: p.at,
+                span,
+                thickness: p.thickness,
+                velocity: p.velocity,
+            })
+        })
+        .collect()
+}
+
+/// The start and the goal must keep every body clear of every plate: the cable points (the
+/// paper's view), and the true shapes of the audit (the quadrotor's box at its attitude, the
+/// cable's capsule, the load's ball), the start against the plates at t = 0, the goal against
+/// them at `t_final`.
+pub(super) fn check_start_clear(w: &World) -> Result<(), Invalid> {
+    use parry3d_f64::math::{Pose, Vector};
+    use parry3d_f64::query;
+    use parry3d_f64::shape::{Ball, Capsule, Cuboid};
+    let v = |a: [f64; 3]| Vector::new(a[0], a[1], a[2]);
+    let vs = &w.spec.vehicle;
+    let body = Cuboid::new(v(vs.body_size.map(|x| 0.5 * x)));
+    let ball = Ball::new(vs.load_radius);
+    for (name, st, t) in [
+        ("initial", &w.spec.initial, 0.0),
+        ("goal", &w.spec.goal, w.spec.simulation.t_final),
+    ] {
+        let x = st.state();
+        let n = w.spec.mpc.cable_points;
+        let q = model::quadrotor_position(&x);
+        let load = [x[0], x[1], x[2]];
+        let r = model::rotation(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
+        let rot = rapier3d_f64::glamx::DMat3::from_cols(
+            v([r[0][0], r[1][0], r[2][0]]),
+            v([r[0][1], r[1][1], r[2][1]]),
+            v([r[0][2], r[1][2], r[2][2]]),
+        );
+        let quad_pose = Pose::from_parts(
+            v(q),
+            rapier3d_f64::glamx::DQuat::from_mat3(&rot).normalize(),
+        );
+        let cable = Capsule::new(v(q), v(load), w.spec.cable.radius);
+        for (i, plate) in w.plates.iter().enumerate() {
+            for k in 0..n {
+                let s = k as f64 / (n - 1) as f64;
+                let pt: [f64; 3] = std::array::from_fn(|j| x[j] - s * x[idx::L] * x[idx::P + j]);
+                if plate.in_footprint(&pt, t)
+                    && plate.normal_offset(&pt, t).abs() <= 0.5 * plate.thickness
+                {
+                    return Err((
+                        format!("obstacles.plates[{i}]"),
+                        format!(
+                            "the {name} state puts cable point {k} at {pt:?} inside plate `{}`",
+                            plate.name
+                        ),
+                    ));
+                }
+            }
+            let pp = Pose::from_translation(v(plate.center(t)));
+            let shape = Cuboid::new(v(plate.half_extents()));
+            let d = |r: Result<query::ShapeDistance, _>| r.map_or(f64::INFINITY, |s| s.distance);
+            let dists = [
+                (
+                    "quadrotor's box",
+                    d(query::distance(&quad_pose, &body, &pp, &shape)),
+                ),
+                (
+                    "cable",
+                    d(query::distance(&Pose::IDENTITY, &cable, &pp, &shape)),
+                ),
+                (
+                    "load's ball",
+                    d(query::distance(
+                        &Pose::from_translation(v(load)),
+                        &ball,
+                        &pp,
+                        &shape,
+                    )),
+                ),
+            ];
+            if let Some((b, _)) = dists.iter().find(|(_, dist)| *dist <= 0.0) {
+                return Err((
+                    format!("{name}"),
+                    format!(
+                        "the {name} state puts the {b} inside or against plate `{}` (obstacles.plates[{i}]{})",
+                        plate.name,
+                        if t > 0.0 {
+                            format!(", where it is at t = {t} s")
+                        } else {
+                            String::new()
+                        }
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}

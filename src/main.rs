@@ -156,6 +156,17 @@ fn emit(text: &str) -> Result<(), CliError> {
     }
 }
 
+/// The verdict line in green or red on a terminal (not with `NO_COLOR` set, nor in a pipe).
+fn coloured(text: &str, passed: bool) -> String {
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stdout());
+    if !tty || std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty()) {
+        return text.to_string();
+    }
+    let (first, rest) = text.split_once('\n').unwrap_or((text, ""));
+    let code = if passed { "1;32" } else { "1;31" };
+    format!("\x1b[{code}m{first}\x1b[0m\n{rest}")
+}
+
 /// `println!` through [`emit`], returning its error.
 macro_rules! outln {
     ($($t:tt)*) => { emit(&format!("{}\n", format_args!($($t)*)))? };
@@ -222,7 +233,7 @@ fn cmd_run(
         .map_err(|e| CliError::Io(format!("{}: cannot write the outputs: {e}", dir.display())))?;
     stage.commit(&[]).map_err(CliError::Io)?;
     if !quiet {
-        emit(&report::summary(&w, &result, &rep))?;
+        emit(&coloured(&report::summary(&w, &result, &rep), rep.passed))?;
         outln!("outputs in {}", dir.display());
     }
     if let sim::RunOutcome::PlantFailed { t_s, error } = &result.outcome {

@@ -13,7 +13,8 @@ h1{font-size:22px}h2{font-size:18px;margin-top:28px;border-bottom:1px solid #ccc
 table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;padding:3px 8px;font-size:13px;text-align:right}\
 th{background:#f2f2f2}td.l,th.l{text-align:left}.pass{color:#080;font-weight:bold}.fail{color:#b00;font-weight:bold}\
 .error{color:#a50;font-weight:bold}.banner{font-size:20px;padding:10px;border-radius:4px;display:inline-block}\
-.bp{background:#e6f6e6}.bf{background:#fbe9e9}svg{max-width:100%;height:auto}";
+.bp{background:#e6f6e6}.bf{background:#fbe9e9}svg{max-width:100%;height:auto}\
+.scroll{overflow-x:auto;max-width:100%}";
 
 /// Escapes text for HTML.
 pub fn esc(s: &str) -> String {
@@ -25,9 +26,42 @@ pub fn esc(s: &str) -> String {
 
 fn page(title: &str, body: &str) -> String {
     format!(
-        "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{}</title><style>{STYLE}</style></head><body>\n{body}\n</body></html>\n",
-        esc(title)
+        "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{}</title><style>{STYLE}</style></head><body>\n{}\n</body></html>\n",
+        esc(title),
+        responsive(body)
     )
+}
+
+/// Tables that scroll inside their own box, and SVGs that scale with a `viewBox`: pages that
+/// read on a phone.
+fn responsive(body: &str) -> String {
+    let mut out = body
+        .replace("<table>", "<div class=scroll><table>")
+        .replace("</table>", "</table></div>");
+    // a viewBox from each SVG's width and height, so that it scales instead of being clipped
+    let mut from = 0;
+    while let Some(i) = out[from..].find("<svg ") {
+        let start = from + i;
+        let end = out[start..].find('>').map_or(out.len(), |e| start + e);
+        let tag = &out[start..end];
+        let num = |k: &str| {
+            tag.find(&format!(" {k}=\""))
+                .and_then(|p| {
+                    let rest = &tag[p + k.len() + 3..];
+                    rest.find('"')
+                        .map(|q| rest[..q].trim_end_matches("px").to_string())
+                })
+                .and_then(|v| v.parse::<f64>().ok())
+        };
+        if !tag.contains("viewBox")
+            && let (Some(w), Some(h)) = (num("width"), num("height"))
+        {
+            let ins = format!(" viewBox=\"0 0 {w} {h}\"");
+            out.insert_str(start + 4, &ins);
+        }
+        from = start + 4;
+    }
+    out
 }
 
 fn svg_or_note(r: Result<String, String>) -> String {
@@ -53,9 +87,9 @@ pub fn run_page(world: &World, r: &RunResult, rep: &Report) -> String {
         esc(&world.spec.name)
     );
     b += &format!(
-        "<div class=\"banner {}\">verdict: <span class=\"{verdict}\">{}</span></div>\n<p>{}</p>\n",
+        "<div class=\"banner {}\"><span class=\"{verdict}\">{}</span></div>\n<p>{}</p>\n",
         if rep.passed { "bp" } else { "bf" },
-        verdict.to_uppercase(),
+        esc(&super::headline(world, r, rep)),
         esc(&world.spec.description)
     );
     b += "<h2>Why</h2><table><tr><th class=l>check</th><th>result</th><th>value</th><th>threshold</th><th class=l>explanation</th></tr>\n";

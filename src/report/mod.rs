@@ -305,10 +305,78 @@ pub fn write_outputs(
     write_atomic(&dir.join("report.json"), text.as_bytes())
 }
 
-/// One-paragraph summary for the terminal.
+/// The verdict in one sentence that says why, in units a person reads (mm, s): for a failure
+/// the deepest collision (body, plate, depth, when) or the first failed check, and whether the
+/// paper's point clearance saw it; for a pass the closest approach and its margin.
+pub fn headline(world: &World, r: &RunResult, rep: &Report) -> String {
+    let mm = |m: f64| format!("{:.0} mm", 1000.0 * m);
+    if rep.passed {
+        return match r.true_clearance() {
+            Some((b, m)) => format!(
+                "PASS: the closest approach was the {} to `{}`, {} at t = {:.2} s (threshold {})",
+                crate::sim::audit::BODY_NAMES[b],
+                m.obstacle,
+                mm(m.min_m),
+                m.t_s,
+                mm(world.spec.gate.min_clearance_m)
+            ),
+            None => "PASS: every check held (no obstacles)".into(),
+        };
+    }
+    let deepest = r
+        .collisions
+        .iter()
+        .max_by(|a, b| a.max_penetration_m.total_cmp(&b.max_penetration_m));
+    let mut out = match deepest {
+        Some(c) => {
+            let what = if c.obstacle == crate::sim::audit::SELF_OBSTACLE {
+                "the load entered the quadrotor's box".to_string()
+            } else {
+                format!("the {} cut `{}`", c.body, c.obstacle)
+            };
+            let mut s = format!(
+                "FAIL: {what} {} deep at t = {:.2}-{:.2} s",
+                mm(c.max_penetration_m),
+                c.start_s,
+                c.start_s + c.duration_s
+            );
+            if let Some(p) = &r.point_clearance
+                && p.min_m > 0.0
+                && c.obstacle != crate::sim::audit::SELF_OBSTACLE
+            {
+                s += &format!(
+                    "; the paper's point clearance missed it (+{:.1} mm)",
+                    1000.0 * p.min_m
+                );
+            }
+            s
+        }
+        None => {
+            let c = rep
+                .checks
+                .iter()
+                .find(|c| !c.passed)
+                .expect("a failed check");
+            format!("FAIL: {}", c.message)
+        }
+    };
+    let others: Vec<&str> = rep
+        .checks
+        .iter()
+        .filter(|c| !c.passed && !matches!(c.name, "clearance" | "collisions" | "self_collision"))
+        .map(|c| c.name)
+        .collect();
+    if deepest.is_some() && !others.is_empty() {
+        out += &format!(" (also failed: {})", others.join(", "));
+    }
+    out
+}
+
+/// One-paragraph summary for the terminal: the headline first.
 pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
     let s = &rep.json["solver"]["step_ms"];
-    let mut out = format!(
+    let mut out = headline(world, r, rep) + "\n";
+    out += &format!(
         "world {} ({} s, {} control steps, {} / {}, plant {})\n",
         world.spec.name,
         r.final_time.round(),
@@ -384,6 +452,16 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
             "  [{}] {}\n",
             if c.passed { "ok" } else { "FAIL" },
             c.message
+        );
+    }
+    for c in &r.collisions {
+        out += &format!(
+            "  collision: {} with `{}` at t = {:.3} s for {:.0} ms, {:.1} mm deep\n",
+            c.body,
+            c.obstacle,
+            c.start_s,
+            1000.0 * c.duration_s,
+            1000.0 * c.max_penetration_m
         );
     }
     out

@@ -613,6 +613,29 @@ fn cmd_sweep(a: SweepArgs) -> Result<bool, CliError> {
         if ok { "PASS" } else { "FAIL" },
         a.out.display()
     );
+    // the failures by check, the gate's threshold and where to look
+    let mut by_check: std::collections::BTreeMap<&str, usize> = Default::default();
+    for s in &summaries {
+        if s.verdict == "error" {
+            *by_check.entry("error (the run broke)").or_default() += 1;
+        }
+        for c in &s.failed_checks {
+            *by_check.entry(c.as_str()).or_default() += 1;
+        }
+    }
+    let g = &info.gate;
+    outln!(
+        "  gate: {}",
+        match g.mode {
+            quadpulley::sweep::GateMode::Every => "every run must pass".to_string(),
+            quadpulley::sweep::GateMode::PassRate =>
+                format!("a pass rate of at least {:.1} %", 100.0 * g.min_pass_rate),
+        }
+    );
+    for (check, count) in &by_check {
+        outln!("  failed {check}: {count} run(s)");
+    }
+    outln!("  report: {}", a.out.join("report.html").display());
     Ok(ok)
 }
 

@@ -387,6 +387,23 @@ fn markdown(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f64) -> 
         info.plan_hash,
         info.seed
     );
+    // failures by check, then the worst runs
+    let mut by_check: std::collections::BTreeMap<&str, usize> = Default::default();
+    for r in summaries {
+        if r.verdict == "error" {
+            *by_check.entry("error").or_default() += 1;
+        }
+        for c in &r.failed_checks {
+            *by_check.entry(c.as_str()).or_default() += 1;
+        }
+    }
+    if !by_check.is_empty() {
+        s += "| failed check | runs |\n|---|---|\n";
+        for (c, n) in &by_check {
+            s += &format!("| `{c}` | {n} |\n");
+        }
+        s += "\n";
+    }
     let mut worst: Vec<&RunSummary> = summaries.iter().collect();
     worst.sort_by(|a, b| worst_key(a).total_cmp(&worst_key(b)));
     s += "| run | verdict | min clearance (m) | why |\n|---|---|---|---|\n";

@@ -271,3 +271,40 @@ fn tunnel_too_low_for_the_bodies_fails_with_a_collision() {
     assert!(!rep["collisions"].as_array().unwrap().is_empty());
     assert!(rep["clearance"]["min_m"].as_f64().unwrap() < 0.0);
 }
+
+#[test]
+fn the_terminal_says_the_verdict_first_and_why() {
+    // a failing run: the deepest collision with body, plate, depth and time, no colour in a pipe
+    let dir = tmp("headline-fail");
+    let out = bin()
+        .arg("run")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/two-tunnels.toml"))
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let first = text.lines().next().unwrap();
+    assert!(
+        first.starts_with("FAIL: the cable cut `second-ceiling`")
+            && first.contains("mm deep at t = "),
+        "{first}"
+    );
+    assert!(!text.contains('\u{1b}'), "colour in a pipe");
+    assert!(
+        text.contains("collision: cable with `second-ceiling`"),
+        "{text}"
+    );
+    let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    assert!(html.contains("the cable cut `second-ceiling`") && html.contains("name=\"viewport\""));
+    assert!(html.matches("<svg ").count() == html.matches("viewBox").count());
+    // a passing run: the closest approach
+    let dir = tmp("headline-pass");
+    let out = bin().args(["run", "--out"]).arg(&dir).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.starts_with("PASS: the closest approach was the load to `tunnel-floor`, 29 mm"),
+        "{text}"
+    );
+}

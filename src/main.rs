@@ -77,6 +77,8 @@ enum Command {
         #[arg(long)]
         summary: Option<PathBuf>,
     },
+    /// The largest value of one parameter at which a world still passes (bisection).
+    Margin(MarginArgs),
     /// Validate a world or sweep file without running it.
     Check {
         /// World or sweep file (TOML).
@@ -467,6 +469,108 @@ fn shard_from_env() -> Result<(usize, usize), CliError> {
     Err(CliError::Input("--shard-from-env: found none of SLURM_ARRAY_TASK_ID + SLURM_ARRAY_TASK_COUNT, JOB_COMPLETION_INDEX + QUADPULLEY_SHARDS, CI_NODE_INDEX + CI_NODE_TOTAL".into()))
 }
 
+/// Arguments of `margin`.
+#[derive(clap::Args)]
+struct MarginArgs {
+    /// World file (TOML; default: the built-in world).
+    world: Option<PathBuf>,
+    /// Dotted path of the parameter in the resolved world, e.g. disturbances.wind_force_n[1].
+    #[arg(long)]
+    path: String,
+    /// A value at which the world passes (default: the world's own value).
+    #[arg(long)]
+    lo: Option<f64>,
+    /// A value at which it fails: the search's other end.
+    #[arg(long)]
+    hi: f64,
+    /// Stop when the bracket is narrower than this (default: (hi - lo) / 256).
+    #[arg(long)]
+    tol: Option<f64>,
+    /// Override fields first: PATH=VALUE; repeatable.
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    sets: Vec<String>,
+    /// Print the result as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+fn cmd_margin(a: MarginArgs) -> Result<bool, CliError> {
+    let w = load_world(a.world.as_ref())?;
+    let w = quadpulley::sweep::with_overrides(&w, &a.sets).map_err(CliError::World)?;
+    // the world's own value, and the path checked, before any run
+    let current = serde_json::to_value(&w.spec).ok().and_then(|v| {
+        let mut cur = &v;
+        for part in a.path.split('.') {
+            let (name, rest) = part.split_once('[').unwrap_or((part, ""));
+            cur = cur.get(name)?;
+            for idx in rest.split('[').filter(|x| !x.is_empty()) {
+                cur = cur.get(idx.trim_end_matches(']').parse::<usize>().ok()?)?;
+            }
+        }
+        cur.as_f64()
+    });
+    let lo = match (a.lo, current) {
+        (Some(lo), _) => lo,
+        (None, Some(c)) => c,
+        (None, None) => {
+            return Err(CliError::Input(format!(
+                "--path {}: not a number of the resolved world; give --lo",
+                a.path
+            )));
+        }
+    };
+    quadpulley::sweep::with_overrides(&w, &[format!("{}={:?}", a.path, a.hi)])
+        .map_err(CliError::World)?;
+    if !(lo.is_finite() && a.hi.is_finite()) || lo == a.hi {
+        return Err(CliError::Input(
+            "--lo and --hi must be two different finite numbers".into(),
+        ));
+    }
+    let tol = a.tol.unwrap_or((a.hi - lo).abs() / 256.0);
+    if !(tol > 0.0 && tol.is_finite()) {
+        return Err(CliError::Input("--tol must be a positive number".into()));
+    }
+    if ((a.hi - lo).abs() / tol).log2() > 40.0 {
+        return Err(CliError::Input(
+            "--tol is too small for the bracket (more than 40 bisections)".into(),
+        ));
+    }
+    let mut eval = |w: &World, p: &str, v: f64| {
+        let ok = quadpulley::sweep::margin::passes(w, p, v)?;
+        errln!("  {p} = {v}: {}", if ok { "pass" } else { "fail" });
+        Ok(ok)
+    };
+    let m = quadpulley::sweep::margin::search(&w, &a.path, lo, a.hi, tol, &mut eval)
+        .map_err(CliError::World)?
+        .map_err(CliError::Input)?;
+    if a.json {
+        outln!(
+            "{}",
+            serde_json::to_string(&m).map_err(|e| CliError::Io(e.to_string()))?
+        );
+    } else {
+        match m.failing {
+            Some(f) => outln!(
+                "{}: largest passing value {} (it fails at {}; bracket [{}, {}], {} runs)",
+                m.path,
+                m.passing,
+                f,
+                m.passing.min(f),
+                m.passing.max(f),
+                m.probes.len()
+            ),
+            None => outln!(
+                "{}: passes at {} too; no failure found in [{lo}, {}] ({} runs)",
+                m.path,
+                m.passing,
+                a.hi,
+                m.probes.len()
+            ),
+        }
+    }
+    Ok(true)
+}
+
 /// Arguments of `sweep`.
 #[derive(clap::Args)]
 struct SweepArgs {
@@ -703,6 +807,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => cmd_bench(a).map(|_| 0),
         Command::Plan { sweep, json } => cmd_plan(sweep, json).map(|_| 0),
         Command::Sweep(a) => cmd_sweep(a).map(|ok| if ok { 0 } else { 1 }),
+        Command::Margin(a) => cmd_margin(a).map(|_| 0),
         Command::Merge { dirs, out, summary } => {
             cmd_merge(dirs, out, summary).map(|ok| if ok { 0 } else { 1 })
         }

@@ -308,3 +308,60 @@ fn the_terminal_says_the_verdict_first_and_why() {
         "{text}"
     );
 }
+
+#[test]
+fn margin_finds_the_largest_passing_value_and_replays_it() {
+    let w = fixture("short-hover.toml");
+    let out = bin()
+        .args([
+            "margin",
+            w.to_str().unwrap(),
+            "--path",
+            "disturbances.wind_force_n[0]",
+        ])
+        .args(["--hi", "20", "--tol", "0.5", "--json"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let m: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (pass, fail) = (
+        m["passing"].as_f64().unwrap(),
+        m["failing"].as_f64().unwrap(),
+    );
+    assert!(fail - pass <= 0.5 && pass > 0.0, "{m}");
+    // the bracket replays: the passing value passes, the failing one fails
+    for (v, code) in [(pass, 0), (fail, 1)] {
+        let dir = tmp(&format!("margin-{code}"));
+        let o = bin()
+            .args(["run", w.to_str().unwrap(), "-q", "--out"])
+            .arg(&dir)
+            .args(["--set", &format!("disturbances.wind_force_n[0]={v:?}")])
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(code), "wind {v}");
+    }
+    // a world that fails at --lo, and a path that is not a number, are refused
+    for args in [
+        vec![
+            "--path",
+            "disturbances.wind_force_n[0]",
+            "--lo",
+            "19.9",
+            "--hi",
+            "0",
+        ],
+        vec!["--path", "name", "--hi", "1"],
+    ] {
+        let o = bin()
+            .args(["margin", w.to_str().unwrap()])
+            .args(&args)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+    }
+}

@@ -19,6 +19,7 @@
 //! seed derives from the master seed and the ID, so any run replays alone.
 
 pub mod exec;
+pub mod margin;
 pub mod merge;
 
 pub use crate::report::summary::{GateMode, SweepGate};

@@ -1,0 +1,112 @@
+//! The margin a world really has along one parameter: the largest value at which it still
+//! passes, by bisection between a passing and a failing value.
+
+use crate::world::{World, WorldError};
+use crate::{report, sim};
+
+/// One evaluation of the search.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Probe {
+    /// The parameter's value.
+    pub value: f64,
+    /// Whether the run passed the gate.
+    pub passed: bool,
+}
+
+/// The result: the largest passing value found and the bracket it lies in.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Margin {
+    /// Dotted path of the parameter.
+    pub path: String,
+    /// Largest value that passed.
+    pub passing: f64,
+    /// Smallest value above it that failed (`None`: `hi` passed too).
+    pub failing: Option<f64>,
+    /// Every run, in order.
+    pub probes: Vec<Probe>,
+}
+
+/// Runs `world` with `path = value`; whether it passes its gate.
+pub fn passes(world: &World, path: &str, value: f64) -> Result<bool, WorldError> {
+    let w = super::with_overrides(world, &[format!("{path}={value:?}")])?;
+    let mut mpc = sim::controller(&w);
+    let mut plant = sim::plant(&w);
+    let r = sim::run(&w, plant.as_mut(), &mut mpc);
+    Ok(report::build(&w, &r).passed)
+}
+
+/// Bisects `path` on `[lo, hi]` until the bracket is narrower than `tol`. `lo` must pass; if
+/// `hi` passes too the search stops there (the bracket is open above).
+pub fn search(
+    world: &World,
+    path: &str,
+    lo: f64,
+    hi: f64,
+    tol: f64,
+    eval: &mut dyn FnMut(&World, &str, f64) -> Result<bool, WorldError>,
+) -> Result<Result<Margin, String>, WorldError> {
+    let mut probes = Vec::new();
+    let mut probe = |v: f64, probes: &mut Vec<Probe>| -> Result<bool, WorldError> {
+        let p = eval(world, path, v)?;
+        probes.push(Probe {
+            value: v,
+            passed: p,
+        });
+        Ok(p)
+    };
+    if !probe(lo, &mut probes)? {
+        return Ok(Err(format!(
+            "the world fails already at {path} = {lo}: no margin to find (give a passing --lo)"
+        )));
+    }
+    if probe(hi, &mut probes)? {
+        return Ok(Ok(Margin {
+            path: path.into(),
+            passing: hi,
+            failing: None,
+            probes,
+        }));
+    }
+    let (mut a, mut b) = (lo, hi);
+    while (b - a).abs() > tol {
+        let m = 0.5 * (a + b);
+        if probe(m, &mut probes)? {
+            a = m;
+        } else {
+            b = m;
+        }
+    }
+    Ok(Ok(Margin {
+        path: path.into(),
+        passing: a,
+        failing: Some(b),
+        probes,
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bisection_finds_a_known_threshold_within_its_tolerance() {
+        let w = World::default_world();
+        // a stand-in for the closed loop with a known threshold: passes below 0.3137
+        let mut eval = |_: &World, _: &str, v: f64| Ok(v <= 0.3137);
+        let m = search(&w, "x", 0.0, 1.0, 1e-3, &mut eval).unwrap().unwrap();
+        assert!(m.passing <= 0.3137 && m.failing.unwrap() > 0.3137);
+        assert!(m.failing.unwrap() - m.passing <= 1e-3);
+        assert!(m.probes.len() <= 2 + 10);
+        // an open bracket, and a failing start
+        let mut all = |_: &World, _: &str, _: f64| Ok(true);
+        assert!(
+            search(&w, "x", 0.0, 1.0, 1e-3, &mut all)
+                .unwrap()
+                .unwrap()
+                .failing
+                .is_none()
+        );
+        let mut none = |_: &World, _: &str, _: f64| Ok(false);
+        assert!(search(&w, "x", 0.0, 1.0, 1e-3, &mut none).unwrap().is_err());
+    }
+}

@@ -64,6 +64,34 @@ fn projected(
     (load, quad, hs, vs)
 }
 
+/// The convex hull of a few points, counter-clockwise (Andrew's monotone chain).
+fn convex_hull(pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let mut p = pts.to_vec();
+    p.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| {
+        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
+    };
+    let mut hull: Vec<(f64, f64)> = Vec::with_capacity(2 * p.len());
+    for pass in 0..2 {
+        let start = hull.len();
+        let it: Box<dyn Iterator<Item = &(f64, f64)>> = if pass == 0 {
+            Box::new(p.iter())
+        } else {
+            Box::new(p.iter().rev())
+        };
+        for &q in it {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(q);
+        }
+        hull.pop();
+    }
+    hull
+}
+
 /// Side view (x-z): plates, load and quadrotor paths, the cable every 0.4 s, collisions.
 pub fn side_view(world: &World, r: &RunResult) -> PlotResult {
     plan_view(world, r, 0, 2, "side view (x-z)")
@@ -137,14 +165,44 @@ fn plan_view(world: &World, r: &RunResult, h: usize, v: usize, title: &str) -> P
             filled: false,
             stroke_width: 1,
         };
-        for (l, q) in load.iter().zip(&quad).step_by(every) {
-            c.draw_series(LineSeries::new([*l, *q], cable))
+        // snapshots every 0.4 s and at each collision's start: the cable, the quadrotor's box at
+        // its attitude (the outline of its 8 corners in this view) and the load's ball to scale
+        let px_per_m = (width as f64 - 95.0) / (x1 - x0);
+        let ball_px = ((world.spec.vehicle.load_radius * px_per_m).round() as i32).max(2);
+        let mut snaps: Vec<usize> = (0..load.len()).step_by(every).collect();
+        for k in &r.collisions {
+            if let Some(i) = r.samples.iter().rposition(|s| s.t <= k.start_s) {
+                snaps.push(i);
+            }
+        }
+        snaps.sort_unstable();
+        snaps.dedup();
+        let half = world.spec.vehicle.body_size.map(|x| 0.5 * x);
+        for &i in &snaps {
+            let (l, q) = (load[i], quad[i]);
+            c.draw_series(LineSeries::new([l, q], cable)).map_err(err)?;
+            let x = &r.samples[i].x;
+            let rot = crate::model::rotation(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
+            let corners: Vec<(f64, f64)> = (0..8)
+                .map(|k| {
+                    let e = [
+                        if k & 1 == 0 { -half[0] } else { half[0] },
+                        if k & 2 == 0 { -half[1] } else { half[1] },
+                        if k & 4 == 0 { -half[2] } else { half[2] },
+                    ];
+                    let w = |row: usize| (0..3).map(|j| rot[row][j] * e[j]).sum::<f64>();
+                    (q.0 + w(h), q.1 + w(v))
+                })
+                .collect();
+            let hull = convex_hull(&corners);
+            c.draw_series([Polygon::new(hull.clone(), RED.mix(0.25).filled())])
                 .map_err(err)?;
-            c.draw_series([
-                Circle::new(*q, 4, RED.filled()),
-                Circle::new(*l, 3, BLUE.filled()),
-            ])
-            .map_err(err)?;
+            let mut outline = hull;
+            outline.push(outline[0]);
+            c.draw_series(LineSeries::new(outline, RED.stroke_width(1)))
+                .map_err(err)?;
+            c.draw_series([Circle::new(l, ball_px, BLUE.mix(0.5).filled())])
+                .map_err(err)?;
         }
         c.draw_series(LineSeries::new(load, BLUE.stroke_width(2)))
             .map_err(err)?

@@ -212,15 +212,30 @@ fn plan_view(world: &World, r: &RunResult, h: usize, v: usize, title: &str) -> P
             .map_err(err)?
             .label("quadrotor")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
-        if !r.collisions.is_empty() {
+        // each collision marked where the body met the obstacle, in the body's colour
+        let colour = |body: &str| match body {
+            "quadrotor" => RED,
+            "load" => BLUE,
+            _ => RGBColor(90, 90, 90),
+        };
+        for (body, name) in [
+            ("quadrotor", "quadrotor collision"),
+            ("cable", "cable collision"),
+            ("load", "load collision"),
+        ] {
+            let ks: Vec<_> = r.collisions.iter().filter(|k| k.body == body).collect();
+            if ks.is_empty() {
+                continue;
+            }
+            let col = colour(body);
             c.draw_series(
-                r.collisions
-                    .iter()
-                    .map(|k| Cross::new((k.at[h], k.at[v]), 8, RED.stroke_width(3))),
+                ks.iter().map(|k| {
+                    Cross::new((k.at_obstacle[h], k.at_obstacle[v]), 8, col.stroke_width(3))
+                }),
             )
             .map_err(err)?
-            .label("collision")
-            .legend(|(x, y)| Cross::new((x + 10, y), 6, RED.stroke_width(3)));
+            .label(name)
+            .legend(move |(x, y)| Cross::new((x + 10, y), 6, col.stroke_width(3)));
         }
         c.configure_series_labels()
             .border_style(BLACK)

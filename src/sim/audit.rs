@@ -57,6 +57,8 @@ pub struct Collision {
     pub max_penetration_m: f64,
     /// Where the deepest penetration was (witness on the body).
     pub at: [f64; 3],
+    /// Where it met the obstacle then (witness on the plate, or on the quadrotor's box).
+    pub at_obstacle: [f64; 3],
 }
 
 fn v(a: [f64; 3]) -> Vector {
@@ -192,11 +194,13 @@ impl Audit {
                 duration_s: 0.0,
                 max_penetration_m: 0.0,
                 at: wl,
+                at_obstacle: wq,
             });
             c.duration_s = t - c.start_s + h;
             if -d > c.max_penetration_m {
                 c.max_penetration_m = -d;
                 c.at = wl;
+                c.at_obstacle = wq;
             }
         } else if let Some(c) = self.open_self.take() {
             self.collisions.push(c);
@@ -224,11 +228,13 @@ impl Audit {
                         duration_s: 0.0,
                         max_penetration_m: 0.0,
                         at: wb,
+                        at_obstacle: wo,
                     });
                     c.duration_s = t - c.start_s + h;
                     if -d > c.max_penetration_m {
                         c.max_penetration_m = -d;
                         c.at = wb;
+                        c.at_obstacle = wo;
                     }
                 } else if let Some(c) = slot.take() {
                     self.collisions.push(c);

@@ -182,7 +182,7 @@ pub fn run_page(world: &World, r: &RunResult, rep: &Report) -> String {
         r.cable.slack_events.len()
     );
     b += &svg_or_note(plot::cable_length(world, r));
-    b += &svg_or_note(plot::inputs(r));
+    b += &svg_or_note(plot::inputs(world, r));
     b += "<h2>Solver</h2>\n<table><tr><th class=l>quantity</th><th>mean</th><th>median</th><th>p99</th><th>max</th></tr>\n";
     let row = |name: &str, v: &serde_json::Value| {
         format!(

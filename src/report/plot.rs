@@ -19,7 +19,7 @@ pub fn all(world: &World, r: &RunResult) -> Result<Vec<(&'static str, String)>, 
         ("side_view.svg", side_view(world, r)?),
         ("top_view.svg", top_view(world, r)?),
         ("cable_length.svg", cable_length(world, r)?),
-        ("inputs.svg", inputs(r)?),
+        ("inputs.svg", inputs(world, r)?),
         ("clearance.svg", clearance(world, r)?),
         ("mismatch.svg", mismatch(r)?),
     ])
@@ -441,8 +441,9 @@ pub fn cable_length(world: &World, r: &RunResult) -> PlotResult {
     Ok(s)
 }
 
-/// The five inputs over time, one panel each.
-pub fn inputs(r: &RunResult) -> PlotResult {
+/// The five inputs over time, one panel each: held over each control interval, as the plant
+/// receives them, with the planner's bounds dashed.
+pub fn inputs(world: &World, r: &RunResult) -> PlotResult {
     let names = [
         "thrust f (N)",
         "M_x (N m)",
@@ -450,6 +451,8 @@ pub fn inputs(r: &RunResult) -> PlotResult {
         "M_z (N m)",
         "pulley torque tau (N m)",
     ];
+    let (lo, hi) = world.spec.mpc.bounds.arrays();
+    let dt = world.spec.mpc.dt;
     let t1 = r.final_time.max(1e-3);
     let mut s = String::new();
     {
@@ -457,8 +460,14 @@ pub fn inputs(r: &RunResult) -> PlotResult {
         root.fill(&WHITE).map_err(err)?;
         let panels = root.split_evenly((5, 1));
         for (j, area) in panels.iter().enumerate() {
-            let pts: Vec<(f64, f64)> = r.samples.iter().map(|s| (s.t, s.u[j])).collect();
-            let vals: Vec<f64> = pts.iter().map(|p| p.1).collect();
+            // each input held over its control interval, as the plant receives it
+            let mut pts: Vec<(f64, f64)> = Vec::with_capacity(2 * r.samples.len());
+            for smp in &r.samples {
+                pts.push((smp.t, smp.u[j]));
+                pts.push(((smp.t + dt).min(t1), smp.u[j]));
+            }
+            let mut vals: Vec<f64> = pts.iter().map(|p| p.1).collect();
+            vals.extend([lo[j], hi[j]].into_iter().filter(|b| b.is_finite()));
             let (y0, y1) = bounds(&vals, 0.1);
             let mut c = ChartBuilder::on(area)
                 .caption(names[j], ("sans-serif", 16))
@@ -470,6 +479,16 @@ pub fn inputs(r: &RunResult) -> PlotResult {
             c.configure_mesh().draw().map_err(err)?;
             c.draw_series(LineSeries::new(pts, BLUE.stroke_width(2)))
                 .map_err(err)?;
+            // the planner's bounds, dashed
+            for b in [lo[j], hi[j]].into_iter().filter(|b| b.is_finite()) {
+                c.draw_series(DashedLineSeries::new(
+                    [(0.0, b), (t1, b)],
+                    6,
+                    4,
+                    BLACK.mix(0.6).stroke_width(1),
+                ))
+                .map_err(err)?;
+            }
         }
         root.present().map_err(err)?;
     }

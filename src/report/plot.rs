@@ -124,6 +124,8 @@ fn plan_view(world: &World, r: &RunResult, h: usize, v: usize, title: &str) -> P
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(err)?;
         c.configure_mesh()
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
             .x_desc(AXES[h])
             .y_desc(AXES[v])
             .draw()
@@ -292,6 +294,8 @@ pub fn clearance(world: &World, r: &RunResult) -> PlotResult {
             .build_cartesian_2d(0.0..t1, (lo - 0.02)..(cap + 0.02))
             .map_err(err)?;
         c.configure_mesh()
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
             .x_desc("t (s)")
             .y_desc("clearance (m)")
             .draw()
@@ -361,7 +365,11 @@ pub fn mismatch(r: &RunResult) -> PlotResult {
                 .y_label_area_size(70)
                 .build_cartesian_2d(0.0..t1, 0.0..hi * 1.1)
                 .map_err(err)?;
-            c.configure_mesh().draw().map_err(err)?;
+            c.configure_mesh()
+                .x_label_formatter(&tick)
+                .y_label_formatter(&tick)
+                .draw()
+                .map_err(err)?;
             c.draw_series(LineSeries::new(pts, BLUE.stroke_width(2)))
                 .map_err(err)?;
         }
@@ -386,7 +394,11 @@ pub fn mismatch(r: &RunResult) -> PlotResult {
             .y_label_area_size(70)
             .build_cartesian_2d(0.0..t1, 0.0..hi * 1.1)
             .map_err(err)?;
-        c.configure_mesh().draw().map_err(err)?;
+        c.configure_mesh()
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .draw()
+            .map_err(err)?;
         for (k, pts) in series.into_iter().enumerate() {
             let color = colors[k];
             c.draw_series(LineSeries::new(pts, color.stroke_width(2)))
@@ -423,6 +435,8 @@ pub fn cable_length(world: &World, r: &RunResult) -> PlotResult {
             .build_cartesian_2d(0.0..t1, (lo - 0.05)..(hi + 0.05))
             .map_err(err)?;
         c.configure_mesh()
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
             .x_desc("t (s)")
             .y_desc("L (m)")
             .draw()
@@ -476,7 +490,11 @@ pub fn inputs(world: &World, r: &RunResult) -> PlotResult {
                 .y_label_area_size(60)
                 .build_cartesian_2d(0.0..t1, y0..y1)
                 .map_err(err)?;
-            c.configure_mesh().draw().map_err(err)?;
+            c.configure_mesh()
+                .x_label_formatter(&tick)
+                .y_label_formatter(&tick)
+                .draw()
+                .map_err(err)?;
             c.draw_series(LineSeries::new(pts, BLUE.stroke_width(2)))
                 .map_err(err)?;
             // the planner's bounds, dashed
@@ -493,6 +511,21 @@ pub fn inputs(world: &World, r: &RunResult) -> PlotResult {
         root.present().map_err(err)?;
     }
     Ok(s)
+}
+
+/// A tick label without "-0.0" (plotters formats a tiny negative value with its sign), in
+/// scientific notation below 1e-3.
+fn tick(v: &f64) -> String {
+    let a = v.abs();
+    if a < 1e-12 {
+        return "0".into();
+    }
+    if a < 1e-3 {
+        return format!("{v:.1e}");
+    }
+    let s = format!("{v:.4}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    s.to_string()
 }
 
 /// A padded range of the finite values of `v` (never empty).

@@ -31,7 +31,6 @@ use nalgebra::{SMatrix, SVector};
 use parry3d_f64::math::{Pose, Vector};
 use parry3d_f64::query;
 use parry3d_f64::shape::{Ball, Capsule, Cuboid};
-use rapier3d_f64::glamx::{DMat3, DQuat};
 
 use super::NZ;
 
@@ -104,16 +103,11 @@ impl Pose3 {
         let l = x[idx::L];
         let q = [x[0] - l * x[3], x[1] - l * x[4], x[2] - l * x[5]];
         let r = rotation(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
-        let m = DMat3::from_cols(
-            v([r[0][0], r[1][0], r[2][0]]),
-            v([r[0][1], r[1][1], r[2][1]]),
-            v([r[0][2], r[1][2], r[2][2]]),
-        );
         Pose3 {
             q,
             load: [x[0], x[1], x[2]],
             r,
-            quad: Pose::from_parts(v(q), DQuat::from_mat3(&m).normalize()),
+            quad: crate::world::pose_of(q, &r),
         }
     }
 
@@ -201,8 +195,6 @@ impl Collision {
         mut put: impl FnMut(usize, Lin),
     ) {
         let plate = &self.plates[pi];
-        let pp = Pose::from_translation(v(plate.center(t)));
-        let shape = &self.plate_shapes[pi];
         let l = x[idx::L];
         let p = [x[3], x[4], x[5]];
         // the plate is a box: a body is clear of it when it is beyond one of its six faces.
@@ -267,7 +259,6 @@ impl Collision {
             best.filter(|b| b.3 <= self.activation + self.margin)
                 .map(|(n, off, ..)| (n, off))
         };
-        let _ = (&pp, shape);
         let (ball, cable, boxp) = (face(0), face(1), face(2));
         // f(x) = n' y(x) - c - m >= 0 as the row g = -df/dx, bound f
         let point_row = |n: &[f64; 3], c: f64, y: &[f64; 3], at_quad: bool, extra: f64| {
@@ -335,6 +326,19 @@ impl Collision {
     /// Linearized signed distance of body `b` (0 box, 1 cable, 2 load) to plate `pi` at `t`,
     /// or `None` when the pair is beyond the activation distance.
     fn body_plate(&self, x: &State, ps: &Pose3, b: usize, pi: usize, t: f64) -> Option<Lin> {
+        self.body_plate_within(x, ps, b, pi, t, self.activation)
+    }
+
+    /// [`Self::body_plate`] with the pair's reach given (`activation` for the rows).
+    fn body_plate_within(
+        &self,
+        x: &State,
+        ps: &Pose3,
+        b: usize,
+        pi: usize,
+        t: f64,
+        reach: f64,
+    ) -> Option<Lin> {
         let plate = &self.plates[pi];
         let c = plate.center(t);
         let l = x[idx::L];
@@ -348,7 +352,7 @@ impl Collision {
             _ => (ps.load, self.load.radius),
         };
         let dc = [center[0] - c[0], center[1] - c[1], center[2] - c[2]];
-        if dot(&dc, &dc).sqrt() - radius - self.plate_radius[pi] > self.activation + self.margin {
+        if dot(&dc, &dc).sqrt() - radius - self.plate_radius[pi] > reach + self.margin {
             return None;
         }
         let pp = Pose::from_translation(v(c));
@@ -368,7 +372,7 @@ impl Collision {
             ),
         };
         let ct = contact.ok().flatten()?;
-        if ct.dist > self.activation + self.margin {
+        if ct.dist > reach + self.margin {
             return None;
         }
         let n = [ct.normal1.x, ct.normal1.y, ct.normal1.z];
@@ -412,8 +416,13 @@ impl Collision {
 
     /// Linearized signed distance of the load's ball to the quadrotor's box.
     fn load_box(&self, x: &State, ps: &Pose3) -> Option<Lin> {
+        self.load_box_within(x, ps, self.activation)
+    }
+
+    /// [`Self::load_box`] with the pair's reach given.
+    fn load_box_within(&self, x: &State, ps: &Pose3, reach: f64) -> Option<Lin> {
         let l = x[idx::L];
-        if l - self.load.radius - self.body_radius > self.activation + self.margin {
+        if l - self.load.radius - self.body_radius > reach + self.margin {
             return None;
         }
         let ct = query::contact(
@@ -570,18 +579,14 @@ impl Collision {
     pub fn distances(&self, t: f64, x: &State) -> [f64; 4] {
         let ps = Pose3::of(x);
         let mut out = [f64::INFINITY; 4];
-        let saved = Collision {
-            activation: f64::INFINITY,
-            ..self.clone()
-        };
         for pi in 0..self.plates.len() {
             for (b, o) in out.iter_mut().enumerate().take(3) {
-                if let Some(l) = saved.body_plate(x, &ps, b, pi, t) {
+                if let Some(l) = self.body_plate_within(x, &ps, b, pi, t, f64::INFINITY) {
                     *o = o.min(l.d);
                 }
             }
         }
-        if let Some(l) = saved.load_box(x, &ps) {
+        if let Some(l) = self.load_box_within(x, &ps, f64::INFINITY) {
             out[3] = l.d;
         }
         out

@@ -18,7 +18,6 @@ use crate::world::{Plate, World};
 use parry3d_f64::math::{Pose, Vector};
 use parry3d_f64::query;
 use parry3d_f64::shape::{Ball, Capsule, Cuboid};
-use rapier3d_f64::glamx::{DMat3, DQuat};
 use serde::Serialize;
 
 /// The audited bodies.
@@ -69,15 +68,41 @@ fn a3(v: Vector) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
-/// The quadrotor's pose (its rotation's rows are body -> inertial).
+/// One collision event per body and obstacle: opened at the first step with `d <= 0`, its
+/// duration and deepest point kept while it lasts, closed into `done` at the first clear step.
+fn track(
+    open: &mut Option<Collision>,
+    done: &mut Vec<Collision>,
+    body: &str,
+    obstacle: &str,
+    (t, h, d): (f64, f64, f64),
+    on_body: [f64; 3],
+    on_obstacle: [f64; 3],
+) {
+    if d <= 0.0 {
+        let c = open.get_or_insert_with(|| Collision {
+            body: body.into(),
+            obstacle: obstacle.into(),
+            start_s: t,
+            duration_s: 0.0,
+            max_penetration_m: 0.0,
+            at: on_body,
+            at_obstacle: on_obstacle,
+        });
+        c.duration_s = t - c.start_s + h;
+        if -d > c.max_penetration_m {
+            c.max_penetration_m = -d;
+            c.at = on_body;
+            c.at_obstacle = on_obstacle;
+        }
+    } else if let Some(c) = open.take() {
+        done.push(c);
+    }
+}
+
+/// The quadrotor's pose.
 fn quad_pose(b: &Bodies) -> Pose {
-    let r = b.quad_rotation;
-    let m = DMat3::from_cols(
-        v([r[0][0], r[1][0], r[2][0]]),
-        v([r[0][1], r[1][1], r[2][1]]),
-        v([r[0][2], r[1][2], r[2][2]]),
-    );
-    Pose::from_parts(v(b.quad_position), DQuat::from_mat3(&m).normalize())
+    crate::world::pose_of(b.quad_position, &b.quad_rotation)
 }
 
 /// The audit's shapes and running results.
@@ -186,25 +211,15 @@ impl Audit {
                 witness_obstacle: wq,
             });
         }
-        if d <= 0.0 {
-            let c = self.open_self.get_or_insert_with(|| Collision {
-                body: "load".into(),
-                obstacle: SELF_OBSTACLE.into(),
-                start_s: t,
-                duration_s: 0.0,
-                max_penetration_m: 0.0,
-                at: wl,
-                at_obstacle: wq,
-            });
-            c.duration_s = t - c.start_s + h;
-            if -d > c.max_penetration_m {
-                c.max_penetration_m = -d;
-                c.at = wl;
-                c.at_obstacle = wq;
-            }
-        } else if let Some(c) = self.open_self.take() {
-            self.collisions.push(c);
-        }
+        track(
+            &mut self.open_self,
+            &mut self.collisions,
+            "load",
+            SELF_OBSTACLE,
+            (t, h, d),
+            wl,
+            wq,
+        );
         for (pi, plate) in self.plates.iter().enumerate() {
             let pose = Pose::from_translation(v(plate.center(t)));
             for body in 0..3 {
@@ -219,26 +234,15 @@ impl Audit {
                         witness_obstacle: wo,
                     });
                 }
-                let slot = &mut self.open[pi * 3 + body];
-                if d <= 0.0 {
-                    let c = slot.get_or_insert_with(|| Collision {
-                        body: BODY_NAMES[body].into(),
-                        obstacle: plate.name.clone(),
-                        start_s: t,
-                        duration_s: 0.0,
-                        max_penetration_m: 0.0,
-                        at: wb,
-                        at_obstacle: wo,
-                    });
-                    c.duration_s = t - c.start_s + h;
-                    if -d > c.max_penetration_m {
-                        c.max_penetration_m = -d;
-                        c.at = wb;
-                        c.at_obstacle = wo;
-                    }
-                } else if let Some(c) = slot.take() {
-                    self.collisions.push(c);
-                }
+                track(
+                    &mut self.open[pi * 3 + body],
+                    &mut self.collisions,
+                    BODY_NAMES[body],
+                    &plate.name,
+                    (t, h, d),
+                    wb,
+                    wo,
+                );
             }
         }
         self.wall_s += start.elapsed().as_secs_f64();

@@ -74,11 +74,6 @@ impl Disturbances {
         }
         f
     }
-
-    /// Whether any disturbance is configured.
-    pub fn any(spec: &DisturbanceSpec) -> bool {
-        spec.any()
-    }
 }
 
 /// The sensor: delays the true state by whole physics steps and adds noise.

@@ -41,14 +41,7 @@ fn v(a: [f64; 3]) -> Vector {
 fn a3(v: Vector) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
-fn quat_of(r: &[[f64; 3]; 3]) -> DQuat {
-    let m = DMat3::from_cols(
-        v([r[0][0], r[1][0], r[2][0]]),
-        v([r[0][1], r[1][1], r[2][1]]),
-        v([r[0][2], r[1][2], r[2][2]]),
-    );
-    DQuat::from_mat3(&m).normalize()
-}
+use crate::world::quat_of;
 
 /// Mass of the massless-in-theory link between the two joints (kg).
 const LINK_MASS: f64 = 1e-4;

@@ -6,7 +6,27 @@
 //! vertical ones. `thickness` is used by the true-geometry audit (a thin box); the planner's
 //! potential (eq. 13) treats the plate as a surface.
 
+use parry3d_f64::math::{Pose, Vector};
+use rapier3d_f64::glamx::{DMat3, DQuat};
 use serde::{Deserialize, Serialize};
+
+/// The quaternion of a rotation matrix given by its rows (body -> inertial).
+pub fn quat_of(r: &[[f64; 3]; 3]) -> DQuat {
+    let m = DMat3::from_cols(
+        Vector::new(r[0][0], r[1][0], r[2][0]),
+        Vector::new(r[0][1], r[1][1], r[2][1]),
+        Vector::new(r[0][2], r[1][2], r[2][2]),
+    );
+    DQuat::from_mat3(&m).normalize()
+}
+
+/// A body's pose from its position and rotation rows (for parry's queries).
+pub fn pose_of(position: [f64; 3], r: &[[f64; 3]; 3]) -> Pose {
+    Pose::from_parts(
+        Vector::new(position[0], position[1], position[2]),
+        quat_of(r),
+    )
+}
 
 /// A coordinate axis of the inertial frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -507,15 +507,7 @@ pub(super) fn check_start_clear(w: &World) -> Result<(), Invalid> {
         let q = model::quadrotor_position(&x);
         let load = [x[0], x[1], x[2]];
         let r = model::rotation(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
-        let rot = rapier3d_f64::glamx::DMat3::from_cols(
-            v([r[0][0], r[1][0], r[2][0]]),
-            v([r[0][1], r[1][1], r[2][1]]),
-            v([r[0][2], r[1][2], r[2][2]]),
-        );
-        let quad_pose = Pose::from_parts(
-            v(q),
-            rapier3d_f64::glamx::DQuat::from_mat3(&rot).normalize(),
-        );
+        let quad_pose = super::pose_of(q, &r);
         let cable = Capsule::new(v(q), v(load), w.spec.cable.radius);
         for (i, plate) in w.plates.iter().enumerate() {
             for k in 0..n {

@@ -9,13 +9,16 @@ fn main() {
     let mut found = Vec::new();
     for name in [
         "clarabel",
+        "cmaes",
         "num-dual",
         "nalgebra",
         "rapier3d-f64",
         "parry3d-f64",
     ] {
         let key = format!("name = \"{name}\"\nversion = \"");
-        if let Some(i) = text.find(&key) {
+        // the last entry of a name: Cargo.lock lists versions in ascending order, and ours is
+        // the newest (cmaes brings an older nalgebra of its own)
+        if let Some(i) = text.rfind(&key) {
             let rest = &text[i + key.len()..];
             if let Some(j) = rest.find('"') {
                 found.push(format!("{name}={}", &rest[..j]));

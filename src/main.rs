@@ -79,6 +79,9 @@ enum Command {
     },
     /// The largest value of one parameter at which a world still passes (bisection).
     Margin(MarginArgs),
+    /// Search a box of parameters for a failing run (CMA-ES on a robustness value), then shrink
+    /// it toward the nominal world.
+    Falsify(FalsifyArgs),
     /// Validate a world or sweep file without running it.
     Check {
         /// World or sweep file (TOML).
@@ -571,6 +574,141 @@ fn cmd_margin(a: MarginArgs) -> Result<bool, CliError> {
     Ok(true)
 }
 
+/// Arguments of `falsify`.
+#[derive(clap::Args)]
+struct FalsifyArgs {
+    /// Falsification spec: a sweep file with bounded parameters and a `[falsify]` table.
+    spec: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Evaluations of the search (default: the spec's `falsify.budget`).
+    #[arg(long)]
+    budget: Option<usize>,
+    /// Parallel runs per batch (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Seed of the search (default: the spec's `seed`).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Go on from the evaluations of an interrupted search in `<out>.partial`.
+    #[arg(long, conflicts_with = "restart")]
+    resume: bool,
+    /// Discard the evaluations of an interrupted search in `<out>.partial`.
+    #[arg(long)]
+    restart: bool,
+}
+
+fn cmd_falsify(a: FalsifyArgs) -> Result<bool, CliError> {
+    use quadpulley::sweep::{exec, falsify};
+    let mut problem = falsify::load(&a.spec).map_err(CliError::World)?;
+    if let Some(b) = a.budget {
+        if b == 0 || b > falsify::MAX_EVALS {
+            return Err(CliError::Input(format!(
+                "--budget must be between 1 and {} evaluations",
+                falsify::MAX_EVALS
+            )));
+        }
+        problem.spec.budget = b;
+    }
+    if let Some(s) = a.seed {
+        problem.seed = s;
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let jobs = match a.jobs {
+        Some(0) => return Err(CliError::Input("--jobs must be at least 1".into())),
+        Some(j) => j.min(cores),
+        None => cores,
+    };
+    report::output::check_target(&a.out, "falsify", &[a.spec.as_path()]).map_err(CliError::Io)?;
+    let key = format!(
+        "falsify {} seed {} budget {}",
+        problem.hash, problem.seed, problem.spec.budget
+    );
+    let work = exec::open_work(&a.out, "falsify", &key, a.restart, &|f| {
+        f == falsify::PARTIAL
+    })
+    .map_err(CliError::Io)?;
+    let dir = work.stage.path().to_path_buf();
+    if work.resumed && !a.resume {
+        return Err(CliError::Io(format!(
+            "{}: holds the evaluations of an interrupted search of this spec; pass --resume to go on from them, or --restart to discard them",
+            dir.display()
+        )));
+    }
+    let ev = falsify::Evaluator::open(&problem, &dir, work.resumed).map_err(CliError::Io)?;
+    if ev.resumed() > 0 {
+        errln!(
+            "resuming {}: {} evaluations kept",
+            dir.display(),
+            ev.resumed()
+        );
+    }
+    let start = std::time::Instant::now();
+    let mut progress = |phase: &str, n: usize, best: f64| {
+        errln!("[{phase}] {n} evaluations, lowest robustness {best:.4}");
+    };
+    let out = falsify::falsify(&problem, &ev, jobs, &mut progress).map_err(|e| {
+        CliError::Io(format!(
+            "{e}; the evaluations done are kept in {}, and --resume goes on from them",
+            dir.display()
+        ))
+    })?;
+    let command = format!(
+        "quadpulley falsify {} --out {} --seed {} --budget {}",
+        a.spec.display(),
+        a.out.display(),
+        problem.seed,
+        problem.spec.budget
+    );
+    let info = falsify::write_outputs(&problem, &out, &dir, &command).map_err(CliError::Io)?;
+    let exec::Work { stage, .. } = work;
+    stage
+        .commit(&[falsify::PARTIAL, exec::LOCK])
+        .map_err(CliError::Io)?;
+    let wall = start.elapsed().as_secs_f64();
+    let first = |p: &Option<usize>| p.map_or("none".into(), |n| format!("after {n}"));
+    if info.falsified() {
+        outln!(
+            "{}",
+            coloured(&format!("FALSIFIED: {}", info.finding), false)
+        );
+    } else {
+        outln!(
+            "{}",
+            coloured(
+                &format!(
+                    "NOT FALSIFIED: no failing run in {} evaluations (lowest robustness {:.4})",
+                    info.search.evaluations, info.search.best_robustness
+                ),
+                true
+            )
+        );
+    }
+    outln!(
+        "  CMA-ES: {} evaluations, first failure {}, lowest robustness {:.4}, {} restart(s)",
+        info.search.evaluations,
+        first(&info.search.first_failure_after),
+        info.search.best_robustness,
+        info.search.restarts
+    );
+    if let Some(r) = &info.random {
+        outln!(
+            "  random sampling: {} evaluations, first failure {}, lowest robustness {:.4}",
+            r.evaluations,
+            first(&r.first_failure_after),
+            r.best_robustness
+        );
+    }
+    outln!(
+        "  {} evaluations run in {wall:.1} s ({} from an earlier search), {jobs} jobs",
+        ev.fresh(),
+        ev.resumed()
+    );
+    outln!("  report: {}", a.out.join("report.html").display());
+    Ok(!info.falsified())
+}
+
 /// Arguments of `sweep`.
 #[derive(clap::Args)]
 struct SweepArgs {
@@ -808,6 +946,7 @@ fn main() -> ExitCode {
         Command::Plan { sweep, json } => cmd_plan(sweep, json).map(|_| 0),
         Command::Sweep(a) => cmd_sweep(a).map(|ok| if ok { 0 } else { 1 }),
         Command::Margin(a) => cmd_margin(a).map(|_| 0),
+        Command::Falsify(a) => cmd_falsify(a).map(|ok| if ok { 0 } else { 1 }),
         Command::Merge { dirs, out, summary } => {
             cmd_merge(dirs, out, summary).map(|ok| if ok { 0 } else { 1 })
         }

@@ -187,3 +187,145 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
     }
     out
 }
+
+/// What a falsification minimizes: the gate as a whole, or one of its checks.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Objective {
+    /// The smallest margin of every check of the gate: negative exactly when the gate fails.
+    #[default]
+    Gate,
+    /// The true clearance less the gate's margin (m), and the plate collisions.
+    Clearance,
+    /// The load entering the quadrotor's box: the load-to-box distance (m).
+    SelfCollision,
+    /// The goal error against its tolerance: `(tol - error) / tol`.
+    Goal,
+    /// The cable's lowest tension over the load's weight.
+    Tension,
+    /// The QP failures against their allowance: `(max + 1/2 - failures) / (max + 1)`.
+    QpFailures,
+}
+
+impl Objective {
+    /// Its name in spec files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Objective::Gate => "gate",
+            Objective::Clearance => "clearance",
+            Objective::SelfCollision => "self_collision",
+            Objective::Goal => "goal",
+            Objective::Tension => "tension",
+            Objective::QpFailures => "qp_failures",
+        }
+    }
+
+    /// The checks whose margins it takes the minimum of (`None`: all of them).
+    fn checks(self) -> Option<&'static [&'static str]> {
+        match self {
+            Objective::Gate => None,
+            Objective::Clearance => Some(&["clearance", "collisions"]),
+            Objective::SelfCollision => Some(&["self_collision"]),
+            Objective::Goal => Some(&["goal"]),
+            Objective::Tension => Some(&["slack_cable", "tension"]),
+            Objective::QpFailures => Some(&["qp_failures"]),
+        }
+    }
+}
+
+/// The robustness of a run that broke (the plant failed): below every margin a run that
+/// completes can have (margins are clamped to [`MARGIN_FLOOR`, ...]).
+pub const BROKEN: f64 = -1.0e3;
+/// The lowest margin of a completed run.
+pub const MARGIN_FLOOR: f64 = -1.0e2;
+
+/// One check's signed margin: positive when it passes, negative when it fails.
+#[derive(Clone, Debug, Serialize, serde::Deserialize, PartialEq)]
+pub struct Margin {
+    /// The check (`clearance`, `goal`, ...; `tension` is the cable's margin when the gate does
+    /// not fail on slack).
+    pub check: String,
+    /// The margin, in the check's unit (m for clearances, otherwise normalized).
+    pub value: f64,
+}
+
+/// The signed margin of every check, continuous where the check is (clearances in metres, the
+/// rest normalized by their thresholds), and consistent with the check's verdict: a failed
+/// check's margin is negative and a passed one's is not.
+pub fn margins(world: &World, r: &RunResult, checks: &[Check]) -> Vec<Margin> {
+    let g = &world.spec.gate;
+    let passed = |name: &str| checks.iter().find(|c| c.name == name).map(|c| c.passed);
+    let mut out = Vec::new();
+    if let RunOutcome::PlantFailed { .. } = r.outcome {
+        out.push(Margin {
+            check: "run_completed".into(),
+            value: BROKEN,
+        });
+    }
+    let mut push = |name: &str, raw: f64, ok: Option<bool>| {
+        let raw = raw.max(MARGIN_FLOOR);
+        let value = match ok {
+            Some(true) => raw.max(0.0),
+            Some(false) => raw.min(-1e-9),
+            None => raw,
+        };
+        out.push(Margin {
+            check: name.into(),
+            value,
+        });
+    };
+    if let Some((_, m)) = r.true_clearance() {
+        push(
+            "clearance",
+            m.min_m - g.min_clearance_m,
+            passed("clearance"),
+        );
+        push("collisions", m.min_m, passed("collisions"));
+    }
+    if let Some(m) = &r.self_clearance {
+        push("self_collision", m.min_m, passed("self_collision"));
+    }
+    let weight = world.plant_params().m_l * world.spec.vehicle.gravity;
+    let tension = r.cable.min_tension_n / weight.max(1e-9);
+    match passed("slack_cable") {
+        Some(ok) if g.fail_on_slack => push("slack_cable", tension, Some(ok)),
+        // not a check of the gate: the tension's margin for an objective that asks for it
+        _ => push("tension", tension, None),
+    }
+    let err = super::final_load_error(world, r);
+    push(
+        "goal",
+        (g.goal_tolerance_m - err) / g.goal_tolerance_m.max(1e-9),
+        passed("goal"),
+    );
+    for c in checks {
+        let (Some(v), Some(t)) = (c.value, c.threshold) else {
+            continue;
+        };
+        match c.name {
+            "constraint_violations" | "qp_failures" => {
+                push(c.name, (t + 0.5 - v) / (t + 1.0), Some(c.passed));
+            }
+            "step_time" => push(c.name, (t - v) / t.max(1e-9), Some(c.passed)),
+            _ => {}
+        }
+    }
+    out
+}
+
+/// The robustness of a run under `objective`: the smallest of its margins (a run that broke is
+/// [`BROKEN`]). Under [`Objective::Gate`] it is negative exactly when the gate fails.
+pub fn robustness(objective: Objective, margins: &[Margin]) -> f64 {
+    let gate_checks = |m: &&Margin| m.check != "tension";
+    margins
+        .iter()
+        .filter(|m| {
+            m.check == "run_completed"
+                || objective
+                    .checks()
+                    .is_none_or(|c| c.contains(&m.check.as_str()))
+        })
+        .filter(|m| objective != Objective::Gate || gate_checks(m))
+        .map(|m| m.value)
+        .fold(f64::INFINITY, f64::min)
+}

@@ -14,7 +14,7 @@ table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;padding:
 th{background:#f2f2f2}td.l,th.l{text-align:left}.pass{color:#080;font-weight:bold}.fail{color:#b00;font-weight:bold}\
 .error{color:#a50;font-weight:bold}.banner{font-size:20px;padding:10px;border-radius:4px;display:inline-block}\
 .bp{background:#e6f6e6}.bf{background:#fbe9e9}svg{max-width:100%;height:auto}\
-.scroll{overflow-x:auto;max-width:100%}";
+.scroll{overflow-x:auto;max-width:100%}.failrow{background:#fbe9e9}";
 
 /// Escapes text for HTML.
 pub fn esc(s: &str) -> String {
@@ -24,7 +24,7 @@ pub fn esc(s: &str) -> String {
         .replace('"', "&quot;")
 }
 
-fn page(title: &str, body: &str) -> String {
+pub(crate) fn page(title: &str, body: &str) -> String {
     format!(
         "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{}</title><style>{STYLE}</style></head><body>\n{}\n</body></html>\n",
         esc(title),

@@ -4,6 +4,7 @@
 //! folder never holds a half-written report. Timings (`solver.step_ms`, `timing`) are the only
 //! fields of `report.json` that differ between two runs of the same world.
 
+pub mod falsify;
 pub mod gate;
 pub mod html;
 pub mod output;

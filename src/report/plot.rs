@@ -515,7 +515,7 @@ pub fn inputs(world: &World, r: &RunResult) -> PlotResult {
 
 /// A tick label without "-0.0" (plotters formats a tiny negative value with its sign), in
 /// scientific notation below 1e-3.
-fn tick(v: &f64) -> String {
+pub(crate) fn tick(v: &f64) -> String {
     let a = v.abs();
     if a < 1e-12 {
         return "0".into();

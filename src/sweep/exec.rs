@@ -475,15 +475,63 @@ pub fn open_partial(
     runs: &[&PlannedRun],
     restart: bool,
 ) -> Result<Partial, String> {
+    let w = open_work(out, "sweep", key, restart, &sweep_file)?;
+    let done = if w.resumed {
+        resume_done(w.stage.path(), runs)?
+    } else {
+        Vec::new()
+    };
+    Ok(Partial {
+        stage: w.stage,
+        done,
+        _lock: w.lock,
+    })
+}
+
+/// Whether a file of an unfinished sweep's folder is one a sweep writes.
+fn sweep_file(f: &str) -> bool {
+    let parts: Vec<&str> = f.split('/').collect();
+    match parts.as_slice() {
+        [top] => [PARTIAL].contains(top),
+        ["runs", _, page] => {
+            ["report.json", "report.html"].contains(page) || page.contains(".tmp-")
+        }
+        _ => false,
+    }
+}
+
+/// An unfinished command's folder, locked for this process.
+#[derive(Debug)]
+pub struct Work {
+    /// The folder, committed into the output folder at the end.
+    pub stage: Staging,
+    /// Whether it holds the work of an earlier, interrupted command of the same key.
+    pub resumed: bool,
+    /// The lock, held until this is dropped.
+    pub lock: std::fs::File,
+}
+
+/// Opens (or makes) `<out>.partial`, the unfinished folder of command `kind` (`sweep`,
+/// `falsify`) for `key`, and locks it. A folder of the same key is kept for resuming (unless
+/// `restart`); one of another key is refused unless `restart`, which empties it, having checked
+/// that every file in it is one of `ours` (or the marker, the lock, a temporary file).
+pub fn open_work(
+    out: &Path,
+    kind: &str,
+    key: &str,
+    restart: bool,
+    ours: &dyn Fn(&str) -> bool,
+) -> Result<Work, String> {
     let dir = partial_dir(out)?;
     let shown = dir.display().to_string();
     let io = |e: std::io::Error| format!("{shown}: {e}");
     let existed = dir.exists();
+    let partial_kind = format!("{kind}-partial");
     if existed {
-        let m = output::read_marker(&dir).filter(|m| m.kind == "sweep-partial");
+        let m = output::read_marker(&dir).filter(|m| m.kind == partial_kind);
         if m.is_none() {
             return Err(format!(
-                "{shown}: exists and is not an unfinished quadpulley sweep; move it, or give another --out"
+                "{shown}: exists and is not an unfinished quadpulley {kind}; move it, or give another --out"
             ));
         }
     } else {
@@ -500,7 +548,7 @@ pub fn open_partial(
         Ok(()) => {}
         Err(std::fs::TryLockError::WouldBlock) => {
             return Err(format!(
-                "{shown}: another quadpulley sweep is writing into this folder; wait for it, or give another --out"
+                "{shown}: another quadpulley {kind} is writing into this folder; wait for it, or give another --out"
             ));
         }
         Err(std::fs::TryLockError::Error(e)) => return Err(io(e)),
@@ -510,41 +558,27 @@ pub fn open_partial(
     if existed && (restart || !same) {
         if !restart {
             return Err(format!(
-                "{shown}: holds an unfinished sweep of another plan or shard ({}); rerun that one to finish it, or pass --restart to discard it",
+                "{shown}: holds an unfinished {kind} of another input ({}); rerun that one to finish it, or pass --restart to discard it",
                 old.and_then(|m| m.key).unwrap_or_default()
             ));
         }
-        clear_partial(&dir)?;
+        clear_partial(&dir, ours)?;
     }
-    let mut text = serde_json::to_string_pretty(&Marker::new("sweep-partial", Some(key.into())))
+    let mut text = serde_json::to_string_pretty(&Marker::new(&partial_kind, Some(key.into())))
         .map_err(|e| io(e.into()))?;
     text.push('\n');
     write_atomic(&dir.join(MARKER), text.as_bytes()).map_err(io)?;
-    let done = if existed && same && !restart {
-        resume_done(&dir, runs)?
-    } else {
-        Vec::new()
-    };
-    Ok(Partial {
-        stage: Staging::adopt(dir, out, "sweep", Some(key.into())),
-        done,
-        _lock: lock,
+    Ok(Work {
+        stage: Staging::adopt(dir, out, kind, Some(key.into())),
+        resumed: existed && same && !restart,
+        lock,
     })
 }
 
-/// Removes an unfinished sweep's files, refusing if it holds any that a sweep does not write.
-fn clear_partial(dir: &Path) -> Result<(), String> {
+/// Removes an unfinished command's files, refusing if it holds any that it does not write.
+fn clear_partial(dir: &Path, own: &dyn Fn(&str) -> bool) -> Result<(), String> {
     let files = output::list_files(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let ours = |f: &str| {
-        let parts: Vec<&str> = f.split('/').collect();
-        match parts.as_slice() {
-            [top] => [MARKER, LOCK, PARTIAL].contains(top) || top.contains(".tmp-"),
-            ["runs", _, page] => {
-                ["report.json", "report.html"].contains(page) || page.contains(".tmp-")
-            }
-            _ => false,
-        }
-    };
+    let ours = |f: &str| [MARKER, LOCK].contains(&f) || f.contains(".tmp-") || own(f);
     if let Some(f) = files.iter().find(|f| !ours(f)) {
         return Err(format!(
             "{}: holds `{f}`, which quadpulley did not write; move it first",

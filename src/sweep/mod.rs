@@ -19,6 +19,7 @@
 //! seed derives from the master seed and the ID, so any run replays alone.
 
 pub mod exec;
+pub mod falsify;
 pub mod margin;
 pub mod merge;
 
@@ -111,6 +112,9 @@ pub struct SweepFile {
     /// Varied parameters.
     #[serde(default)]
     pub parameters: Vec<ParamSpec>,
+    /// Settings of `quadpulley falsify` (ignored by `sweep`).
+    #[serde(default)]
+    pub falsify: Option<falsify::FalsifySpec>,
 }
 
 fn one() -> usize {

@@ -14,7 +14,9 @@ table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;padding:
 th{background:#f2f2f2}td.l,th.l{text-align:left}.pass{color:#080;font-weight:bold}.fail{color:#b00;font-weight:bold}\
 .error{color:#a50;font-weight:bold}.banner{font-size:20px;padding:10px;border-radius:4px;display:inline-block}\
 .bp{background:#e6f6e6}.bf{background:#fbe9e9}svg{max-width:100%;height:auto}\
-.scroll{overflow-x:auto;max-width:100%}.failrow{background:#fbe9e9}";
+.scroll{overflow-x:auto;max-width:100%}.failrow{background:#fbe9e9}\
+.replay{position:sticky;top:0;background:#fff;border-bottom:1px solid #ccc;padding:6px 0;z-index:2}\
+#rp-slider{width:min(60vw,600px);vertical-align:middle}.small{font-size:12px;color:#444}";
 
 /// Escapes text for HTML.
 pub fn esc(s: &str) -> String {
@@ -170,10 +172,30 @@ pub fn run_page(world: &World, r: &RunResult, rep: &Report) -> String {
         }
         b += "</table>\n";
     }
-    b += "<h2>Views</h2>\n";
-    b += &svg_or_note(plot::side_view(world, r));
-    b += &svg_or_note(plot::top_view(world, r));
-    b += &svg_or_note(plot::clearance(world, r));
+    let figs = plot::figures(world, r);
+    let fig = |name: &str| -> String {
+        match &figs {
+            Ok(v) => v
+                .iter()
+                .find(|(n, _)| n.trim_end_matches(".svg") == name)
+                .map_or(String::new(), |(_, f)| {
+                    format!(
+                        "<div class=fig data-fig=\"{name}\">{}</div>\n",
+                        svg_or_note(Ok(f.svg.clone()))
+                    )
+                }),
+            Err(e) => format!("<p>plot unavailable: {}</p>", esc(e)),
+        }
+    };
+    b += "<h2>Replay</h2>\n";
+    b += REPLAY_CONTROLS;
+    b += "<h2>Views</h2>\n<p>Plates at their thickness; the quadrotor's box at its attitude and the load's ball to scale every 0.4 s and at each collision's start; crosses where a body met a plate. In the replay, the dashed lines ahead of the bodies are the plan the MPC held at that time.</p>\n";
+    b += &fig("side_view");
+    b += &fig("top_view");
+    b += &fig("clearance");
+    b += "<h2>Attitude and solve time</h2>\n";
+    b += &fig("attitude");
+    b += &fig("solve_time");
     b += "<h2>Cable and inputs</h2>\n";
     b += &format!(
         "<p>Cable length {:.3} m at the shortest; lowest tension {:.3} N; {} slack interval(s).</p>\n",
@@ -181,8 +203,8 @@ pub fn run_page(world: &World, r: &RunResult, rep: &Report) -> String {
         r.cable.min_tension_n,
         r.cable.slack_events.len()
     );
-    b += &svg_or_note(plot::cable_length(world, r));
-    b += &svg_or_note(plot::inputs(world, r));
+    b += &fig("cable_length");
+    b += &fig("inputs");
     b += "<h2>Solver</h2>\n<table><tr><th class=l>quantity</th><th>mean</th><th>median</th><th>p99</th><th>max</th></tr>\n";
     let row = |name: &str, v: &serde_json::Value| {
         format!(
@@ -228,7 +250,11 @@ pub fn run_page(world: &World, r: &RunResult, rep: &Report) -> String {
         );
     }
     b += "</table>\n";
-    b += &svg_or_note(plot::mismatch(r));
+    b += &fig("mismatch");
+    if let Ok(v) = &figs {
+        b += &replay_data(world, r, v);
+    }
+    b += REPLAY_SCRIPT;
     b += &format!(
         "<h2>Provenance</h2><p>seed {}, versions <code>{}</code></p>\n<pre>{}</pre>\n",
         world.spec.simulation.seed,
@@ -237,6 +263,154 @@ pub fn run_page(world: &World, r: &RunResult, rep: &Report) -> String {
     );
     page(&format!("quadpulley: {}", world.spec.name), &b)
 }
+
+/// The replay's controls: a bar that stays at the top of the window while the page scrolls.
+const REPLAY_CONTROLS: &str = "<div id=replay class=replay><button id=rp-play type=button>play</button> <input id=rp-slider type=range min=0 max=0 value=0 step=1 aria-label=time> <span id=rp-time>t = 0.00 s</span> <select id=rp-speed aria-label=speed><option value=0.25>0.25x</option><option value=1 selected>1x</option><option value=4>4x</option></select><div id=rp-readout class=small></div></div>\n";
+
+/// Rounds for the replay's data: 3 significant decimals are more than a pixel.
+fn r3(v: f64) -> f64 {
+    (v * 1000.0).round() / 1000.0
+}
+
+/// The replay's data, as JSON in a script tag: time, the readout's state and inputs, each
+/// view's frames and each plot's time axis.
+fn replay_data(world: &World, r: &RunResult, figs: &[(&str, plot::Figure)]) -> String {
+    use crate::model::idx;
+    let deg = 180.0 / std::f64::consts::PI;
+    let mut views = serde_json::Map::new();
+    let mut axes = serde_json::Map::new();
+    for (name, f) in figs {
+        let key = name.trim_end_matches(".svg").to_string();
+        if let Some(fr) = &f.frames {
+            views.insert(key.clone(), serde_json::to_value(fr).unwrap_or_default());
+        }
+        if let Some(a) = &f.time_axis {
+            axes.insert(key, serde_json::to_value(a).unwrap_or_default());
+        }
+    }
+    let rows: Vec<serde_json::Value> = r
+        .samples
+        .iter()
+        .map(|m| {
+            let x = &m.x;
+            let c = m.body_clearance_m;
+            serde_json::json!([
+                r3(x[0]), r3(x[1]), r3(x[2]),
+                r3(x[idx::L]),
+                r3(deg * x[idx::PHI]), r3(deg * x[idx::PHI + 1]), r3(deg * x[idx::PHI + 2]),
+                r3((x[idx::V_L].powi(2) + x[idx::V_L + 1].powi(2) + x[idx::V_L + 2].powi(2)).sqrt()),
+                r3(m.u[0]), r3(m.u[1]), r3(m.u[2]), r3(m.u[3]), r3(m.u[4]),
+                if c[0].is_finite() { r3(1000.0 * c[0]) } else { -1.0 },
+                if c[1].is_finite() { r3(1000.0 * c[1]) } else { -1.0 },
+                if c[2].is_finite() { r3(1000.0 * c[2]) } else { -1.0 },
+                r3(m.info.time_ms)
+            ])
+        })
+        .collect();
+    let data = serde_json::json!({
+        "dt": world.spec.mpc.dt,
+        "t": r.samples.iter().map(|m| r3(m.t)).collect::<Vec<_>>(),
+        "rows": rows,
+        "views": views,
+        "axes": axes,
+    });
+    // `</` cannot end the script early: JSON has no other way to hold it
+    format!(
+        "<script type=\"application/json\" id=\"rp-data\">{}</script>\n",
+        data.to_string().replace("</", "<\\/")
+    )
+}
+
+/// The replay: a slider and play/pause move the bodies and the plan in both views and a cursor
+/// across every plot over time, and the readout shows the state and inputs. Inline, no network.
+/// With `#selftest` in the address it plays to the middle and records what moved in
+/// `data-selftest` on the body (for the browser test).
+const REPLAY_SCRIPT: &str = r#"<script>
+(function () {
+  var el = document.getElementById('rp-data');
+  if (!el) { return; }
+  var D = JSON.parse(el.textContent), n = D.t.length, NS = 'http://www.w3.org/2000/svg';
+  var slider = document.getElementById('rp-slider'), label = document.getElementById('rp-time');
+  var out = document.getElementById('rp-readout'), play = document.getElementById('rp-play');
+  var speed = document.getElementById('rp-speed');
+  slider.max = String(Math.max(n - 1, 0));
+  function mk(parent, tag, attrs) {
+    var e = document.createElementNS(NS, tag);
+    for (var k in attrs) { e.setAttribute(k, attrs[k]); }
+    parent.appendChild(e);
+    return e;
+  }
+  function pts(a) { return a.map(function (p) { return p[0] + ',' + p[1]; }).join(' '); }
+  var views = [], cursors = [];
+  document.querySelectorAll('div.fig').forEach(function (div) {
+    var name = div.getAttribute('data-fig'), svg = div.querySelector('svg');
+    if (!svg) { return; }
+    if (D.views[name]) {
+      var V = D.views[name], g = mk(svg, 'g', {'class': 'rp-bodies'});
+      views.push({V: V, planL: mk(g, 'polyline', {fill: 'none', stroke: '#1f4fd8', 'stroke-width': 2, 'stroke-dasharray': '6 4'}),
+        planQ: mk(g, 'polyline', {fill: 'none', stroke: '#d62728', 'stroke-width': 2, 'stroke-dasharray': '6 4'}),
+        cable: mk(g, 'line', {stroke: '#333', 'stroke-width': 2}),
+        box: mk(g, 'polygon', {fill: 'rgba(214,39,40,0.55)', stroke: '#900', 'stroke-width': 1.5}),
+        load: mk(g, 'circle', {r: V.ball, fill: 'rgba(31,79,216,0.8)', stroke: '#123'})});
+    }
+    if (D.axes[name]) {
+      var A = D.axes[name];
+      cursors.push({A: A, line: mk(svg, 'line', {'class': 'rp-cursor', y1: A.y0, y2: A.y1, stroke: '#e67e00', 'stroke-width': 2})});
+    }
+  });
+  function f(v, d) { return v.toFixed(d); }
+  function show(i) {
+    i = Math.max(0, Math.min(n - 1, i | 0));
+    slider.value = String(i);
+    var t = D.t[i], r = D.rows[i];
+    label.textContent = 't = ' + f(t, 2) + ' s';
+    views.forEach(function (v) {
+      var V = v.V;
+      v.load.setAttribute('cx', V.load[i][0]); v.load.setAttribute('cy', V.load[i][1]);
+      v.cable.setAttribute('x1', V.load[i][0]); v.cable.setAttribute('y1', V.load[i][1]);
+      v.cable.setAttribute('x2', V.quad[i][0]); v.cable.setAttribute('y2', V.quad[i][1]);
+      v.box.setAttribute('points', pts(V.hull[i]));
+      v.planL.setAttribute('points', pts(V.plan_load[i]));
+      v.planQ.setAttribute('points', pts(V.plan_quad[i]));
+    });
+    cursors.forEach(function (c) {
+      var A = c.A, x = A.x0 + (A.x1 - A.x0) * (t - A.t0) / Math.max(A.t1 - A.t0, 1e-9);
+      c.line.setAttribute('x1', x); c.line.setAttribute('x2', x);
+    });
+    var mm = function (v) { return v < 0 ? '-' : f(v, 0) + ' mm'; };
+    out.textContent = 'load at (' + f(r[0], 2) + ', ' + f(r[1], 2) + ', ' + f(r[2], 2) + ') m, ' +
+      f(r[7], 2) + ' m/s; cable ' + f(r[3], 3) + ' m; roll ' + f(r[4], 1) + ', pitch ' + f(r[5], 1) +
+      ', yaw ' + f(r[6], 1) + ' deg | thrust ' + f(r[8], 2) + ' N, moments (' + f(r[9], 3) + ', ' +
+      f(r[10], 3) + ', ' + f(r[11], 3) + ') N m, winch ' + f(r[12], 3) + ' N m | clearance: quadrotor ' +
+      mm(r[13]) + ', cable ' + mm(r[14]) + ', load ' + mm(r[15]) + ' | planner ' + f(r[16], 2) + ' ms';
+  }
+  var timer = null, last = 0, pos = 0;
+  function tick(now) {
+    if (timer === null) { return; }
+    pos += (now - last) / 1000 * parseFloat(speed.value) / D.dt;
+    last = now;
+    if (pos >= n - 1) { pos = n - 1; show(pos); stop(); return; }
+    show(pos);
+    timer = requestAnimationFrame(tick);
+  }
+  function stop() { if (timer !== null) { cancelAnimationFrame(timer); } timer = null; play.textContent = 'play'; }
+  play.addEventListener('click', function () {
+    if (timer !== null) { stop(); return; }
+    pos = parseInt(slider.value, 10); if (pos >= n - 1) { pos = 0; }
+    play.textContent = 'pause'; last = performance.now(); timer = requestAnimationFrame(tick);
+  });
+  slider.addEventListener('input', function () { stop(); pos = parseInt(slider.value, 10); show(pos); });
+  show(0);
+  if (location.hash === '#selftest' && views.length) {
+    var a = views[0].load.getAttribute('cx') + ',' + views[0].load.getAttribute('cy');
+    show((n - 1) / 2);
+    var b = views[0].load.getAttribute('cx') + ',' + views[0].load.getAttribute('cy');
+    document.body.setAttribute('data-selftest', JSON.stringify({frames: n, views: views.length,
+      cursors: cursors.length, start: a, middle: b, readout: out.textContent}));
+  }
+})();
+</script>
+"#;
 
 /// Cell colour: green shades for clearance at or above zero (darker with more margin), red
 /// shades below (darker when deeper), so that a failing cell never looks green.

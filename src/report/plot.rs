@@ -9,19 +9,92 @@ use plotters::prelude::*;
 
 type PlotResult = Result<String, String>;
 
+/// A plot with what the replay needs to draw on it.
+#[derive(Clone, Debug, Default)]
+pub struct Figure {
+    /// The SVG.
+    pub svg: String,
+    /// For a plot over time: where time runs, in the SVG's pixels.
+    pub time_axis: Option<TimeAxis>,
+    /// For a view: the bodies and the plan at every sample, in the SVG's pixels.
+    pub frames: Option<ViewFrames>,
+}
+
+/// Where time runs on a plot: `t0..t1` maps linearly onto pixels `x0..x1`; the plot spans
+/// `y0..y1`.
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct TimeAxis {
+    /// First time (s).
+    pub t0: f64,
+    /// Last time (s).
+    pub t1: f64,
+    /// Its pixel.
+    pub x0: i32,
+    /// Its pixel.
+    pub x1: i32,
+    /// Top of the plot (pixel).
+    pub y0: i32,
+    /// Bottom of the plot (pixel).
+    pub y1: i32,
+}
+
+/// The bodies of a view at every sample, in pixels: the load's centre and ball radius, the
+/// quadrotor's outline at its attitude, the plan's load and quadrotor paths.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct ViewFrames {
+    /// The load's ball radius (pixels).
+    pub ball: i32,
+    /// The load's centre per sample.
+    pub load: Vec<[i32; 2]>,
+    /// The quadrotor's centre per sample.
+    pub quad: Vec<[i32; 2]>,
+    /// The quadrotor's box outline per sample.
+    pub hull: Vec<Vec<[i32; 2]>>,
+    /// The planned load path per sample.
+    pub plan_load: Vec<Vec<[i32; 2]>>,
+    /// The planned quadrotor path per sample.
+    pub plan_quad: Vec<Vec<[i32; 2]>>,
+}
+
+fn time_axis<DB: DrawingBackend>(
+    c: &ChartContext<'_, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, impl Ranged<ValueType = f64>>>,
+    t1: f64,
+    height: i32,
+) -> TimeAxis {
+    let (xr, _) = c.plotting_area().get_pixel_range();
+    TimeAxis {
+        t0: 0.0,
+        t1,
+        x0: xr.start,
+        x1: xr.end,
+        y0: 0,
+        y1: height,
+    }
+}
+
 fn err<E: std::fmt::Debug>(e: E) -> String {
     format!("plot: {e:?}")
 }
 
 /// Every plot of a run, as (file name, SVG text).
 pub fn all(world: &World, r: &RunResult) -> Result<Vec<(&'static str, String)>, String> {
+    Ok(figures(world, r)?
+        .into_iter()
+        .map(|(name, f)| (name, f.svg))
+        .collect())
+}
+
+/// Every plot of a run with its replay data, as (file name, figure), in the page's order.
+pub fn figures(world: &World, r: &RunResult) -> Result<Vec<(&'static str, Figure)>, String> {
     Ok(vec![
-        ("side_view.svg", side_view(world, r)?),
-        ("top_view.svg", top_view(world, r)?),
-        ("cable_length.svg", cable_length(world, r)?),
-        ("inputs.svg", inputs(world, r)?),
-        ("clearance.svg", clearance(world, r)?),
-        ("mismatch.svg", mismatch(r)?),
+        ("side_view.svg", plan_view(world, r, 0, 2, "side view (x-z)")?),
+        ("top_view.svg", plan_view(world, r, 0, 1, "top view (x-y)")?),
+        ("clearance.svg", clearance_fig(world, r)?),
+        ("cable_length.svg", cable_length_fig(world, r)?),
+        ("inputs.svg", inputs_fig(world, r)?),
+        ("attitude.svg", attitude_fig(r)?),
+        ("solve_time.svg", solve_time_fig(world, r)?),
+        ("mismatch.svg", mismatch_fig(r)?),
     ])
 }
 
@@ -94,17 +167,23 @@ fn convex_hull(pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
 
 /// Side view (x-z): plates, load and quadrotor paths, the cable every 0.4 s, collisions.
 pub fn side_view(world: &World, r: &RunResult) -> PlotResult {
-    plan_view(world, r, 0, 2, "side view (x-z)")
+    plan_view(world, r, 0, 2, "side view (x-z)").map(|f| f.svg)
 }
 
 /// Top view (x-y): plate footprints, load and quadrotor paths, the cable every 0.4 s, collisions.
 pub fn top_view(world: &World, r: &RunResult) -> PlotResult {
-    plan_view(world, r, 0, 1, "top view (x-y)")
+    plan_view(world, r, 0, 1, "top view (x-y)").map(|f| f.svg)
 }
 
 /// A view on axes `h` (horizontal) and `v` (vertical). A plate whose normal is one of the view's
 /// axes is drawn as a thick segment; one facing the viewer as a shaded rectangle.
-fn plan_view(world: &World, r: &RunResult, h: usize, v: usize, title: &str) -> PlotResult {
+fn plan_view(
+    world: &World,
+    r: &RunResult,
+    h: usize,
+    v: usize,
+    title: &str,
+) -> Result<Figure, String> {
     const AXES: [&str; 3] = ["x (m)", "y (m)", "z (m)"];
     let (load, quad, hs, vs) = projected(world, r, h, v);
     let (x0, x1) = bounds(&hs, 0.3);
@@ -112,6 +191,7 @@ fn plan_view(world: &World, r: &RunResult, h: usize, v: usize, title: &str) -> P
     let width = 1000u32;
     let height =
         ((width as f64 - 120.0) * (y1 - y0) / (x1 - x0) + 120.0).clamp(300.0, 900.0) as u32;
+    let mut fr = ViewFrames::default();
     let mut s = String::new();
     {
         let root = SVGBackend::with_string(&mut s, (width, height)).into_drawing_area();
@@ -124,6 +204,7 @@ fn plan_view(world: &World, r: &RunResult, h: usize, v: usize, title: &str) -> P
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(err)?;
         c.configure_mesh()
+            .max_light_lines(1)
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
             .x_desc(AXES[h])
@@ -206,11 +287,11 @@ fn plan_view(world: &World, r: &RunResult, h: usize, v: usize, title: &str) -> P
             c.draw_series([Circle::new(l, ball_px, BLUE.mix(0.5).filled())])
                 .map_err(err)?;
         }
-        c.draw_series(LineSeries::new(load, BLUE.stroke_width(2)))
+        c.draw_series(LineSeries::new(load.clone(), BLUE.stroke_width(2)))
             .map_err(err)?
             .label("load")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-        c.draw_series(LineSeries::new(quad, RED.stroke_width(2)))
+        c.draw_series(LineSeries::new(quad.clone(), RED.stroke_width(2)))
             .map_err(err)?
             .label("quadrotor")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
@@ -244,14 +325,45 @@ fn plan_view(world: &World, r: &RunResult, h: usize, v: usize, title: &str) -> P
             .background_style(WHITE.mix(0.9))
             .draw()
             .map_err(err)?;
+        // the replay's frames: every sample's bodies and plan, in this view's pixels
+        let px = |p: (f64, f64)| {
+            let (a, b) = c.as_coord_spec().translate(&p);
+            [a, b]
+        };
+        fr.ball = ball_px;
+        for (i, smp) in r.samples.iter().enumerate() {
+            let x = &smp.x;
+            let q = quad[i];
+            let rot = crate::model::rotation(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
+            let corners: Vec<(f64, f64)> = (0..8)
+                .map(|k| {
+                    let e = [
+                        if k & 1 == 0 { -half[0] } else { half[0] },
+                        if k & 2 == 0 { -half[1] } else { half[1] },
+                        if k & 4 == 0 { -half[2] } else { half[2] },
+                    ];
+                    let w = |row: usize| (0..3).map(|j| rot[row][j] * e[j]).sum::<f64>();
+                    (q.0 + w(h), q.1 + w(v))
+                })
+                .collect();
+            fr.load.push(px(load[i]));
+            fr.quad.push(px(q));
+            fr.hull.push(convex_hull(&corners).into_iter().map(px).collect());
+            fr.plan_load.push(smp.plan.iter().map(|n| px((n[0][h], n[0][v]))).collect());
+            fr.plan_quad.push(smp.plan.iter().map(|n| px((n[1][h], n[1][v]))).collect());
+        }
         root.present().map_err(err)?;
     }
-    Ok(s)
+    Ok(Figure {
+        svg: s,
+        time_axis: None,
+        frames: Some(fr),
+    })
 }
 
 /// True clearance of each body over time (per control interval), the paper's point clearance,
 /// and the gate's threshold. Values above 0.5 m are clipped to keep the near misses readable.
-pub fn clearance(world: &World, r: &RunResult) -> PlotResult {
+fn clearance_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
     let t1 = r.final_time.max(1e-3);
     let cap = 0.5;
     let body = |i: usize| -> Vec<(f64, f64)> {
@@ -280,6 +392,7 @@ pub fn clearance(world: &World, r: &RunResult) -> PlotResult {
         .fold(world.spec.gate.min_clearance_m, f64::min)
         .min(0.0);
     let mut s = String::new();
+    let axis;
     {
         let root = SVGBackend::with_string(&mut s, (900, 400)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
@@ -294,6 +407,7 @@ pub fn clearance(world: &World, r: &RunResult) -> PlotResult {
             .build_cartesian_2d(0.0..t1, (lo - 0.02)..(cap + 0.02))
             .map_err(err)?;
         c.configure_mesh()
+            .max_light_lines(1)
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
             .x_desc("t (s)")
@@ -324,19 +438,29 @@ pub fn clearance(world: &World, r: &RunResult) -> PlotResult {
             .background_style(WHITE.mix(0.9))
             .draw()
             .map_err(err)?;
+        axis = Some(time_axis(&c, t1, 400));
         root.present().map_err(err)?;
     }
-    Ok(s)
+    Ok(Figure {
+        svg: s,
+        time_axis: axis,
+        frames: None,
+    })
+}
+
+/// The SVG of [`clearance_fig`].
+pub fn clearance(world: &World, r: &RunResult) -> PlotResult {
+    clearance_fig(world, r).map(|f| f.svg)
 }
 
 /// Model mismatch over time: the one-step errors (load position, cable length, attitude) and the
 /// planner's open-loop load-position error 0.4 s, 1 s and one horizon ahead.
-pub fn mismatch(r: &RunResult) -> PlotResult {
+fn mismatch_fig(r: &RunResult) -> Result<Figure, String> {
     use crate::sim::mismatch::{GROUPS, HORIZONS};
     let panels = [
-        ("load_position_m", "one-step mismatch: load position (m)"),
-        ("cable_length_m", "one-step mismatch: cable length (m)"),
-        ("attitude_rad", "one-step mismatch: attitude (rad)"),
+        ("load_position_m", "one-step mismatch, load position (m, log scale)"),
+        ("cable_length_m", "one-step mismatch, cable length (m, log scale)"),
+        ("attitude_rad", "one-step mismatch, attitude (rad, log scale)"),
     ];
     let t1 = r.final_time.max(1e-3);
     let g_of = |key: &str| {
@@ -346,6 +470,7 @@ pub fn mismatch(r: &RunResult) -> PlotResult {
             .expect("group")
     };
     let mut s = String::new();
+    let axis;
     {
         let root = SVGBackend::with_string(&mut s, (900, 930)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
@@ -356,18 +481,21 @@ pub fn mismatch(r: &RunResult) -> PlotResult {
                 .samples
                 .iter()
                 .filter_map(|s| s.mismatch.map(|m| (s.t, m[g])))
+                .filter(|p| p.1 > 0.0)
                 .collect();
-            let hi = pts.iter().map(|p| p.1).fold(1e-9, f64::max);
+            let (lo, hi) = log_range(pts.iter().map(|p| p.1));
             let mut c = ChartBuilder::on(area)
                 .caption(title, ("sans-serif", 16))
                 .margin(8)
                 .x_label_area_size(25)
                 .y_label_area_size(70)
-                .build_cartesian_2d(0.0..t1, 0.0..hi * 1.1)
+                .build_cartesian_2d(0.0..t1, (lo..hi).log_scale())
                 .map_err(err)?;
             c.configure_mesh()
                 .x_label_formatter(&tick)
                 .y_label_formatter(&tick)
+                .y_max_light_lines(0)
+            .x_max_light_lines(1)
                 .draw()
                 .map_err(err)?;
             c.draw_series(LineSeries::new(pts, BLUE.stroke_width(2)))
@@ -380,30 +508,37 @@ pub fn mismatch(r: &RunResult) -> PlotResult {
                 r.samples
                     .iter()
                     .filter_map(|s| s.horizon_mismatch[k].map(|m| (s.t, m[g])))
+                    .filter(|p| p.1 > 0.0)
                     .collect()
             })
             .collect();
-        let hi = series.iter().flatten().map(|p| p.1).fold(1e-9, f64::max);
+        let (lo, hi) = log_range(series.iter().flatten().map(|p| p.1));
         let mut c = ChartBuilder::on(&areas[3])
             .caption(
-                "open-loop plan error: load position (m), by how far ahead it was planned",
+                "open-loop plan error, load position (m, log scale), by how far ahead it was planned",
                 ("sans-serif", 16),
             )
             .margin(8)
             .x_label_area_size(25)
             .y_label_area_size(70)
-            .build_cartesian_2d(0.0..t1, 0.0..hi * 1.1)
+            .build_cartesian_2d(0.0..t1, (lo..hi).log_scale())
             .map_err(err)?;
         c.configure_mesh()
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
+            .y_max_light_lines(0)
+            .x_max_light_lines(1)
             .draw()
             .map_err(err)?;
         for (k, pts) in series.into_iter().enumerate() {
             let color = colors[k];
             c.draw_series(LineSeries::new(pts, color.stroke_width(2)))
                 .map_err(err)?
-                .label(HORIZONS[k].0)
+                .label(match HORIZONS[k].0 {
+                    "t_0.4s" => "planned 0.4 s ahead",
+                    "t_1s" => "planned 1 s ahead",
+                    _ => "planned one horizon ahead",
+                })
                 .legend(move |(x, y)| {
                     PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
                 });
@@ -413,17 +548,28 @@ pub fn mismatch(r: &RunResult) -> PlotResult {
             .background_style(WHITE.mix(0.9))
             .draw()
             .map_err(err)?;
+        axis = Some(time_axis(&c, t1, 930));
         root.present().map_err(err)?;
     }
-    Ok(s)
+    Ok(Figure {
+        svg: s,
+        time_axis: axis,
+        frames: None,
+    })
+}
+
+/// The SVG of [`mismatch_fig`].
+pub fn mismatch(r: &RunResult) -> PlotResult {
+    mismatch_fig(r).map(|f| f.svg)
 }
 
 /// Cable length over time with its bounds.
-pub fn cable_length(world: &World, r: &RunResult) -> PlotResult {
+fn cable_length_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
     let pts: Vec<(f64, f64)> = r.samples.iter().map(|s| (s.t, s.x[idx::L])).collect();
     let t1 = r.final_time.max(1e-3);
     let (lo, hi) = (world.spec.cable.length_min, world.spec.cable.length_max);
     let mut s = String::new();
+    let axis;
     {
         let root = SVGBackend::with_string(&mut s, (900, 350)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
@@ -435,6 +581,7 @@ pub fn cable_length(world: &World, r: &RunResult) -> PlotResult {
             .build_cartesian_2d(0.0..t1, (lo - 0.05)..(hi + 0.05))
             .map_err(err)?;
         c.configure_mesh()
+            .max_light_lines(1)
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
             .x_desc("t (s)")
@@ -450,14 +597,24 @@ pub fn cable_length(world: &World, r: &RunResult) -> PlotResult {
         }
         c.draw_series(LineSeries::new(pts, BLUE.stroke_width(2)))
             .map_err(err)?;
+        axis = Some(time_axis(&c, t1, 350));
         root.present().map_err(err)?;
     }
-    Ok(s)
+    Ok(Figure {
+        svg: s,
+        time_axis: axis,
+        frames: None,
+    })
+}
+
+/// The SVG of [`cable_length_fig`].
+pub fn cable_length(world: &World, r: &RunResult) -> PlotResult {
+    cable_length_fig(world, r).map(|f| f.svg)
 }
 
 /// The five inputs over time, one panel each: held over each control interval, as the plant
 /// receives them, with the planner's bounds dashed.
-pub fn inputs(world: &World, r: &RunResult) -> PlotResult {
+fn inputs_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
     let names = [
         "thrust f (N)",
         "M_x (N m)",
@@ -468,7 +625,9 @@ pub fn inputs(world: &World, r: &RunResult) -> PlotResult {
     let (lo, hi) = world.spec.mpc.bounds.arrays();
     let dt = world.spec.mpc.dt;
     let t1 = r.final_time.max(1e-3);
+    let mut dashes: Vec<String> = Vec::new();
     let mut s = String::new();
+    let mut axis = None;
     {
         let root = SVGBackend::with_string(&mut s, (900, 1000)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
@@ -491,26 +650,164 @@ pub fn inputs(world: &World, r: &RunResult) -> PlotResult {
                 .build_cartesian_2d(0.0..t1, y0..y1)
                 .map_err(err)?;
             c.configure_mesh()
+            .max_light_lines(1)
                 .x_label_formatter(&tick)
                 .y_label_formatter(&tick)
                 .draw()
                 .map_err(err)?;
+            if j == 0 {
+                axis = Some(time_axis(&c, t1, 1000));
+            }
             c.draw_series(LineSeries::new(pts, BLUE.stroke_width(2)))
                 .map_err(err)?;
             // the planner's bounds, dashed
             for b in [lo[j], hi[j]].into_iter().filter(|b| b.is_finite()) {
-                c.draw_series(DashedLineSeries::new(
-                    [(0.0, b), (t1, b)],
-                    6,
-                    4,
-                    BLACK.mix(0.6).stroke_width(1),
-                ))
-                .map_err(err)?;
+                dashes.push(dashed(&c, (0.0, b), (t1, b)));
             }
         }
         root.present().map_err(err)?;
     }
-    Ok(s)
+    let s = with_dashes(s, &dashes);
+    Ok(Figure {
+        svg: s,
+        time_axis: axis,
+        frames: None,
+    })
+}
+
+/// The SVG of [`inputs_fig`].
+pub fn inputs(world: &World, r: &RunResult) -> PlotResult {
+    inputs_fig(world, r).map(|f| f.svg)
+}
+
+/// Attitude (roll, pitch, yaw) and body rates over time, in degrees, with the planner's tilt
+/// and rate bounds dashed when it has them.
+fn attitude_fig(r: &RunResult) -> Result<Figure, String> {
+    let t1 = r.final_time.max(1e-3);
+    let deg = 180.0 / std::f64::consts::PI;
+    let colours = [RED, RGBColor(0, 150, 0), BLUE];
+    let mut s = String::new();
+    let mut axis = None;
+    {
+        let root = SVGBackend::with_string(&mut s, (900, 600)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let panels = root.split_evenly((2, 1));
+        for (k, (area, (title, base, names))) in panels
+            .iter()
+            .zip([
+                ("attitude (degrees)", idx::PHI, ["roll", "pitch", "yaw"]),
+                (
+                    "body rates (degrees/s)",
+                    idx::BODY_RATES,
+                    ["about x", "about y", "about z"],
+                ),
+            ])
+            .enumerate()
+        {
+            let series: Vec<Vec<(f64, f64)>> = (0..3)
+                .map(|j| r.samples.iter().map(|m| (m.t, deg * m.x[base + j])).collect())
+                .collect();
+            let vals: Vec<f64> = series.iter().flatten().map(|p| p.1).collect();
+            let (y0, y1) = bounds(&vals, 0.1);
+            let mut c = ChartBuilder::on(area)
+                .caption(title, ("sans-serif", 16))
+                .margin(8)
+                .x_label_area_size(28)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0.0..t1, y0..y1)
+                .map_err(err)?;
+            c.configure_mesh()
+                .x_label_formatter(&tick)
+                .y_label_formatter(&tick)
+                .x_max_light_lines(1)
+                .y_max_light_lines(1)
+                .label_style(("sans-serif", 13))
+                .draw()
+                .map_err(err)?;
+            if k == 0 {
+                axis = Some(time_axis(&c, t1, 600));
+            }
+            for (j, pts) in series.into_iter().enumerate() {
+                let col = colours[j];
+                c.draw_series(LineSeries::new(pts, col.stroke_width(2)))
+                    .map_err(err)?
+                    .label(names[j])
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], col.stroke_width(2)));
+            }
+            c.configure_series_labels()
+                .border_style(BLACK.mix(0.4))
+                .background_style(WHITE.mix(0.9))
+                .label_font(("sans-serif", 13))
+                .draw()
+                .map_err(err)?;
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(Figure {
+        svg: s,
+        time_axis: axis,
+        frames: None,
+    })
+}
+
+/// The planner's time per control step (ms), with the control period dashed: a step above it
+/// could not run in real time.
+fn solve_time_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
+    let t1 = r.final_time.max(1e-3);
+    let period = 1000.0 * world.spec.mpc.dt;
+    let pts: Vec<(f64, f64)> = r.samples.iter().map(|m| (m.t, m.info.time_ms)).collect();
+    let top = pts.iter().map(|p| p.1).fold(period, f64::max) * 1.1;
+    let mut dashes: Vec<String> = Vec::new();
+    let mut s = String::new();
+    let axis;
+    {
+        let root = SVGBackend::with_string(&mut s, (900, 320)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut c = ChartBuilder::on(&root)
+            .caption("planner time per control step", ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t1, 0.0..top)
+            .map_err(err)?;
+        c.configure_mesh()
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .x_max_light_lines(1)
+            .y_max_light_lines(1)
+            .label_style(("sans-serif", 13))
+            .x_desc("t (s)")
+            .y_desc("time (ms)")
+            .draw()
+            .map_err(err)?;
+        axis = Some(time_axis(&c, t1, 320));
+        dashes.push(dashed(&c, (0.0, period), (t1, period)));
+        // an invisible series for the legend entry of the dashed line
+        c.draw_series(LineSeries::new(
+            std::iter::empty::<(f64, f64)>(),
+            BLACK.mix(0.7).stroke_width(1),
+        ))
+        .map_err(err)?
+        .label(format!("control period {period:.0} ms (dashed)"))
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.mix(0.7).stroke_width(1)));
+        c.draw_series(LineSeries::new(pts, BLUE.stroke_width(1)))
+            .map_err(err)?
+            .label("planner step")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+        c.configure_series_labels()
+            .border_style(BLACK.mix(0.4))
+            .background_style(WHITE.mix(0.9))
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    let s = with_dashes(s, &dashes);
+    Ok(Figure {
+        svg: s,
+        time_axis: axis,
+        frames: None,
+    })
 }
 
 /// A tick label without "-0.0" (plotters formats a tiny negative value with its sign), in
@@ -526,6 +823,39 @@ pub(crate) fn tick(v: &f64) -> String {
     let s = format!("{v:.4}");
     let s = s.trim_end_matches('0').trim_end_matches('.');
     s.to_string()
+}
+
+/// A dashed line between two points of a chart, as an SVG element: plotters draws a dashed
+/// series as one element per dash, hundreds per line.
+fn dashed<DB: DrawingBackend, X: Ranged<ValueType = f64>, Y: Ranged<ValueType = f64>>(
+    c: &ChartContext<'_, DB, Cartesian2d<X, Y>>,
+    a: (f64, f64),
+    b: (f64, f64),
+) -> String {
+    let (p, q) = (c.as_coord_spec().translate(&a), c.as_coord_spec().translate(&b));
+    format!(
+        "<line x1=\"{}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"#444\" stroke-width=\"1.2\" stroke-dasharray=\"6 4\"/>",
+        p.0, p.1, q.0, q.1
+    )
+}
+
+/// The SVG with extra elements drawn last.
+fn with_dashes(mut s: String, extra: &[String]) -> String {
+    if let Some(i) = s.rfind("</svg>") {
+        s.insert_str(i, &extra.concat());
+    }
+    s
+}
+
+/// A range for a log axis over positive values: a factor 2 beyond them (never empty).
+fn log_range(v: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = v
+        .filter(|x| x.is_finite() && *x > 0.0)
+        .fold((f64::INFINITY, 0.0f64), |(a, b), x| (a.min(x), b.max(x)));
+    if hi <= 0.0 {
+        return (1e-9, 1e-3);
+    }
+    (lo / 2.0, (hi * 2.0).max(lo * 10.0))
 }
 
 /// A padded range of the finite values of `v` (never empty).

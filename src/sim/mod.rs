@@ -156,6 +156,26 @@ pub struct Sample {
     pub horizon_mismatch: [Option<GroupErrors>; 3],
     /// Smallest cable tension over the interval (N).
     pub min_tension_n: f64,
+    /// The plan the MPC held at `t`, for the replay: the planned (load, quadrotor) positions at
+    /// [`PLAN_NODES`] nodes spread over the horizon, its end included.
+    pub plan: Vec<[[f64; 3]; 2]>,
+}
+
+/// Nodes of the plan kept per sample (besides the first).
+pub const PLAN_NODES: usize = 8;
+
+/// The plan's (load, quadrotor) positions at about [`PLAN_NODES`] nodes, the last included.
+fn plan_positions(xs: &[State]) -> Vec<[[f64; 3]; 2]> {
+    let n = xs.len().saturating_sub(1);
+    let stride = n.div_ceil(PLAN_NODES).max(1);
+    let mut out: Vec<[[f64; 3]; 2]> = (0..=n)
+        .step_by(stride)
+        .map(|k| [[xs[k][0], xs[k][1], xs[k][2]], crate::model::quadrotor_position(&xs[k])])
+        .collect();
+    if n % stride != 0 && n > 0 {
+        out.push([[xs[n][0], xs[n][1], xs[n][2]], crate::model::quadrotor_position(&xs[n])]);
+    }
+    out
 }
 
 /// How the run ended.
@@ -309,6 +329,7 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         planner_wall += t0.elapsed().as_secs_f64();
         let (mm, hm) = mismatch.control_step(i, &x_true, &u);
         mismatch.plan(i, mpc.plan().0);
+        let plan = plan_positions(mpc.plan().0);
         let mut interval_tension = f64::INFINITY;
         let mut failed = None;
         for _ in 0..sub {
@@ -354,6 +375,7 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
             mismatch: mm,
             horizon_mismatch: hm,
             min_tension_n: interval_tension,
+            plan,
         });
         if let Some(error) = failed {
             outcome = RunOutcome::PlantFailed {

@@ -802,6 +802,7 @@ fn cmd_sweep(a: SweepArgs) -> Result<bool, CliError> {
     };
     let fresh = exec::run_all(
         &todo,
+        &plan.source,
         partial.stage.path(),
         jobs,
         partial.done.len(),

@@ -555,10 +555,10 @@ impl Drop for Tmpfs {
 
 #[test]
 fn a_full_disk_is_exit_2_and_keeps_the_previous_outputs() {
-    let Some(fs) = Tmpfs::new("full-disk", "600k") else {
+    let Some(fs) = Tmpfs::new("full-disk", "1500k") else {
         return;
     };
-    // a run's outputs (about 400 KB) fit once; the second run into the same folder cannot
+    // a run's outputs (about 700 KB with the replay) fit once; the second run into the same folder cannot
     // stage a second copy beside them
     let out = fs.0.join("run");
     let w = fixture("short-hover.toml");

@@ -16,7 +16,11 @@ th{background:#f2f2f2}td.l,th.l{text-align:left}.pass{color:#080;font-weight:bol
 .bp{background:#e6f6e6}.bf{background:#fbe9e9}svg{max-width:100%;height:auto}\
 .scroll{overflow-x:auto;max-width:100%}.failrow{background:#fbe9e9}\
 .replay{position:sticky;top:0;background:#fff;border-bottom:1px solid #ccc;padding:6px 0;z-index:2}\
-#rp-slider{width:min(60vw,600px);vertical-align:middle}.small{font-size:12px;color:#444}";
+#rp-slider{width:min(60vw,600px);vertical-align:middle}.small{font-size:12px;color:#444}\
+.tag{display:inline-block;background:#fbe9e9;color:#900;border-radius:3px;padding:0 5px;margin:1px;font-size:12px}\
+figure.facet{display:inline-block;margin:4px 12px 4px 0;vertical-align:top}figcaption{font-size:12px;text-align:center}\
+.legend{font-size:12px;margin:4px 0}.sw{display:inline-block;width:60px;height:10px;vertical-align:middle;margin:0 4px}\
+details summary{cursor:pointer;color:#06c}";
 
 /// Escapes text for HTML.
 pub fn esc(s: &str) -> String {
@@ -79,11 +83,35 @@ fn f(v: Option<f64>, d: usize) -> String {
     v.map_or("-".into(), |x| format!("{x:.d$}"))
 }
 
+/// Where a run page belongs: the page it links back to and the command that replays it.
+#[derive(Clone, Debug)]
+pub struct RunContext {
+    /// The page to link back to (relative).
+    pub back: String,
+    /// What that page is ("sweep paper-figures").
+    pub label: String,
+    /// The command that replays the run.
+    pub command: String,
+}
+
 /// The report of one run.
 pub fn run_page(world: &World, r: &RunResult, rep: &Report) -> String {
+    run_page_in(world, r, rep, None)
+}
+
+/// The report of one run, with a link back to the page it belongs to.
+pub fn run_page_in(world: &World, r: &RunResult, rep: &Report, ctx: Option<&RunContext>) -> String {
     let j = &rep.json;
     let mut b = String::new();
     let verdict = if rep.passed { "pass" } else { "fail" };
+    if let Some(c) = ctx {
+        b += &format!(
+            "<p class=small><a href=\"{}\">&larr; {}</a> &middot; replay: <code>{}</code></p>\n",
+            esc(&c.back),
+            esc(&c.label),
+            esc(&c.command)
+        );
+    }
     b += &format!(
         "<h1>quadpulley collision audit: {}</h1>\n",
         esc(&world.spec.name)
@@ -295,14 +323,37 @@ fn replay_data(world: &World, r: &RunResult, figs: &[(&str, plot::Figure)]) -> S
             let x = &m.x;
             let c = m.body_clearance_m;
             serde_json::json!([
-                r3(x[0]), r3(x[1]), r3(x[2]),
+                r3(x[0]),
+                r3(x[1]),
+                r3(x[2]),
                 r3(x[idx::L]),
-                r3(deg * x[idx::PHI]), r3(deg * x[idx::PHI + 1]), r3(deg * x[idx::PHI + 2]),
-                r3((x[idx::V_L].powi(2) + x[idx::V_L + 1].powi(2) + x[idx::V_L + 2].powi(2)).sqrt()),
-                r3(m.u[0]), r3(m.u[1]), r3(m.u[2]), r3(m.u[3]), r3(m.u[4]),
-                if c[0].is_finite() { r3(1000.0 * c[0]) } else { -1.0 },
-                if c[1].is_finite() { r3(1000.0 * c[1]) } else { -1.0 },
-                if c[2].is_finite() { r3(1000.0 * c[2]) } else { -1.0 },
+                r3(deg * x[idx::PHI]),
+                r3(deg * x[idx::PHI + 1]),
+                r3(deg * x[idx::PHI + 2]),
+                r3(
+                    (x[idx::V_L].powi(2) + x[idx::V_L + 1].powi(2) + x[idx::V_L + 2].powi(2))
+                        .sqrt()
+                ),
+                r3(m.u[0]),
+                r3(m.u[1]),
+                r3(m.u[2]),
+                r3(m.u[3]),
+                r3(m.u[4]),
+                if c[0].is_finite() {
+                    r3(1000.0 * c[0])
+                } else {
+                    -1.0
+                },
+                if c[1].is_finite() {
+                    r3(1000.0 * c[1])
+                } else {
+                    -1.0
+                },
+                if c[2].is_finite() {
+                    r3(1000.0 * c[2])
+                } else {
+                    -1.0
+                },
                 r3(m.info.time_ms)
             ])
         })
@@ -406,41 +457,12 @@ const REPLAY_SCRIPT: &str = r#"<script>
     show((n - 1) / 2);
     var b = views[0].load.getAttribute('cx') + ',' + views[0].load.getAttribute('cy');
     document.body.setAttribute('data-selftest', JSON.stringify({frames: n, views: views.length,
-      cursors: cursors.length, start: a, middle: b, readout: out.textContent}));
+      cursors: cursors.length, start: a, middle: b, readout: out.textContent,
+      page_width: document.documentElement.scrollWidth, window_width: window.innerWidth}));
   }
 })();
 </script>
 "#;
-
-/// Cell colour: green shades for clearance at or above zero (darker with more margin), red
-/// shades below (darker when deeper), so that a failing cell never looks green.
-fn color(c: f64, lo: f64, hi: f64) -> String {
-    if c >= 0.0 {
-        let x = if hi > 0.0 {
-            (c / hi).clamp(0.0, 1.0)
-        } else {
-            1.0
-        };
-        format!(
-            "rgb({},{},{})",
-            (120.0 - 100.0 * x) as u8,
-            (190.0 - 60.0 * x) as u8,
-            (120.0 - 90.0 * x) as u8
-        )
-    } else {
-        let x = if lo < 0.0 {
-            (c / lo).clamp(0.0, 1.0)
-        } else {
-            1.0
-        };
-        format!(
-            "rgb({},{},{})",
-            (230.0 - 90.0 * x) as u8,
-            (110.0 - 90.0 * x) as u8,
-            (110.0 - 90.0 * x) as u8
-        )
-    }
-}
 
 /// A histogram as inline SVG.
 fn histogram(title: &str, values: &[f64], unit: &str) -> String {
@@ -497,8 +519,17 @@ fn histogram(title: &str, values: &[f64], unit: &str) -> String {
     s
 }
 
-/// A map of the minimum clearance over the first two parameters (the worst over the others).
-fn clearance_map(info: &ShardInfo, summaries: &[RunSummary]) -> String {
+/// A map per check over the first two parameters, one small map per combination of the others
+/// (small multiples), each cell coloured by whether its runs pass the check (green) or not
+/// (red), darker with more margin or a deeper failure, and linked to its worst run.
+fn check_maps(
+    info: &ShardInfo,
+    summaries: &[RunSummary],
+    check: &str,
+    value: &dyn Fn(&RunSummary) -> Option<f64>,
+    unit: &str,
+    higher_is_better: bool,
+) -> String {
     if info.labels.is_empty() {
         return "<p>No swept parameters.</p>".into();
     }
@@ -508,109 +539,179 @@ fn clearance_map(info: &ShardInfo, summaries: &[RunSummary]) -> String {
             .map(|(_, v)| v.to_string())
             .unwrap_or_default()
     };
-    let mut xs: Vec<String> = Vec::new();
-    let mut ys: Vec<String> = Vec::new();
-    for s in summaries {
-        let (x, y) = (
-            key(s, 0),
-            if info.labels.len() > 1 {
-                key(s, 1)
-            } else {
-                String::new()
-            },
-        );
-        if !xs.contains(&x) {
-            xs.push(x);
+    let distinct = |i: usize| {
+        let mut v: Vec<String> = Vec::new();
+        for s in summaries {
+            let k = key(s, i);
+            if !v.contains(&k) {
+                v.push(k);
+            }
         }
-        if !ys.contains(&y) {
-            ys.push(y);
+        v
+    };
+    let xs = distinct(0);
+    let ys = if info.labels.len() > 1 {
+        distinct(1)
+    } else {
+        vec![String::new()]
+    };
+    // the facets: every combination of the remaining parameters
+    let facet = |s: &RunSummary| -> String {
+        (2..info.labels.len())
+            .map(|i| format!("{} = {}", info.labels[i], key(s, i)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let mut facets: Vec<String> = Vec::new();
+    for s in summaries {
+        let f = facet(s);
+        if !facets.contains(&f) {
+            facets.push(f);
         }
     }
-    if xs.len() * ys.len() > 2500 {
+    if xs.len() * ys.len() > 2500 || facets.len() > 48 {
         return "<p>Too many distinct values for a map (random parameters?): see the table.</p>"
             .into();
     }
-    let mut cell: std::collections::HashMap<(usize, usize), (f64, usize, usize)> =
-        std::collections::HashMap::new();
-    for s in summaries {
-        let xi = xs.iter().position(|x| *x == key(s, 0)).expect("listed");
-        let yi = if info.labels.len() > 1 {
-            ys.iter().position(|y| *y == key(s, 1)).expect("listed")
-        } else {
-            0
-        };
-        let c = s
-            .metrics
-            .as_ref()
-            .and_then(|m| m.clearance_min_m)
-            .unwrap_or(f64::NEG_INFINITY);
-        let e = cell.entry((xi, yi)).or_insert((f64::INFINITY, 0, 0));
-        e.0 = e.0.min(c);
-        e.1 += (s.verdict == "pass") as usize;
-        e.2 += 1;
-    }
-    let finite: Vec<f64> = cell
-        .values()
-        .map(|v| v.0)
+    let vals: Vec<f64> = summaries
+        .iter()
+        .filter_map(value)
         .filter(|v| v.is_finite())
         .collect();
-    let (lo, hi) = finite
+    let (lo, hi) = vals
         .iter()
-        .fold((0.0f64, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
-    let (cw, ch) = (90.0, 40.0);
-    let (w, h) = (120.0 + cw * xs.len() as f64, 60.0 + ch * ys.len() as f64);
-    let mut s = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\">");
-    for (xi, x) in xs.iter().enumerate() {
-        s += &format!(
-            "<text x=\"{:.0}\" y=\"{:.0}\" font-size=\"12\" text-anchor=\"middle\">{}</text>",
-            120.0 + cw * (xi as f64 + 0.5),
-            h - 28.0,
-            esc(x)
-        );
-    }
-    s += &format!(
-        "<text x=\"{:.0}\" y=\"{:.0}\" font-size=\"12\" text-anchor=\"middle\">{}</text>",
-        120.0 + cw * xs.len() as f64 / 2.0,
-        h - 8.0,
-        esc(&info.labels[0])
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    // how good a value is, in [0, 1]: the darkness of its cell
+    let shade = |v: f64| {
+        let x = ((v - lo) / span).clamp(0.0, 1.0);
+        if higher_is_better { x } else { 1.0 - x }
+    };
+    let mut out = String::new();
+    out += &format!(
+        "<div class=legend><span class=sw style=\"background:linear-gradient(90deg,{},{})\"></span> fails {check} (darker: worse) <span class=sw style=\"background:linear-gradient(90deg,{},{})\"></span> passes {check} (darker: more margin); cell text: the worst run's value ({unit}) and the runs that pass {check}; a cell links to its worst run.</div>\n",
+        fill(false, 0.2),
+        fill(false, 1.0),
+        fill(true, 0.0),
+        fill(true, 1.0)
     );
-    for (yi, y) in ys.iter().enumerate() {
-        s += &format!(
-            "<text x=\"110\" y=\"{:.0}\" font-size=\"12\" text-anchor=\"end\">{}</text>",
-            10.0 + ch * (yi as f64 + 0.6),
-            esc(y)
+    for f in &facets {
+        let (cw, ch) = (86.0, 36.0);
+        let (w, h) = (120.0 + cw * xs.len() as f64, 62.0 + ch * ys.len() as f64);
+        let mut sv = format!(
+            "<figure class=facet><svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\">"
         );
-    }
-    if info.labels.len() > 1 {
-        s += &format!(
-            "<text x=\"10\" y=\"{:.0}\" font-size=\"12\">{}</text>",
-            h - 40.0,
-            esc(&info.labels[1])
+        for (xi, x) in xs.iter().enumerate() {
+            sv += &format!(
+                "<text x=\"{:.0}\" y=\"{:.0}\" font-size=\"12\" text-anchor=\"middle\">{}</text>",
+                120.0 + cw * (xi as f64 + 0.5),
+                h - 30.0,
+                esc(x)
+            );
+        }
+        sv += &format!(
+            "<text x=\"{:.0}\" y=\"{:.0}\" font-size=\"13\" text-anchor=\"middle\">{}</text>",
+            120.0 + cw * xs.len() as f64 / 2.0,
+            h - 10.0,
+            esc(&info.labels[0])
         );
+        for (yi, y) in ys.iter().enumerate() {
+            sv += &format!(
+                "<text x=\"110\" y=\"{:.0}\" font-size=\"12\" text-anchor=\"end\">{}</text>",
+                10.0 + ch * (yi as f64 + 0.6),
+                esc(y)
+            );
+        }
+        if info.labels.len() > 1 {
+            sv += &format!(
+                "<text x=\"4\" y=\"{:.0}\" font-size=\"13\">{}</text>",
+                h - 10.0,
+                esc(&info.labels[1])
+            );
+        }
+        for (xi, x) in xs.iter().enumerate() {
+            for (yi, y) in ys.iter().enumerate() {
+                let cell: Vec<&RunSummary> = summaries
+                    .iter()
+                    .filter(|s| {
+                        key(s, 0) == *x
+                            && (info.labels.len() < 2 || key(s, 1) == *y)
+                            && facet(s) == *f
+                    })
+                    .collect();
+                if cell.is_empty() {
+                    continue;
+                }
+                let failed = |s: &&RunSummary| {
+                    s.verdict == "error" || s.failed_checks.iter().any(|c| c == check)
+                };
+                let pass = cell.iter().filter(|s| !failed(s)).count();
+                let worst = cell
+                    .iter()
+                    .min_by(|a, b| {
+                        let k = |s: &RunSummary| {
+                            (failed(&s) as u8, value(s).map_or(f64::NEG_INFINITY, shade))
+                        };
+                        let (ka, kb) = (k(a), k(b));
+                        kb.0.cmp(&ka.0).then(ka.1.total_cmp(&kb.1))
+                    })
+                    .expect("not empty");
+                let v = value(worst);
+                let colour = match v {
+                    _ if worst.verdict == "error" => "#888".to_string(),
+                    Some(v) if pass < cell.len() => fill(false, 1.0 - shade(v)),
+                    Some(v) => fill(true, shade(v)),
+                    None => "#888".into(),
+                };
+                let (cx, cy) = (120.0 + cw * xi as f64, 10.0 + ch * yi as f64);
+                sv += &format!(
+                    "<a href=\"runs/{id}/report.html\"><rect x=\"{cx:.0}\" y=\"{cy:.0}\" width=\"{:.0}\" height=\"{:.0}\" fill=\"{colour}\" stroke=\"#fff\"><title>{id}: {}</title></rect><text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"middle\" fill=\"#fff\">{} {}/{}</text></a>",
+                    cw - 2.0,
+                    ch - 2.0,
+                    esc(&worst
+                        .reasons
+                        .first()
+                        .cloned()
+                        .unwrap_or_else(|| "pass".into())),
+                    cx + cw / 2.0,
+                    cy + ch / 2.0 + 4.0,
+                    v.map_or("err".into(), |v| format!("{v:.3}")),
+                    pass,
+                    cell.len(),
+                    id = esc(&worst.id)
+                );
+            }
+        }
+        sv += "</svg>";
+        if !f.is_empty() {
+            sv += &format!("<figcaption>{}</figcaption>", esc(f));
+        }
+        sv += "</figure>";
+        out += &sv;
     }
-    for ((xi, yi), (c, pass, n)) in &cell {
-        let fill = if c.is_finite() {
-            color(*c, lo, hi.max(lo + 1e-9))
-        } else {
-            "#999".into()
-        };
-        let (x, y) = (120.0 + cw * *xi as f64, 10.0 + ch * *yi as f64);
-        s += &format!(
-            "<rect x=\"{x:.0}\" y=\"{y:.0}\" width=\"{:.0}\" height=\"{:.0}\" fill=\"{fill}\" stroke=\"#fff\"/><text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"middle\" fill=\"#fff\">{} {}/{}</text>",
-            cw - 2.0,
-            ch - 2.0,
-            x + cw / 2.0,
-            y + ch / 2.0 + 4.0,
-            if c.is_finite() {
-                format!("{c:.3}")
-            } else {
-                "err".into()
-            },
-            pass,
-            n
-        );
+    out
+}
+
+/// A cell's colour: green for a pass, red for a failure; `x` in [0, 1] the darkness.
+fn fill(pass: bool, x: f64) -> String {
+    let x = x.clamp(0.0, 1.0);
+    if pass {
+        format!(
+            "rgb({},{},{})",
+            (120.0 - 100.0 * x) as u8,
+            (190.0 - 60.0 * x) as u8,
+            (120.0 - 90.0 * x) as u8
+        )
+    } else {
+        format!(
+            "rgb({},{},{})",
+            (230.0 - 90.0 * x) as u8,
+            (110.0 - 90.0 * x) as u8,
+            (110.0 - 90.0 * x) as u8
+        )
     }
-    s + "</svg>"
 }
 
 /// The report of a sweep (or a merged set of shards).
@@ -643,14 +744,69 @@ pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f6
         info.shard[0],
         info.shard[1]
     );
-    b += &format!(
-        "<h2>Minimum true clearance (m) over {}{}</h2>\n<p>Each cell: the worst true clearance (m) of its runs and how many of them pass; green at or above zero, red below (darker = more margin, or deeper).</p>\n",
+    // how the runs failed
+    let mut groups: Vec<(String, Vec<&RunSummary>)> = Vec::new();
+    for r in summaries {
+        let k = super::summary::signature(r);
+        match groups.iter_mut().find(|g| g.0 == k) {
+            Some(g) => g.1.push(r),
+            None => groups.push((k, vec![r])),
+        }
+    }
+    groups.sort_by(|a, b| {
+        (a.0 == "pass")
+            .cmp(&(b.0 == "pass"))
+            .then(b.1.len().cmp(&a.1.len()))
+    });
+    b += "<h2>How the runs failed</h2>\n<table><tr><th class=l>failure signature (checks: body at plate)</th><th>runs</th><th class=l>runs (worst first)</th></tr>\n";
+    for (k, rs) in &groups {
+        let mut rs = rs.clone();
+        rs.sort_by(|a, b| worst_key(a).total_cmp(&worst_key(b)));
+        let links: Vec<String> = rs
+            .iter()
+            .take(8)
+            .map(|r| format!("<a href=\"runs/{0}/report.html\">{0}</a>", esc(&r.id)))
+            .collect();
+        b += &format!(
+            "<tr><td class=\"l {}\">{}</td><td>{}</td><td class=l>{}{}</td></tr>\n",
+            if k == "pass" { "pass" } else { "fail" },
+            esc(k),
+            rs.len(),
+            links.join(" "),
+            if rs.len() > 8 { " ..." } else { "" }
+        );
+    }
+    b += "</table>\n";
+    let over = format!(
+        "{}{}{}",
         esc(info.labels.first().map_or("-", |s| s.as_str())),
         info.labels
             .get(1)
-            .map_or(String::new(), |l| format!(" and {}", esc(l)))
+            .map_or(String::new(), |l| format!(" and {}", esc(l))),
+        if info.labels.len() > 2 {
+            ", one map per value of the others"
+        } else {
+            ""
+        }
     );
-    b += &clearance_map(info, summaries);
+    b += &format!("<h2>Clearance over {over}</h2>\n");
+    b += &check_maps(
+        info,
+        summaries,
+        "clearance",
+        &|s| s.metrics.as_ref().and_then(|m| m.clearance_min_m),
+        "m",
+        true,
+    );
+    b += &format!("<h2>Goal over {over}</h2>\n");
+    b += &check_maps(
+        info,
+        summaries,
+        "goal",
+        &|s| s.metrics.as_ref().map(|m| m.final_load_error_m),
+        "m of final load error",
+        false,
+    );
     b += "<h2>Distributions</h2>\n";
     let clear: Vec<f64> = summaries
         .iter()
@@ -662,17 +818,25 @@ pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f6
         .collect();
     b += &histogram("minimum true clearance", &clear, "m");
     b += &histogram("median planner step time", &steps, "ms");
-    b += "<h2>Runs, worst first</h2>\n<table><tr><th class=l>run</th>";
+    b += "<h2>Runs, worst first</h2>\n<table><tr><th class=l>run</th><th>side view</th>";
     for l in &info.labels {
         b += &format!("<th>{}</th>", esc(l));
     }
-    b += "<th>verdict</th><th>clearance (m)</th><th class=l>body</th><th>goal error (m)</th><th>min tension (N)</th><th>step median (ms)</th><th class=l>why</th></tr>\n";
+    b += "<th>verdict</th><th>clearance (mm)</th><th class=l>body</th><th>goal error (mm)</th><th>min tension (N)</th><th>step median (ms)</th><th class=l>why</th></tr>\n";
     let mut order: Vec<&RunSummary> = summaries.iter().collect();
     order.sort_by(|a, b| worst_key(a).total_cmp(&worst_key(b)));
     for s in order {
         b += &format!(
-            "<tr><td class=l><a href=\"runs/{0}/report.html\">{0}</a></td>",
-            esc(&s.id)
+            "<tr id=\"run-{0}\"><td class=l><a href=\"runs/{0}/report.html\">{0}</a></td><td>{1}</td>",
+            esc(&s.id),
+            if s.metrics.is_some() {
+                format!(
+                    "<a href=\"runs/{0}/report.html\"><img src=\"runs/{0}/side_view.svg\" width=160 loading=lazy alt=\"side view of {0}\"></a>",
+                    esc(&s.id)
+                )
+            } else {
+                String::new()
+            }
         );
         for l in &info.labels {
             b += &format!(
@@ -685,15 +849,29 @@ pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f6
             );
         }
         let m = s.metrics.as_ref();
+        let mm = |v: Option<f64>| v.map_or("-".into(), |v| format!("{:.1}", 1000.0 * v));
+        let tags: String = s
+            .failed_checks
+            .iter()
+            .map(|c| format!("<span class=tag>{}</span>", esc(c)))
+            .collect();
         b += &format!(
-            "<td class=\"{0}\">{0}</td><td>{1}</td><td class=l>{2}</td><td>{3}</td><td>{4}</td><td>{5}</td><td class=l>{6}</td></tr>\n",
+            "<td class=\"{0}\">{0}</td><td>{1}</td><td class=l>{2}</td><td>{3}</td><td>{4}</td><td>{5}</td><td class=l>{6}{7}</td></tr>\n",
             s.verdict,
-            f(m.and_then(|m| m.clearance_min_m), 4),
+            mm(m.and_then(|m| m.clearance_min_m)),
             m.and_then(|m| m.clearance_body.clone()).unwrap_or_default(),
-            f(m.map(|m| m.final_load_error_m), 4),
+            mm(m.map(|m| m.final_load_error_m)),
             f(m.map(|m| m.min_tension_n), 3),
             f(m.map(|m| m.step_ms_median), 2),
-            esc(&s.reasons.join("; "))
+            tags,
+            if s.reasons.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    "<details><summary>why</summary>{}</details>",
+                    esc(&s.reasons.join("; "))
+                )
+            }
         );
     }
     b += "</table>\n";

@@ -7,6 +7,7 @@
 pub mod falsify;
 pub mod gate;
 pub mod html;
+pub mod mcap;
 pub mod output;
 pub mod summary;
 
@@ -298,6 +299,10 @@ pub fn write_outputs(
         world.resolved_toml().as_bytes(),
     )?;
     write_atomic(
+        &dir.join("flight.mcap"),
+        &mcap::write(world, r).map_err(std::io::Error::other)?,
+    )?;
+    write_atomic(
         &dir.join("report.html"),
         html::run_page(world, r, rep).as_bytes(),
     )?;
@@ -310,7 +315,15 @@ pub fn write_outputs(
 /// the deepest collision (body, plate, depth, when) or the first failed check, and whether the
 /// paper's point clearance saw it; for a pass the closest approach and its margin.
 pub fn headline(world: &World, r: &RunResult, rep: &Report) -> String {
-    let mm = |m: f64| format!("{:.0} mm", 1000.0 * m);
+    // whole millimetres, but a sub-centimetre depth or margin to a tenth
+    let mm = |m: f64| {
+        let v = 1000.0 * m;
+        if v.abs() < 10.0 && v != 0.0 {
+            format!("{v:.1} mm")
+        } else {
+            format!("{v:.0} mm")
+        }
+    };
     if rep.passed {
         return match r.true_clearance() {
             Some((b, m)) => format!(
@@ -335,12 +348,13 @@ pub fn headline(world: &World, r: &RunResult, rep: &Report) -> String {
             } else {
                 format!("the {} cut `{}`", c.body, c.obstacle)
             };
-            let mut s = format!(
-                "FAIL: {what} {} deep at t = {:.2}-{:.2} s",
-                mm(c.max_penetration_m),
-                c.start_s,
-                c.start_s + c.duration_s
-            );
+            let (a, b) = (c.start_s, c.start_s + c.duration_s);
+            let when = if format!("{a:.2}") == format!("{b:.2}") {
+                format!("t = {a:.2} s")
+            } else {
+                format!("t = {a:.2}-{b:.2} s")
+            };
+            let mut s = format!("FAIL: {what} {} deep at {when}", mm(c.max_penetration_m));
             if let Some(p) = &r.point_clearance
                 && p.min_m > 0.0
                 && c.obstacle != crate::sim::audit::SELF_OBSTACLE

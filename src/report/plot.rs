@@ -57,7 +57,11 @@ pub struct ViewFrames {
 }
 
 fn time_axis<DB: DrawingBackend>(
-    c: &ChartContext<'_, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, impl Ranged<ValueType = f64>>>,
+    c: &ChartContext<
+        '_,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, impl Ranged<ValueType = f64>>,
+    >,
     t1: f64,
     height: i32,
 ) -> TimeAxis {
@@ -87,7 +91,10 @@ pub fn all(world: &World, r: &RunResult) -> Result<Vec<(&'static str, String)>, 
 /// Every plot of a run with its replay data, as (file name, figure), in the page's order.
 pub fn figures(world: &World, r: &RunResult) -> Result<Vec<(&'static str, Figure)>, String> {
     Ok(vec![
-        ("side_view.svg", plan_view(world, r, 0, 2, "side view (x-z)")?),
+        (
+            "side_view.svg",
+            plan_view(world, r, 0, 2, "side view (x-z)")?,
+        ),
         ("top_view.svg", plan_view(world, r, 0, 1, "top view (x-y)")?),
         ("clearance.svg", clearance_fig(world, r)?),
         ("cable_length.svg", cable_length_fig(world, r)?),
@@ -348,9 +355,12 @@ fn plan_view(
                 .collect();
             fr.load.push(px(load[i]));
             fr.quad.push(px(q));
-            fr.hull.push(convex_hull(&corners).into_iter().map(px).collect());
-            fr.plan_load.push(smp.plan.iter().map(|n| px((n[0][h], n[0][v]))).collect());
-            fr.plan_quad.push(smp.plan.iter().map(|n| px((n[1][h], n[1][v]))).collect());
+            fr.hull
+                .push(convex_hull(&corners).into_iter().map(px).collect());
+            fr.plan_load
+                .push(smp.plan.iter().map(|n| px((n[0][h], n[0][v]))).collect());
+            fr.plan_quad
+                .push(smp.plan.iter().map(|n| px((n[1][h], n[1][v]))).collect());
         }
         root.present().map_err(err)?;
     }
@@ -458,9 +468,18 @@ pub fn clearance(world: &World, r: &RunResult) -> PlotResult {
 fn mismatch_fig(r: &RunResult) -> Result<Figure, String> {
     use crate::sim::mismatch::{GROUPS, HORIZONS};
     let panels = [
-        ("load_position_m", "one-step mismatch, load position (m, log scale)"),
-        ("cable_length_m", "one-step mismatch, cable length (m, log scale)"),
-        ("attitude_rad", "one-step mismatch, attitude (rad, log scale)"),
+        (
+            "load_position_m",
+            "one-step mismatch, load position (m, log scale)",
+        ),
+        (
+            "cable_length_m",
+            "one-step mismatch, cable length (m, log scale)",
+        ),
+        (
+            "attitude_rad",
+            "one-step mismatch, attitude (rad, log scale)",
+        ),
     ];
     let t1 = r.final_time.max(1e-3);
     let g_of = |key: &str| {
@@ -495,7 +514,7 @@ fn mismatch_fig(r: &RunResult) -> Result<Figure, String> {
                 .x_label_formatter(&tick)
                 .y_label_formatter(&tick)
                 .y_max_light_lines(0)
-            .x_max_light_lines(1)
+                .x_max_light_lines(1)
                 .draw()
                 .map_err(err)?;
             c.draw_series(LineSeries::new(pts, BLUE.stroke_width(2)))
@@ -650,7 +669,7 @@ fn inputs_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
                 .build_cartesian_2d(0.0..t1, y0..y1)
                 .map_err(err)?;
             c.configure_mesh()
-            .max_light_lines(1)
+                .max_light_lines(1)
                 .x_label_formatter(&tick)
                 .y_label_formatter(&tick)
                 .draw()
@@ -705,7 +724,12 @@ fn attitude_fig(r: &RunResult) -> Result<Figure, String> {
             .enumerate()
         {
             let series: Vec<Vec<(f64, f64)>> = (0..3)
-                .map(|j| r.samples.iter().map(|m| (m.t, deg * m.x[base + j])).collect())
+                .map(|j| {
+                    r.samples
+                        .iter()
+                        .map(|m| (m.t, deg * m.x[base + j]))
+                        .collect()
+                })
                 .collect();
             let vals: Vec<f64> = series.iter().flatten().map(|p| p.1).collect();
             let (y0, y1) = bounds(&vals, 0.1);
@@ -732,7 +756,9 @@ fn attitude_fig(r: &RunResult) -> Result<Figure, String> {
                 c.draw_series(LineSeries::new(pts, col.stroke_width(2)))
                     .map_err(err)?
                     .label(names[j])
-                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], col.stroke_width(2)));
+                    .legend(move |(x, y)| {
+                        PathElement::new([(x, y), (x + 20, y)], col.stroke_width(2))
+                    });
             }
             c.configure_series_labels()
                 .border_style(BLACK.mix(0.4))
@@ -832,7 +858,10 @@ fn dashed<DB: DrawingBackend, X: Ranged<ValueType = f64>, Y: Ranged<ValueType = 
     a: (f64, f64),
     b: (f64, f64),
 ) -> String {
-    let (p, q) = (c.as_coord_spec().translate(&a), c.as_coord_spec().translate(&b));
+    let (p, q) = (
+        c.as_coord_spec().translate(&a),
+        c.as_coord_spec().translate(&b),
+    );
     format!(
         "<line x1=\"{}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"#444\" stroke-width=\"1.2\" stroke-dasharray=\"6 4\"/>",
         p.0, p.1, q.0, q.1

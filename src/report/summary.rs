@@ -60,6 +60,9 @@ pub struct Metrics {
     pub clearance_min_m: Option<f64>,
     /// The body it belongs to.
     pub clearance_body: Option<String>,
+    /// The obstacle it was to.
+    #[serde(default)]
+    pub clearance_obstacle: Option<String>,
     /// The paper's point clearance (m).
     pub point_clearance_min_m: Option<f64>,
     /// Final load-position error (m).
@@ -115,4 +118,30 @@ pub fn worst_key(s: &RunSummary) -> f64 {
         "fail" => -1e9 + c,
         _ => c,
     }
+}
+
+/// How a run failed, for grouping: its failed checks, and for a clearance or collision failure
+/// the body and the plate (`"clearance + collisions: cable at second-ceiling"`); `"pass"` for a
+/// run that passed, `"error"` for one that broke.
+pub fn signature(s: &RunSummary) -> String {
+    if s.verdict == "error" {
+        return "error (the run broke)".into();
+    }
+    if s.failed_checks.is_empty() {
+        return "pass".into();
+    }
+    let mut out = s.failed_checks.join(" + ");
+    let geometric = s
+        .failed_checks
+        .iter()
+        .any(|c| c == "clearance" || c == "collisions");
+    if geometric && let Some(m) = &s.metrics {
+        if let Some(b) = &m.clearance_body {
+            out += &format!(": {b}");
+            if let Some(o) = &m.clearance_obstacle {
+                out += &format!(" at {o}");
+            }
+        }
+    }
+    out
 }

@@ -170,10 +170,18 @@ fn plan_positions(xs: &[State]) -> Vec<[[f64; 3]; 2]> {
     let stride = n.div_ceil(PLAN_NODES).max(1);
     let mut out: Vec<[[f64; 3]; 2]> = (0..=n)
         .step_by(stride)
-        .map(|k| [[xs[k][0], xs[k][1], xs[k][2]], crate::model::quadrotor_position(&xs[k])])
+        .map(|k| {
+            [
+                [xs[k][0], xs[k][1], xs[k][2]],
+                crate::model::quadrotor_position(&xs[k]),
+            ]
+        })
         .collect();
     if n % stride != 0 && n > 0 {
-        out.push([[xs[n][0], xs[n][1], xs[n][2]], crate::model::quadrotor_position(&xs[n])]);
+        out.push([
+            [xs[n][0], xs[n][1], xs[n][2]],
+            crate::model::quadrotor_position(&xs[n]),
+        ]);
     }
     out
 }

@@ -20,7 +20,7 @@ use std::sync::Mutex;
 
 /// Runs one planned run; writes its pages to `dir/runs/<id>/`. `Err` when the pages could not
 /// be written (an I/O failure of the sweep, not an outcome of the run).
-pub fn run_one(run: &PlannedRun, dir: &Path) -> Result<RunSummary, String> {
+pub fn run_one(run: &PlannedRun, dir: &Path, source: &str) -> Result<RunSummary, String> {
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         let w = &run.world;
         let mut mpc = sim::controller(w);
@@ -34,9 +34,24 @@ pub fn run_one(run: &PlannedRun, dir: &Path) -> Result<RunSummary, String> {
                     serde_json::to_string_pretty(&rep.json).map_err(std::io::Error::other)?;
                 text.push('\n');
                 write_atomic(&page_dir.join("report.json"), text.as_bytes())?;
+                // the side view alone, for the sweep page's thumbnail
+                if let Ok(svg) = report::plot::side_view(w, &r) {
+                    write_atomic(&page_dir.join("side_view.svg"), svg.as_bytes())?;
+                }
+                let ctx = report::html::RunContext {
+                    back: "../../report.html".into(),
+                    label: format!(
+                        "sweep {}",
+                        run.world
+                            .spec
+                            .name
+                            .trim_end_matches(&format!("-{}", run.id))
+                    ),
+                    command: format!("quadpulley run --from-sweep {source} --id {}", run.id),
+                };
                 write_atomic(
                     &page_dir.join("report.html"),
-                    report::html::run_page(w, &r, &rep).as_bytes(),
+                    report::html::run_page_in(w, &r, &rep, Some(&ctx)).as_bytes(),
                 )
             })
             .err();
@@ -82,6 +97,7 @@ pub fn run_one(run: &PlannedRun, dir: &Path) -> Result<RunSummary, String> {
             s.metrics = Some(Metrics {
                 clearance_min_m: overall.map(|(_, m)| m.min_m),
                 clearance_body: overall.map(|(b, _)| sim::audit::BODY_NAMES[b].to_string()),
+                clearance_obstacle: overall.map(|(_, m)| m.obstacle.clone()),
                 point_clearance_min_m: r.point_clearance.as_ref().map(|c| c.min_m),
                 final_load_error_m: report::final_load_error(&run.world, &r),
                 min_tension_n: r.cable.min_tension_n,
@@ -125,6 +141,7 @@ pub const PARTIAL: &str = "runs.jsonl.partial";
 /// I/O failure stops the sweep: no new run starts, and it is the error.
 pub fn run_all(
     runs: &[&PlannedRun],
+    source: &str,
     dir: &Path,
     jobs: usize,
     done_before: usize,
@@ -157,7 +174,7 @@ pub fn run_all(
             if stop.load(std::sync::atomic::Ordering::SeqCst) {
                 return;
             }
-            let s = match run_one(r, dir) {
+            let s = match run_one(r, dir, source) {
                 Ok(s) => s,
                 Err(e) => return fail(e),
             };
@@ -387,7 +404,7 @@ fn markdown(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f64) -> 
         info.plan_hash,
         info.seed
     );
-    // failures by check, then the worst runs
+    // failures by check, by signature, then the worst runs
     let mut by_check: std::collections::BTreeMap<&str, usize> = Default::default();
     for r in summaries {
         if r.verdict == "error" {
@@ -401,6 +418,28 @@ fn markdown(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f64) -> 
         s += "| failed check | runs |\n|---|---|\n";
         for (c, n) in &by_check {
             s += &format!("| `{c}` | {n} |\n");
+        }
+        s += "\n";
+    }
+    let mut sigs: Vec<(String, Vec<&RunSummary>)> = Vec::new();
+    for r in summaries.iter().filter(|r| r.verdict != "pass") {
+        let k = crate::report::summary::signature(r);
+        match sigs.iter_mut().find(|g| g.0 == k) {
+            Some(g) => g.1.push(r),
+            None => sigs.push((k, vec![r])),
+        }
+    }
+    sigs.sort_by(|a, b| b.1.len().cmp(&a.1.len()));
+    if !sigs.is_empty() {
+        s += "| failure signature | runs | e.g. (`quadpulley run --from-sweep SWEEP --id ID`) |\n|---|---|---|\n";
+        for (k, rs) in &sigs {
+            let ids: Vec<String> = rs.iter().take(3).map(|r| format!("`{}`", r.id)).collect();
+            s += &format!(
+                "| {} | {} | {} |\n",
+                k.replace('|', "/"),
+                rs.len(),
+                ids.join(", ")
+            );
         }
         s += "\n";
     }

@@ -1,0 +1,252 @@
+//! What people see: the run's MCAP file read back with the `mcap` crate, and the run and sweep
+//! pages rendered in headless Chromium (when it is installed): no console errors, the replay
+//! moves the bodies, every link resolves.
+
+mod common;
+
+use common::{bin, fixture, tmp};
+use std::path::{Path, PathBuf};
+
+fn run_world(world: &Path, out: &Path) {
+    let o = bin()
+        .args(["run", "-q"])
+        .arg(world)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(
+        matches!(o.status.code(), Some(0 | 1)),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+#[test]
+fn the_mcap_file_reads_back_with_the_run_in_it() {
+    let root = tmp("mcap");
+    let out = root.join("run");
+    let world = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/two-tunnels.toml");
+    run_world(&world, &out);
+    let bytes = std::fs::read(out.join("flight.mcap")).unwrap();
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let rows: Vec<Vec<String>> = csv
+        .lines()
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    let col = |name: &str| rows[0].iter().position(|c| c == name).unwrap();
+    let mut scenes = Vec::new();
+    let mut states = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let schema = m.channel.schema.as_ref().unwrap();
+        assert_eq!(schema.encoding, "jsonschema");
+        assert_eq!(m.channel.message_encoding, "json");
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        match (m.channel.topic.as_str(), schema.name.as_str()) {
+            ("/scene", "foxglove.SceneUpdate") => scenes.push((m.log_time, v)),
+            ("/state", "quadpulley.State") => states.push((m.log_time, v)),
+            other => panic!("unexpected channel {other:?}"),
+        }
+    }
+    // one message per control step on each channel, at the step's simulated time
+    assert_eq!(states.len(), rows.len() - 1);
+    assert_eq!(scenes.len(), states.len());
+    for (k, (t, s)) in states.iter().enumerate() {
+        let row = &rows[k + 1];
+        let tc: f64 = row[col("t")].parse().unwrap();
+        assert_eq!(*t, (tc * 1e9).round() as u64, "step {k}");
+        let x: f64 = row[col("xL")].parse().unwrap();
+        assert!((s["load_position_m"][0].as_f64().unwrap() - x).abs() < 1e-6);
+    }
+    // the scene: the plates where the world has them, the vehicle's box at the quadrotor
+    let (_, mid) = &scenes[scenes.len() / 2];
+    let (_, st) = &states[states.len() / 2];
+    let ents = mid["entities"].as_array().unwrap();
+    let plates = &ents.iter().find(|e| e["id"] == "plates").unwrap()["cubes"];
+    assert_eq!(plates.as_array().unwrap().len(), 4);
+    let vehicle = ents.iter().find(|e| e["id"] == "vehicle").unwrap();
+    let cube = &vehicle["cubes"][0]["pose"]["position"];
+    for (i, a) in ["x", "y", "z"].iter().enumerate() {
+        assert_eq!(
+            cube[a].as_f64(),
+            st["quadrotor_position_m"][i].as_f64(),
+            "{a}"
+        );
+    }
+    let q = &vehicle["cubes"][0]["pose"]["orientation"];
+    let norm: f64 = ["x", "y", "z", "w"]
+        .iter()
+        .map(|k| q[k].as_f64().unwrap().powi(2))
+        .sum();
+    assert!((norm - 1.0).abs() < 1e-9);
+    let plan = &ents.iter().find(|e| e["id"] == "plan").unwrap()["lines"][0]["points"];
+    assert!(plan.as_array().unwrap().len() >= 8);
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// The Chromium binary, if installed.
+fn chromium() -> Option<PathBuf> {
+    [
+        "/usr/bin/chromium",
+        "/usr/bin/chromium-browser",
+        "/usr/bin/google-chrome",
+    ]
+    .iter()
+    .map(PathBuf::from)
+    .find(|p| p.is_file())
+}
+
+/// The page's DOM after its scripts ran, and what the browser logged.
+fn render(chrome: &Path, page: &Path, fragment: &str, profile: &Path) -> (String, String) {
+    let url = format!("file://{}{fragment}", page.display());
+    let o = std::process::Command::new(chrome)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--enable-logging=stderr",
+            "--v=0",
+            "--virtual-time-budget=3000",
+        ])
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .arg("--dump-dom")
+        .arg(&url)
+        .output()
+        .unwrap();
+    (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+/// Lines of the browser's log that report a page error.
+fn page_errors(log: &str) -> Vec<&str> {
+    log.lines()
+        .filter(|l| l.contains("CONSOLE") || l.contains("Uncaught"))
+        .filter(|l| {
+            let l = l.to_ascii_lowercase();
+            l.contains("error") || l.contains("uncaught")
+        })
+        .collect()
+}
+
+/// Every local `href` of a page resolves to a file.
+fn dead_links(dom: &str, dir: &Path) -> Vec<String> {
+    let mut dead = Vec::new();
+    for part in dom.split("href=\"").skip(1) {
+        let href = part.split('"').next().unwrap_or("");
+        if href.starts_with('#') || href.contains("://") || href.is_empty() {
+            continue;
+        }
+        let path = href.split('#').next().unwrap().replace("&amp;", "&");
+        if !dir.join(&path).exists() {
+            dead.push(href.to_string());
+        }
+    }
+    dead
+}
+
+#[test]
+fn the_pages_render_in_chromium_and_the_replay_moves_the_bodies() {
+    let Some(chrome) = chromium() else {
+        eprintln!(
+            "skipped: Chromium is not installed (apt-get install chromium; .ci/run installs it)"
+        );
+        return;
+    };
+    let root = tmp("browser");
+    let out = root.join("run");
+    let world = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/two-tunnels.toml");
+    run_world(&world, &out);
+    let page = out.join("report.html");
+    let (dom, log) = render(&chrome, &page, "#selftest", &root.join("profile"));
+    assert!(page_errors(&log).is_empty(), "{:?}", page_errors(&log));
+    let attr = dom
+        .split("data-selftest=\"")
+        .nth(1)
+        .and_then(|s| s.split('"').next())
+        .unwrap_or_else(|| panic!("the replay did not run: {}", &dom[..dom.len().min(400)]))
+        .replace("&quot;", "\"");
+    let st: serde_json::Value = serde_json::from_str(&attr).unwrap();
+    assert!(st["frames"].as_u64().unwrap() > 100, "{st}");
+    assert_eq!(st["views"], 2, "{st}");
+    assert!(
+        st["cursors"].as_u64().unwrap() >= 6,
+        "a cursor on every plot over time: {st}"
+    );
+    assert_ne!(st["start"], st["middle"], "the load moved: {st}");
+    assert!(st["readout"].as_str().unwrap().contains("cable"), "{st}");
+    assert!(
+        dead_links(&dom, &out).is_empty(),
+        "{:?}",
+        dead_links(&dom, &out)
+    );
+
+    // a sweep page and a run page of it: no errors, every link resolves (back links included)
+    let sw = root.join("sweep");
+    let o = bin()
+        .arg("sweep")
+        .arg(fixture("sweep-small.toml"))
+        .arg("--out")
+        .arg(&sw)
+        .output()
+        .unwrap();
+    assert!(matches!(o.status.code(), Some(0 | 1)));
+    let (dom, log) = render(&chrome, &sw.join("report.html"), "", &root.join("profile"));
+    assert!(page_errors(&log).is_empty(), "{:?}", page_errors(&log));
+    assert!(dom.contains("runs/"), "the sweep page links its runs");
+    assert!(
+        dead_links(&dom, &sw).is_empty(),
+        "{:?}",
+        dead_links(&dom, &sw)
+    );
+    let first = std::fs::read_dir(sw.join("runs"))
+        .unwrap()
+        .flatten()
+        .next()
+        .unwrap()
+        .path();
+    let (dom, log) = render(
+        &chrome,
+        &first.join("report.html"),
+        "",
+        &root.join("profile"),
+    );
+    assert!(page_errors(&log).is_empty(), "{:?}", page_errors(&log));
+    assert!(
+        dom.contains("../../report.html"),
+        "a run page links back to its sweep"
+    );
+    assert!(
+        dead_links(&dom, &first).is_empty(),
+        "{:?}",
+        dead_links(&dom, &first)
+    );
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn a_page_error_would_be_seen() {
+    // the check above is not vacuous: a page that throws is reported in the log
+    let Some(chrome) = chromium() else {
+        eprintln!("skipped: Chromium is not installed");
+        return;
+    };
+    let root = tmp("browser-error");
+    std::fs::create_dir_all(&root).unwrap();
+    let page = root.join("bad.html");
+    std::fs::write(
+        &page,
+        "<!DOCTYPE html><html><body><script>null.x = 1;</script></body></html>",
+    )
+    .unwrap();
+    let (_, log) = render(&chrome, &page, "", &root.join("profile"));
+    assert!(!page_errors(&log).is_empty(), "{log}");
+    std::fs::remove_dir_all(&root).unwrap();
+}

@@ -113,6 +113,8 @@ fn render(chrome: &Path, page: &Path, fragment: &str, profile: &Path) -> (String
             "--enable-logging=stderr",
             "--v=0",
             "--virtual-time-budget=3000",
+            // a phone's width
+            "--window-size=390,844",
         ])
         .arg(format!("--user-data-dir={}", profile.display()))
         .arg("--dump-dom")
@@ -175,13 +177,18 @@ fn the_pages_render_in_chromium_and_the_replay_moves_the_bodies() {
         .replace("&quot;", "\"");
     let st: serde_json::Value = serde_json::from_str(&attr).unwrap();
     assert!(st["frames"].as_u64().unwrap() > 100, "{st}");
-    assert_eq!(st["views"], 2, "{st}");
+    assert_eq!(st["views"], 3, "side, zoom and top views: {st}");
     assert!(
         st["cursors"].as_u64().unwrap() >= 6,
         "a cursor on every plot over time: {st}"
     );
     assert_ne!(st["start"], st["middle"], "the load moved: {st}");
     assert!(st["readout"].as_str().unwrap().contains("cable"), "{st}");
+    // at a phone's width the page does not scroll sideways (its tables scroll in their boxes)
+    assert!(
+        st["page_width"].as_u64().unwrap() <= st["window_width"].as_u64().unwrap(),
+        "{st}"
+    );
     assert!(
         dead_links(&dom, &out).is_empty(),
         "{:?}",

@@ -79,6 +79,15 @@ fn svg_or_note(r: Result<String, String>) -> String {
     }
 }
 
+/// A point for a person: (x, y, z) to the millimetre.
+fn point(p: [f64; 3]) -> String {
+    let c = |v: f64| {
+        let s = format!("{v:.3}");
+        if s == "-0.000" { "0.000".into() } else { s }
+    };
+    format!("({}, {}, {})", c(p[0]), c(p[1]), c(p[2]))
+}
+
 fn f(v: Option<f64>, d: usize) -> String {
     v.map_or("-".into(), |x| format!("{x:.d$}"))
 }
@@ -134,23 +143,23 @@ pub fn run_page_in(world: &World, r: &RunResult, rep: &Report, ctx: Option<&RunC
             esc(&c.message)
         );
     }
-    b += "</table>\n<h2>Clearance per body (true geometry, parry)</h2>\n<table><tr><th class=l>body</th><th>min (m)</th><th>t (s)</th><th class=l>obstacle</th><th class=l>witness on body (m)</th><th class=l>witness on obstacle (m)</th></tr>\n";
+    b += "</table>\n<h2>Clearance per body (true geometry, parry)</h2>\n<table><tr><th class=l>body</th><th>closest (mm)</th><th>t (s)</th><th class=l>obstacle</th><th class=l>witness on body (x, y, z m)</th><th class=l>witness on obstacle (x, y, z m)</th></tr>\n";
     for (i, m) in r.body_clearance.iter().enumerate() {
         match m {
             Some(m) => {
                 b += &format!(
-                    "<tr><td class=l>{}</td><td class=\"{}\">{:.4}</td><td>{:.3}</td><td class=l>{}</td><td class=l>{:.3?}</td><td class=l>{:.3?}</td></tr>\n",
+                    "<tr><td class=l>{}</td><td class=\"{}\">{:.1}</td><td>{:.3}</td><td class=l>{}</td><td class=l>{}</td><td class=l>{}</td></tr>\n",
                     BODY_NAMES[i],
                     if m.min_m >= world.spec.gate.min_clearance_m {
                         "pass"
                     } else {
                         "fail"
                     },
-                    m.min_m,
+                    1000.0 * m.min_m,
                     m.t_s,
                     esc(&m.obstacle),
-                    m.witness_body,
-                    m.witness_obstacle
+                    point(m.witness_body),
+                    point(m.witness_obstacle)
                 )
             }
             None => {
@@ -163,13 +172,13 @@ pub fn run_page_in(world: &World, r: &RunResult, rep: &Report, ctx: Option<&RunC
     }
     if let Some(m) = &r.self_clearance {
         b += &format!(
-            "<tr><td class=l>load to quadrotor's box</td><td class=\"{}\">{:.4}</td><td>{:.3}</td><td class=l>{}</td><td class=l>{:.3?}</td><td class=l>{:.3?}</td></tr>\n",
+            "<tr><td class=l>load to quadrotor's box</td><td class=\"{}\">{:.1}</td><td>{:.3}</td><td class=l>{}</td><td class=l>{}</td><td class=l>{}</td></tr>\n",
             if m.min_m > 0.0 { "pass" } else { "fail" },
-            m.min_m,
+            1000.0 * m.min_m,
             m.t_s,
             esc(&m.obstacle),
-            m.witness_body,
-            m.witness_obstacle
+            point(m.witness_body),
+            point(m.witness_obstacle)
         );
     }
     b += "</table>\n";
@@ -186,16 +195,16 @@ pub fn run_page_in(world: &World, r: &RunResult, rep: &Report, ctx: Option<&RunC
     if r.collisions.is_empty() {
         b += "<p>None.</p>\n";
     } else {
-        b += "<table><tr><th class=l>body</th><th class=l>obstacle</th><th>start (s)</th><th>duration (s)</th><th>deepest (m)</th><th class=l>where (m)</th></tr>\n";
+        b += "<table><tr><th class=l>body</th><th class=l>obstacle</th><th>start (s)</th><th>duration (s)</th><th>deepest (mm)</th><th class=l>where (x, y, z m)</th></tr>\n";
         for c in &r.collisions {
             b += &format!(
-                "<tr><td class=l>{}</td><td class=l>{}</td><td>{:.3}</td><td>{:.3}</td><td class=fail>{:.4}</td><td class=l>{:.3?}</td></tr>\n",
+                "<tr><td class=l>{}</td><td class=l>{}</td><td>{:.3}</td><td>{:.3}</td><td class=fail>{:.1}</td><td class=l>{}</td></tr>\n",
                 c.body,
                 esc(&c.obstacle),
                 c.start_s,
                 c.duration_s,
-                c.max_penetration_m,
-                c.at
+                1000.0 * c.max_penetration_m,
+                point(c.at)
             );
         }
         b += "</table>\n";
@@ -219,6 +228,7 @@ pub fn run_page_in(world: &World, r: &RunResult, rep: &Report, ctx: Option<&RunC
     b += REPLAY_CONTROLS;
     b += "<h2>Views</h2>\n<p>Plates at their thickness; the quadrotor's box at its attitude and the load's ball to scale every 0.4 s and at each collision's start; crosses where a body met a plate. In the replay, the dashed lines ahead of the bodies are the plan the MPC held at that time.</p>\n";
     b += &fig("side_view");
+    b += &fig("side_zoom");
     b += &fig("top_view");
     b += &fig("clearance");
     b += "<h2>Attitude and solve time</h2>\n";
@@ -397,7 +407,10 @@ const REPLAY_SCRIPT: &str = r#"<script>
     var name = div.getAttribute('data-fig'), svg = div.querySelector('svg');
     if (!svg) { return; }
     if (D.views[name]) {
-      var V = D.views[name], g = mk(svg, 'g', {'class': 'rp-bodies'});
+      var V = D.views[name], cid = 'rp-clip-' + name;
+      var cp = mk(svg, 'clipPath', {id: cid});
+      mk(cp, 'rect', {x: V.area[0], y: V.area[1], width: V.area[2] - V.area[0], height: V.area[3] - V.area[1]});
+      var g = mk(svg, 'g', {'class': 'rp-bodies', 'clip-path': 'url(#' + cid + ')'});
       views.push({V: V, planL: mk(g, 'polyline', {fill: 'none', stroke: '#1f4fd8', 'stroke-width': 2, 'stroke-dasharray': '6 4'}),
         planQ: mk(g, 'polyline', {fill: 'none', stroke: '#d62728', 'stroke-width': 2, 'stroke-dasharray': '6 4'}),
         cable: mk(g, 'line', {stroke: '#333', 'stroke-width': 2}),

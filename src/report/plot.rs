@@ -54,6 +54,8 @@ pub struct ViewFrames {
     pub plan_load: Vec<Vec<[i32; 2]>>,
     /// The planned quadrotor path per sample.
     pub plan_quad: Vec<Vec<[i32; 2]>>,
+    /// The plotting area (x0, y0, x1, y1), to clip the replay's drawing to.
+    pub area: [i32; 4],
 }
 
 fn time_axis<DB: DrawingBackend>(
@@ -93,9 +95,16 @@ pub fn figures(world: &World, r: &RunResult) -> Result<Vec<(&'static str, Figure
     Ok(vec![
         (
             "side_view.svg",
-            plan_view(world, r, 0, 2, "side view (x-z)")?,
+            plan_view(world, r, 0, 2, "side view (x-z)", false)?,
         ),
-        ("top_view.svg", plan_view(world, r, 0, 1, "top view (x-y)")?),
+        (
+            "side_zoom.svg",
+            plan_view(world, r, 0, 2, "side view, zoom on the obstacles", true)?,
+        ),
+        (
+            "top_view.svg",
+            plan_view(world, r, 0, 1, "top view (x-y)", false)?,
+        ),
         ("clearance.svg", clearance_fig(world, r)?),
         ("cable_length.svg", cable_length_fig(world, r)?),
         ("inputs.svg", inputs_fig(world, r)?),
@@ -174,12 +183,12 @@ fn convex_hull(pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
 
 /// Side view (x-z): plates, load and quadrotor paths, the cable every 0.4 s, collisions.
 pub fn side_view(world: &World, r: &RunResult) -> PlotResult {
-    plan_view(world, r, 0, 2, "side view (x-z)").map(|f| f.svg)
+    plan_view(world, r, 0, 2, "side view (x-z)", false).map(|f| f.svg)
 }
 
 /// Top view (x-y): plate footprints, load and quadrotor paths, the cable every 0.4 s, collisions.
 pub fn top_view(world: &World, r: &RunResult) -> PlotResult {
-    plan_view(world, r, 0, 1, "top view (x-y)").map(|f| f.svg)
+    plan_view(world, r, 0, 1, "top view (x-y)", false).map(|f| f.svg)
 }
 
 /// A view on axes `h` (horizontal) and `v` (vertical). A plate whose normal is one of the view's
@@ -190,14 +199,38 @@ fn plan_view(
     h: usize,
     v: usize,
     title: &str,
+    zoom: bool,
 ) -> Result<Figure, String> {
     const AXES: [&str; 3] = ["x (m)", "y (m)", "z (m)"];
-    let (load, quad, hs, vs) = projected(world, r, h, v);
-    let (x0, x1) = bounds(&hs, 0.3);
-    let (y0, y1) = bounds(&vs, 0.3);
-    let width = 1000u32;
-    let height =
-        ((width as f64 - 120.0) * (y1 - y0) / (x1 - x0) + 120.0).clamp(300.0, 900.0) as u32;
+    let (load, quad, mut hs, mut vs) = projected(world, r, h, v);
+    if zoom && !world.plates.is_empty() {
+        // the plates and 0.4 m around them
+        (hs, vs) = (Vec::new(), Vec::new());
+        for p in &world.plates {
+            let (c, e) = (p.center(0.0), p.half_extents());
+            hs.extend([c[h] - e[h] - 0.4, c[h] + e[h] + 0.4]);
+            vs.extend([c[v] - e[v] - 0.4, c[v] + e[v] + 0.4]);
+        }
+    }
+    let pad = if zoom { 0.0 } else { 0.3 };
+    let (x0, mut x1) = bounds(&hs, pad);
+    let (mut y0, mut y1) = bounds(&vs, pad);
+    // the aspect ratio kept: a metre is as long across as up
+    let mut width = 1000.0f64;
+    let ratio = (y1 - y0) / (x1 - x0);
+    let mut height = (width - 120.0) * ratio + 120.0;
+    if height > 900.0 {
+        height = 900.0;
+        width = ((height - 120.0) / ratio + 120.0).max(400.0);
+        x1 = x0 + (width - 120.0) * (y1 - y0) / (height - 120.0);
+    } else if height < 300.0 {
+        // a flat scene: more height above and below, at the same scale
+        let extra = (300.0 - height) / (width - 120.0) * (x1 - x0);
+        y0 -= 0.5 * extra;
+        y1 += 0.5 * extra;
+        height = 300.0;
+    }
+    let (width, height) = (width as u32, height as u32);
     let mut fr = ViewFrames::default();
     let mut s = String::new();
     {
@@ -211,6 +244,7 @@ fn plan_view(
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(err)?;
         c.configure_mesh()
+            .label_style(("sans-serif", 13))
             .max_light_lines(1)
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
@@ -262,6 +296,12 @@ fn plan_view(
         let mut snaps: Vec<usize> = (0..load.len()).step_by(every).collect();
         for k in &r.collisions {
             if let Some(i) = r.samples.iter().rposition(|s| s.t <= k.start_s) {
+                snaps.push(i);
+            }
+        }
+        // and at each body's closest approach (its deepest point, if it collided)
+        for m in r.body_clearance.iter().flatten() {
+            if let Some(i) = r.samples.iter().rposition(|s| s.t <= m.t_s) {
                 snaps.push(i);
             }
         }
@@ -327,6 +367,45 @@ fn plan_view(
             .label(name)
             .legend(move |(x, y)| Cross::new((x + 10, y), 6, col.stroke_width(3)));
         }
+        // time ticks on the load's path, every second
+        let mut k = 1.0;
+        while let Some(i) = r.samples.iter().position(|m| m.t >= k - 1e-9) {
+            let p = load[i];
+            c.draw_series([Circle::new(p, 3, BLACK.filled())])
+                .map_err(err)?;
+            c.draw_series([Text::new(
+                format!("{k:.0} s"),
+                p,
+                ("sans-serif", 12).into_font().color(&BLACK.mix(0.8)),
+            )])
+            .map_err(err)?;
+            k += 1.0;
+        }
+        // the witness segment of each body's closest approach, labelled
+        for (b, m) in r.body_clearance.iter().enumerate() {
+            let Some(m) = m else { continue };
+            if m.min_m > 0.2 {
+                continue;
+            }
+            let col = [RED, RGBColor(90, 90, 90), BLUE][b];
+            let a = (m.witness_body[h], m.witness_body[v]);
+            let o = (m.witness_obstacle[h], m.witness_obstacle[v]);
+            c.draw_series(LineSeries::new([a, o], col.stroke_width(2)))
+                .map_err(err)?;
+            c.draw_series([Circle::new(o, 3, col.filled())])
+                .map_err(err)?;
+            c.draw_series([Text::new(
+                format!(
+                    "{} {:.0} mm at {:.2} s",
+                    crate::sim::audit::BODY_NAMES[b],
+                    1000.0 * m.min_m,
+                    m.t_s
+                ),
+                a,
+                ("sans-serif", 13).into_font().color(&col),
+            )])
+            .map_err(err)?;
+        }
         c.configure_series_labels()
             .border_style(BLACK)
             .background_style(WHITE.mix(0.9))
@@ -338,6 +417,8 @@ fn plan_view(
             [a, b]
         };
         fr.ball = ball_px;
+        let (xr, yr) = c.plotting_area().get_pixel_range();
+        fr.area = [xr.start, yr.start, xr.end, yr.end];
         for (i, smp) in r.samples.iter().enumerate() {
             let x = &smp.x;
             let q = quad[i];
@@ -417,6 +498,7 @@ fn clearance_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
             .build_cartesian_2d(0.0..t1, (lo - 0.02)..(cap + 0.02))
             .map_err(err)?;
         c.configure_mesh()
+            .label_style(("sans-serif", 13))
             .max_light_lines(1)
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
@@ -511,6 +593,7 @@ fn mismatch_fig(r: &RunResult) -> Result<Figure, String> {
                 .build_cartesian_2d(0.0..t1, (lo..hi).log_scale())
                 .map_err(err)?;
             c.configure_mesh()
+                .label_style(("sans-serif", 13))
                 .x_label_formatter(&tick)
                 .y_label_formatter(&tick)
                 .y_max_light_lines(0)
@@ -543,6 +626,7 @@ fn mismatch_fig(r: &RunResult) -> Result<Figure, String> {
             .build_cartesian_2d(0.0..t1, (lo..hi).log_scale())
             .map_err(err)?;
         c.configure_mesh()
+            .label_style(("sans-serif", 13))
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
             .y_max_light_lines(0)
@@ -600,6 +684,7 @@ fn cable_length_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
             .build_cartesian_2d(0.0..t1, (lo - 0.05)..(hi + 0.05))
             .map_err(err)?;
         c.configure_mesh()
+            .label_style(("sans-serif", 13))
             .max_light_lines(1)
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
@@ -669,6 +754,7 @@ fn inputs_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
                 .build_cartesian_2d(0.0..t1, y0..y1)
                 .map_err(err)?;
             c.configure_mesh()
+                .label_style(("sans-serif", 13))
                 .max_light_lines(1)
                 .x_label_formatter(&tick)
                 .y_label_formatter(&tick)

@@ -6,7 +6,7 @@ mod common;
 
 use common::{bin, fixture, tmp};
 use std::path::Path;
-use std::process::{Output, Stdio};
+use std::process::Output;
 
 fn falsify(spec: &Path, out: &Path, extra: &[&str]) -> Output {
     bin()
@@ -167,39 +167,20 @@ fn an_interrupted_search_resumes_from_its_evaluations() {
     );
     let out = root.join("killed");
     let partial = root.join("killed.partial");
-    let mut killed = false;
-    for _attempt in 0..5 {
-        let mut child = bin()
-            .args([
-                "falsify",
-                spec.to_str().unwrap(),
-                "--jobs",
-                "1",
-                "--restart",
-                "--out",
-            ])
-            .arg(&out)
-            .stderr(Stdio::null())
-            .stdout(Stdio::null())
-            .spawn()
-            .unwrap();
-        let t0 = std::time::Instant::now();
-        loop {
-            let lines = std::fs::read_to_string(partial.join("falsify.jsonl.partial"))
-                .map_or(0, |t| t.lines().count());
-            if lines >= 3 || t0.elapsed().as_secs() > 60 {
-                break;
-            }
-            std::thread::sleep(std::time::Duration::from_millis(2));
-        }
-        child.kill().unwrap(); // SIGKILL
-        child.wait().unwrap();
-        if !out.exists() {
-            killed = true;
-            break;
-        }
-        std::fs::remove_dir_all(&out).unwrap();
-    }
+    let killed = common::kill_after_lines(
+        &[
+            "falsify".as_ref(),
+            spec.as_os_str(),
+            "--jobs".as_ref(),
+            "1".as_ref(),
+            "--restart".as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ],
+        &partial.join("falsify.jsonl.partial"),
+        3,
+        &out,
+    );
     assert!(
         killed,
         "the search always finished before it could be killed"

@@ -381,32 +381,19 @@ fn a_killed_sweep_resumes_to_the_same_result() {
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let out = root.join("killed");
     let partial = root.join("killed.partial");
-    let mut killed = false;
-    for _attempt in 0..5 {
-        let mut child = bin()
-            .args(["sweep", spec.to_str().unwrap(), "--jobs", "1", "--out"])
-            .arg(&out)
-            .stderr(Stdio::null())
-            .stdout(Stdio::null())
-            .spawn()
-            .unwrap();
-        let t0 = std::time::Instant::now();
-        loop {
-            let lines = std::fs::read_to_string(partial.join("runs.jsonl.partial"))
-                .map_or(0, |t| t.lines().count());
-            if lines >= 2 || t0.elapsed().as_secs() > 60 {
-                break;
-            }
-            std::thread::sleep(std::time::Duration::from_millis(2));
-        }
-        child.kill().unwrap(); // SIGKILL
-        child.wait().unwrap();
-        if !out.exists() {
-            killed = true;
-            break;
-        }
-        std::fs::remove_dir_all(&out).unwrap();
-    }
+    let killed = common::kill_after_lines(
+        &[
+            os("sweep"),
+            spec.as_os_str(),
+            os("--jobs"),
+            os("1"),
+            os("--out"),
+            out.as_os_str(),
+        ],
+        &partial.join("runs.jsonl.partial"),
+        2,
+        &out,
+    );
     assert!(
         killed,
         "the sweep always finished before it could be killed"

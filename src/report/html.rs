@@ -19,7 +19,7 @@ th{background:#f2f2f2}td.l,th.l{text-align:left}.pass{color:#080;font-weight:bol
 #rp-slider{width:min(60vw,600px);vertical-align:middle}.small{font-size:12px;color:#444}\
 .tag{display:inline-block;background:#fbe9e9;color:#900;border-radius:3px;padding:0 5px;margin:1px;font-size:12px}\
 figure.facet{display:inline-block;margin:4px 12px 4px 0;vertical-align:top}figcaption{font-size:12px;text-align:center}\
-.legend{font-size:12px;margin:4px 0}.sw{display:inline-block;width:60px;height:10px;vertical-align:middle;margin:0 4px}\
+td.l:last-child{min-width:14em}.legend{font-size:12px;margin:4px 0}.sw{display:inline-block;width:60px;height:10px;vertical-align:middle;margin:0 4px}\
 details summary{cursor:pointer;color:#06c}";
 
 /// Escapes text for HTML.

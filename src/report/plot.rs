@@ -153,6 +153,30 @@ fn projected(
     (load, quad, hs, vs)
 }
 
+/// The quadrotor's box at the attitude of state `x`, centred at `q` (in the view's axes `h`,
+/// `v`): the outline of its 8 corners in the view.
+fn box_outline(
+    x: &crate::model::State,
+    q: (f64, f64),
+    half: [f64; 3],
+    h: usize,
+    v: usize,
+) -> Vec<(f64, f64)> {
+    let rot = crate::model::rotation(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
+    let corners: Vec<(f64, f64)> = (0..8)
+        .map(|k| {
+            let e = [
+                if k & 1 == 0 { -half[0] } else { half[0] },
+                if k & 2 == 0 { -half[1] } else { half[1] },
+                if k & 4 == 0 { -half[2] } else { half[2] },
+            ];
+            let w = |row: usize| (0..3).map(|j| rot[row][j] * e[j]).sum::<f64>();
+            (q.0 + w(h), q.1 + w(v))
+        })
+        .collect();
+    convex_hull(&corners)
+}
+
 /// The convex hull of a few points, counter-clockwise (Andrew's monotone chain).
 fn convex_hull(pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
     let mut p = pts.to_vec();
@@ -311,20 +335,7 @@ fn plan_view(
         for &i in &snaps {
             let (l, q) = (load[i], quad[i]);
             c.draw_series(LineSeries::new([l, q], cable)).map_err(err)?;
-            let x = &r.samples[i].x;
-            let rot = crate::model::rotation(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
-            let corners: Vec<(f64, f64)> = (0..8)
-                .map(|k| {
-                    let e = [
-                        if k & 1 == 0 { -half[0] } else { half[0] },
-                        if k & 2 == 0 { -half[1] } else { half[1] },
-                        if k & 4 == 0 { -half[2] } else { half[2] },
-                    ];
-                    let w = |row: usize| (0..3).map(|j| rot[row][j] * e[j]).sum::<f64>();
-                    (q.0 + w(h), q.1 + w(v))
-                })
-                .collect();
-            let hull = convex_hull(&corners);
+            let hull = box_outline(&r.samples[i].x, q, half, h, v);
             c.draw_series([Polygon::new(hull.clone(), RED.mix(0.25).filled())])
                 .map_err(err)?;
             let mut outline = hull;
@@ -420,24 +431,15 @@ fn plan_view(
         let (xr, yr) = c.plotting_area().get_pixel_range();
         fr.area = [xr.start, yr.start, xr.end, yr.end];
         for (i, smp) in r.samples.iter().enumerate() {
-            let x = &smp.x;
             let q = quad[i];
-            let rot = crate::model::rotation(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
-            let corners: Vec<(f64, f64)> = (0..8)
-                .map(|k| {
-                    let e = [
-                        if k & 1 == 0 { -half[0] } else { half[0] },
-                        if k & 2 == 0 { -half[1] } else { half[1] },
-                        if k & 4 == 0 { -half[2] } else { half[2] },
-                    ];
-                    let w = |row: usize| (0..3).map(|j| rot[row][j] * e[j]).sum::<f64>();
-                    (q.0 + w(h), q.1 + w(v))
-                })
-                .collect();
             fr.load.push(px(load[i]));
             fr.quad.push(px(q));
-            fr.hull
-                .push(convex_hull(&corners).into_iter().map(px).collect());
+            fr.hull.push(
+                box_outline(&smp.x, q, half, h, v)
+                    .into_iter()
+                    .map(px)
+                    .collect(),
+            );
             fr.plan_load
                 .push(smp.plan.iter().map(|n| px((n[0][h], n[0][v]))).collect());
             fr.plan_quad

@@ -22,3 +22,31 @@ pub fn tmp(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     d
 }
+
+/// Starts `args` up to five times and SIGKILLs it once `file` holds `lines` lines; true when a
+/// kill came before the command finished (`out`, its output folder, does not exist then).
+pub fn kill_after_lines(args: &[&std::ffi::OsStr], file: &Path, lines: usize, out: &Path) -> bool {
+    for _attempt in 0..5 {
+        let mut child = bin()
+            .args(args)
+            .stderr(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let t0 = std::time::Instant::now();
+        loop {
+            let n = std::fs::read_to_string(file).map_or(0, |t| t.lines().count());
+            if n >= lines || t0.elapsed().as_secs() > 60 {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+        child.kill().unwrap(); // SIGKILL
+        child.wait().unwrap();
+        if !out.exists() {
+            return true;
+        }
+        std::fs::remove_dir_all(out).unwrap();
+    }
+    false
+}

@@ -520,15 +520,30 @@ fn histogram(title: &str, values: &[f64], unit: &str) -> String {
             c
         );
     }
+    // the axes: runs up, the value across, with its ends and, where it is inside, zero
     s += &format!(
-        "<text x=\"30\" y=\"{:.0}\" font-size=\"11\">{:.4} {unit}</text><text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"end\">{:.4} {unit}</text><text x=\"4\" y=\"34\" font-size=\"11\">{}</text></svg>",
-        h + 42.0,
+        "<line x1=\"29\" y1=\"25\" x2=\"29\" y2=\"{b:.0}\" stroke=\"#333\"/><line x1=\"29\" y1=\"{b:.0}\" x2=\"{:.0}\" y2=\"{b:.0}\" stroke=\"#333\"/><text x=\"25\" y=\"30\" font-size=\"11\" text-anchor=\"end\">{}</text><text x=\"25\" y=\"{b:.0}\" font-size=\"11\" text-anchor=\"end\">0</text><text x=\"30\" y=\"{:.0}\" font-size=\"11\">{:.4} {unit}</text><text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"end\">{:.4} {unit}</text><text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"middle\">{} ({unit}); bars: runs</text>",
+        w - 10.0,
+        max as usize,
+        h + 40.0,
         lo,
         w - 10.0,
-        h + 42.0,
+        h + 40.0,
         hi,
-        max as usize
+        w / 2.0,
+        h + 40.0,
+        esc(title),
+        b = 25.0 + h
     );
+    if lo < 0.0 && hi > 0.0 {
+        let x0 = 30.0 + (w - 40.0) * (-lo) / (hi - lo);
+        s += &format!(
+            "<line x1=\"{x0:.1}\" y1=\"25\" x2=\"{x0:.1}\" y2=\"{:.0}\" stroke=\"#b00\" stroke-dasharray=\"4 3\"/><text x=\"{x0:.1}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"middle\">0</text>",
+            30.0 + h,
+            40.0 + h
+        );
+    }
+    s += "</svg>";
     s
 }
 
@@ -757,6 +772,16 @@ pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f6
         info.shard[0],
         info.shard[1]
     );
+    let mut by_worst: Vec<&RunSummary> = summaries.iter().collect();
+    by_worst.sort_by(|a, b| worst_key(a).total_cmp(&worst_key(b)));
+    if let Some(w) = by_worst.first().filter(|w| !w.headline.is_empty()) {
+        b += &format!(
+            "<p>{} run <a href=\"runs/{1}/report.html\">{1}</a>: {2}</p>\n",
+            if w.verdict == "pass" { "Closest" } else { "Worst" },
+            esc(&w.id),
+            esc(&w.headline)
+        );
+    }
     // how the runs failed
     let mut groups: Vec<(String, Vec<&RunSummary>)> = Vec::new();
     for r in summaries {

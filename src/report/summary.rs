@@ -51,6 +51,9 @@ pub struct RunSummary {
     pub failed_checks: Vec<String>,
     /// Key metrics (absent when the run broke).
     pub metrics: Option<Metrics>,
+    /// The run's verdict in one sentence that says why (as its page's banner).
+    #[serde(default)]
+    pub headline: String,
 }
 
 /// Key metrics of a run.

@@ -66,6 +66,7 @@ pub fn run_one(run: &PlannedRun, dir: &Path, source: &str) -> Result<RunSummary,
         reasons,
         failed_checks: Vec::new(),
         metrics: None,
+        headline: String::new(),
     };
     match outcome {
         Err(p) => {
@@ -91,6 +92,7 @@ pub fn run_one(run: &PlannedRun, dir: &Path, source: &str) -> Result<RunSummary,
                 s.failed_checks.push(c.name.into());
                 s.reasons.push(c.message.clone());
             }
+            s.headline = report::headline(&run.world, &r, &rep);
             let overall = r.true_clearance();
             let step: Vec<f64> = r.samples.iter().map(|x| x.info.time_ms).collect();
             let st = report::Stats::of(&step);
@@ -445,6 +447,9 @@ fn markdown(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f64) -> 
     }
     let mut worst: Vec<&RunSummary> = summaries.iter().collect();
     worst.sort_by(|a, b| worst_key(a).total_cmp(&worst_key(b)));
+    if let Some(w) = worst.first().filter(|w| w.verdict != "pass" && !w.headline.is_empty()) {
+        s += &format!("Worst run `{}`: {}\n\n", w.id, w.headline.replace('|', "/"));
+    }
     s += "| run | verdict | min clearance (m) | why |\n|---|---|---|---|\n";
     for r in worst.iter().take(10) {
         let c = r
@@ -457,11 +462,12 @@ fn markdown(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f64) -> 
             run_label(r),
             r.verdict,
             c,
-            r.reasons
-                .first()
-                .cloned()
-                .unwrap_or_default()
-                .replace('|', "/")
+            if r.headline.is_empty() {
+                r.reasons.first().cloned().unwrap_or_default()
+            } else {
+                r.headline.clone()
+            }
+            .replace('|', "/")
         );
     }
     s

@@ -194,6 +194,14 @@ fn the_pages_render_in_chromium_and_the_replay_moves_the_bodies() {
         "{:?}",
         dead_links(&dom, &out)
     );
+    // play moved the slider on its own (one second of virtual time, about 25 control steps)
+    let played: u64 = dom
+        .split("data-played=\"")
+        .nth(1)
+        .and_then(|s| s.split('"').next())
+        .and_then(|s| s.parse().ok())
+        .expect("the replay played");
+    assert!(played > 5, "play advanced {played} steps");
 
     // a sweep page and a run page of it: no errors, every link resolves (back links included)
     let sw = root.join("sweep");

@@ -449,19 +449,23 @@ const REPLAY_SCRIPT: &str = r#"<script>
       mm(r[13]) + ', cable ' + mm(r[14]) + ', load ' + mm(r[15]) + ' | planner ' + f(r[16], 2) + ' ms';
   }
   var timer = null, last = 0, pos = 0;
-  function tick(now) {
+  function tick() {
     if (timer === null) { return; }
-    pos += (now - last) / 1000 * parseFloat(speed.value) / D.dt;
+    // the clock itself, not the frame's time stamp (which can precede the click)
+    var now = performance.now();
+    pos += Math.max(0, now - last) / 1000 * parseFloat(speed.value) / D.dt;
     last = now;
     if (pos >= n - 1) { pos = n - 1; show(pos); stop(); return; }
     show(pos);
-    timer = requestAnimationFrame(tick);
+    timer = setTimeout(tick, 16);
   }
-  function stop() { if (timer !== null) { cancelAnimationFrame(timer); } timer = null; play.textContent = 'play'; }
+  // a timer rather than animation frames: it also runs where no frame is drawn (a hidden tab,
+  // a headless browser)
+  function stop() { if (timer !== null) { clearTimeout(timer); } timer = null; play.textContent = 'play'; }
   play.addEventListener('click', function () {
     if (timer !== null) { stop(); return; }
     pos = parseInt(slider.value, 10); if (pos >= n - 1) { pos = 0; }
-    play.textContent = 'pause'; last = performance.now(); timer = requestAnimationFrame(tick);
+    play.textContent = 'pause'; last = performance.now(); timer = setTimeout(tick, 16);
   });
   slider.addEventListener('input', function () { stop(); pos = parseInt(slider.value, 10); show(pos); });
   show(0);
@@ -472,6 +476,12 @@ const REPLAY_SCRIPT: &str = r#"<script>
     document.body.setAttribute('data-selftest', JSON.stringify({frames: n, views: views.length,
       cursors: cursors.length, start: a, middle: b, readout: out.textContent,
       page_width: document.documentElement.scrollWidth, window_width: window.innerWidth}));
+    // and play: from the start, the slider moves on its own
+    show(0);
+    play.click();
+    setTimeout(function () {
+      document.body.setAttribute('data-played', slider.value);
+    }, 1000);
   }
 })();
 </script>
@@ -777,7 +787,11 @@ pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f6
     if let Some(w) = by_worst.first().filter(|w| !w.headline.is_empty()) {
         b += &format!(
             "<p>{} run <a href=\"runs/{1}/report.html\">{1}</a>: {2}</p>\n",
-            if w.verdict == "pass" { "Closest" } else { "Worst" },
+            if w.verdict == "pass" {
+                "Closest"
+            } else {
+                "Worst"
+            },
             esc(&w.id),
             esc(&w.headline)
         );

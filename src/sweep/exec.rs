@@ -447,7 +447,10 @@ fn markdown(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f64) -> 
     }
     let mut worst: Vec<&RunSummary> = summaries.iter().collect();
     worst.sort_by(|a, b| worst_key(a).total_cmp(&worst_key(b)));
-    if let Some(w) = worst.first().filter(|w| w.verdict != "pass" && !w.headline.is_empty()) {
+    if let Some(w) = worst
+        .first()
+        .filter(|w| w.verdict != "pass" && !w.headline.is_empty())
+    {
         s += &format!("Worst run `{}`: {}\n\n", w.id, w.headline.replace('|', "/"));
     }
     s += "| run | verdict | min clearance (m) | why |\n|---|---|---|---|\n";

@@ -138,10 +138,14 @@ fn page_errors(log: &str) -> Vec<&str> {
         .collect()
 }
 
-/// Every local `href` of a page resolves to a file.
+/// Every local `href` and `src` of a page resolves to a file.
 fn dead_links(dom: &str, dir: &Path) -> Vec<String> {
     let mut dead = Vec::new();
-    for part in dom.split("href=\"").skip(1) {
+    let parts = dom
+        .split("href=\"")
+        .skip(1)
+        .chain(dom.split(" src=\"").skip(1));
+    for part in parts {
         let href = part.split('"').next().unwrap_or("");
         if href.starts_with('#') || href.contains("://") || href.is_empty() {
             continue;
@@ -216,6 +220,7 @@ fn the_pages_render_in_chromium_and_the_replay_moves_the_bodies() {
     let (dom, log) = render(&chrome, &sw.join("report.html"), "", &root.join("profile"));
     assert!(page_errors(&log).is_empty(), "{:?}", page_errors(&log));
     assert!(dom.contains("runs/"), "the sweep page links its runs");
+    assert!(dom.contains("side_view.svg"), "and shows their thumbnails");
     assert!(
         dead_links(&dom, &sw).is_empty(),
         "{:?}",

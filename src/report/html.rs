@@ -79,6 +79,19 @@ fn svg_or_note(r: Result<String, String>) -> String {
     }
 }
 
+/// A check's value in the unit a person reads: mm for clearances and the goal error, s, N, ms,
+/// and counts as whole numbers.
+fn check_value(name: &str, v: Option<f64>) -> String {
+    let Some(v) = v else { return "-".into() };
+    match name {
+        "clearance" | "goal" => format!("{:.1} mm", 1000.0 * v),
+        "run_completed" => format!("{v:.2} s"),
+        "slack_cable" => format!("{v:.3} N"),
+        "step_time" => format!("{v:.2} ms"),
+        _ => format!("{v:.0}"),
+    }
+}
+
 /// A point for a person: (x, y, z) to the millimetre.
 fn point(p: [f64; 3]) -> String {
     let c = |v: f64| {
@@ -138,8 +151,8 @@ pub fn run_page_in(world: &World, r: &RunResult, rep: &Report, ctx: Option<&RunC
             c.name,
             if c.passed { "pass" } else { "fail" },
             if c.passed { "ok" } else { "FAIL" },
-            f(c.value, 4),
-            f(c.threshold, 4),
+            check_value(c.name, c.value),
+            check_value(c.name, c.threshold),
             esc(&c.message)
         );
     }

@@ -510,8 +510,10 @@ fn cmd_margin(a: MarginArgs) -> Result<bool, CliError> {
                 cur = cur.get(idx.trim_end_matches(']').parse::<usize>().ok()?)?;
             }
         }
-        cur.as_f64()
+        Some((cur.as_f64()?, cur.is_u64() || cur.is_i64()))
     });
+    let integer = current.is_some_and(|c| c.1);
+    let current = current.map(|c| c.0);
     let lo = match (a.lo, current) {
         (Some(lo), _) => lo,
         (None, Some(c)) => c,
@@ -522,8 +524,13 @@ fn cmd_margin(a: MarginArgs) -> Result<bool, CliError> {
             )));
         }
     };
-    quadpulley::sweep::with_overrides(&w, &[format!("{}={:?}", a.path, a.hi)])
-        .map_err(CliError::World)?;
+    quadpulley::sweep::with_overrides(
+        &w,
+        &[quadpulley::sweep::margin::assignment(
+            &a.path, a.hi, integer,
+        )],
+    )
+    .map_err(CliError::World)?;
     if !(lo.is_finite() && a.hi.is_finite()) || lo == a.hi {
         return Err(CliError::Input(
             "--lo and --hi must be two different finite numbers".into(),
@@ -539,11 +546,11 @@ fn cmd_margin(a: MarginArgs) -> Result<bool, CliError> {
         ));
     }
     let mut eval = |w: &World, p: &str, v: f64| {
-        let ok = quadpulley::sweep::margin::passes(w, p, v)?;
+        let ok = quadpulley::sweep::margin::passes(w, p, v, integer)?;
         errln!("  {p} = {v}: {}", if ok { "pass" } else { "fail" });
         Ok(ok)
     };
-    let m = quadpulley::sweep::margin::search(&w, &a.path, lo, a.hi, tol, &mut eval)
+    let m = quadpulley::sweep::margin::search(&w, &a.path, lo, a.hi, tol, integer, &mut eval)
         .map_err(CliError::World)?
         .map_err(CliError::Input)?;
     if a.json {

@@ -26,9 +26,18 @@ pub struct Margin {
     pub probes: Vec<Probe>,
 }
 
+/// The override `path = value`, a whole number for an integer field.
+pub fn assignment(path: &str, value: f64, integer: bool) -> String {
+    if integer {
+        format!("{path}={}", value.round() as i64)
+    } else {
+        format!("{path}={value:?}")
+    }
+}
+
 /// Runs `world` with `path = value`; whether it passes its gate.
-pub fn passes(world: &World, path: &str, value: f64) -> Result<bool, WorldError> {
-    let w = super::with_overrides(world, &[format!("{path}={value:?}")])?;
+pub fn passes(world: &World, path: &str, value: f64, integer: bool) -> Result<bool, WorldError> {
+    let w = super::with_overrides(world, &[assignment(path, value, integer)])?;
     let mut mpc = sim::controller(&w);
     let mut plant = sim::plant(&w);
     let r = sim::run(&w, plant.as_mut(), &mut mpc);
@@ -36,13 +45,15 @@ pub fn passes(world: &World, path: &str, value: f64) -> Result<bool, WorldError>
 }
 
 /// Bisects `path` on `[lo, hi]` until the bracket is narrower than `tol`. `lo` must pass; if
-/// `hi` passes too the search stops there (the bracket is open above).
+/// `hi` passes too the search stops there (the bracket is open above). For an `integer` field
+/// the midpoints are whole numbers and the search ends at a bracket of 1.
 pub fn search(
     world: &World,
     path: &str,
     lo: f64,
     hi: f64,
     tol: f64,
+    integer: bool,
     eval: &mut dyn FnMut(&World, &str, f64) -> Result<bool, WorldError>,
 ) -> Result<Result<Margin, String>, WorldError> {
     let mut probes = Vec::new();
@@ -68,8 +79,13 @@ pub fn search(
         }));
     }
     let (mut a, mut b) = (lo, hi);
+    let tol = if integer { tol.max(1.0) } else { tol };
     while (b - a).abs() > tol {
-        let m = 0.5 * (a + b);
+        let m = if integer {
+            (0.5 * (a + b)).round()
+        } else {
+            0.5 * (a + b)
+        };
         if probe(m, &mut probes)? {
             a = m;
         } else {
@@ -93,20 +109,37 @@ mod tests {
         let w = World::default_world();
         // a stand-in for the closed loop with a known threshold: passes below 0.3137
         let mut eval = |_: &World, _: &str, v: f64| Ok(v <= 0.3137);
-        let m = search(&w, "x", 0.0, 1.0, 1e-3, &mut eval).unwrap().unwrap();
+        let m = search(&w, "x", 0.0, 1.0, 1e-3, false, &mut eval)
+            .unwrap()
+            .unwrap();
         assert!(m.passing <= 0.3137 && m.failing.unwrap() > 0.3137);
         assert!(m.failing.unwrap() - m.passing <= 1e-3);
         assert!(m.probes.len() <= 2 + 10);
         // an open bracket, and a failing start
         let mut all = |_: &World, _: &str, _: f64| Ok(true);
         assert!(
-            search(&w, "x", 0.0, 1.0, 1e-3, &mut all)
+            search(&w, "x", 0.0, 1.0, 1e-3, false, &mut all)
                 .unwrap()
                 .unwrap()
                 .failing
                 .is_none()
         );
         let mut none = |_: &World, _: &str, _: f64| Ok(false);
-        assert!(search(&w, "x", 0.0, 1.0, 1e-3, &mut none).unwrap().is_err());
+        assert!(
+            search(&w, "x", 0.0, 1.0, 1e-3, false, &mut none)
+                .unwrap()
+                .is_err()
+        );
+        // a whole-number field: whole midpoints, a bracket of 1
+        let mut probes = Vec::new();
+        let mut steps = |_: &World, _: &str, v: f64| {
+            probes.push(v);
+            Ok(v <= 4.0)
+        };
+        let m = search(&w, "x", 0.0, 20.0, 0.1, true, &mut steps)
+            .unwrap()
+            .unwrap();
+        assert_eq!((m.passing, m.failing), (4.0, Some(5.0)));
+        assert!(probes.iter().all(|v| v.fract() == 0.0), "{probes:?}");
     }
 }

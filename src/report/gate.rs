@@ -51,13 +51,13 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
             value: Some(m.min_m),
             threshold: Some(g.min_clearance_m),
             message: format!(
-                "minimum true clearance {:.4} m ({} to `{}` at t = {:.3} s) {} the threshold {:.4} m",
-                m.min_m,
+                "minimum true clearance {:.1} mm ({} to `{}` at t = {:.3} s) {} the threshold {:.1} mm",
+                1000.0 * m.min_m,
                 crate::sim::audit::BODY_NAMES[b],
                 m.obstacle,
                 m.t_s,
                 if m.min_m >= g.min_clearance_m { "meets" } else { "is below" },
-                g.min_clearance_m
+                1000.0 * g.min_clearance_m
             ),
         },
         None => Check {
@@ -82,13 +82,13 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
         } else {
             let c = plates[0];
             format!(
-                "{} collision(s) with plates; first: {} with `{}` at t = {:.3} s for {:.3} s, {:.4} m deep",
+                "{} collision(s) with plates; first: {} with `{}` at t = {:.3} s for {:.3} s, {:.1} mm deep",
                 plates.len(),
                 c.body,
                 c.obstacle,
                 c.start_s,
                 c.duration_s,
-                c.max_penetration_m
+                1000.0 * c.max_penetration_m
             )
         },
     });
@@ -100,13 +100,16 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
         threshold: Some(0.0),
         message: match (own.first(), closest) {
             (Some(c), _) => format!(
-                "the load entered the quadrotor's box {} time(s); first at t = {:.3} s for {:.3} s, {:.4} m deep",
+                "the load entered the quadrotor's box {} time(s); first at t = {:.3} s for {:.3} s, {:.1} mm deep",
                 own.len(),
                 c.start_s,
                 c.duration_s,
-                c.max_penetration_m
+                1000.0 * c.max_penetration_m
             ),
-            (None, Some(d)) => format!("the load stayed out of the quadrotor's box (closest {d:.4} m)"),
+            (None, Some(d)) => format!(
+                "the load stayed out of the quadrotor's box (closest {:.1} mm)",
+                1000.0 * d
+            ),
             (None, None) => "the load stayed out of the quadrotor's box".into(),
         },
     });
@@ -133,14 +136,14 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
         value: Some(err),
         threshold: Some(g.goal_tolerance_m),
         message: format!(
-            "final load position error {:.4} m {} the tolerance {:.4} m",
-            err,
+            "final load position error {:.1} mm {} the tolerance {:.1} mm",
+            1000.0 * err,
             if err <= g.goal_tolerance_m {
                 "within"
             } else {
                 "exceeds"
             },
-            g.goal_tolerance_m
+            1000.0 * g.goal_tolerance_m
         ),
     });
     if let Some(max) = g.max_constraint_violations {

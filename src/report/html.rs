@@ -1,5 +1,6 @@
 //! The collision audit report: one self-contained HTML file with inline SVG, for a run or a
-//! sweep. No scripts, no external assets: it opens from a CI artifact as it is.
+//! sweep. No external assets and no network: it opens from a CI artifact as it is. The run's
+//! page carries one inline script, the replay, with its data in the page.
 
 use super::Report;
 use super::plot;

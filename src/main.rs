@@ -604,11 +604,17 @@ struct FalsifyArgs {
     /// Discard the evaluations of an interrupted search in `<out>.partial`.
     #[arg(long)]
     restart: bool,
+    /// Override a field of the base world first: PATH=VALUE (e.g.
+    /// mpc.obstacle_method=constraints); repeatable.
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    sets: Vec<String>,
 }
 
 fn cmd_falsify(a: FalsifyArgs) -> Result<bool, CliError> {
     use quadpulley::sweep::{exec, falsify};
-    let mut problem = falsify::load(&a.spec).map_err(CliError::World)?;
+    let mut problem = falsify::load(&a.spec)
+        .and_then(|p| p.with_overrides(&a.sets))
+        .map_err(CliError::World)?;
     if let Some(b) = a.budget {
         if b == 0 || b > falsify::MAX_EVALS {
             return Err(CliError::Input(format!(
@@ -662,11 +668,15 @@ fn cmd_falsify(a: FalsifyArgs) -> Result<bool, CliError> {
         ))
     })?;
     let command = format!(
-        "quadpulley falsify {} --out {} --seed {} --budget {}",
+        "quadpulley falsify {} --out {} --seed {} --budget {}{}",
         a.spec.display(),
         a.out.display(),
         problem.seed,
-        problem.spec.budget
+        problem.spec.budget,
+        a.sets
+            .iter()
+            .map(|s| format!(" --set {s}"))
+            .collect::<String>()
     );
     let info = falsify::write_outputs(&problem, &out, &dir, &command).map_err(CliError::Io)?;
     let exec::Work { stage, .. } = work;

@@ -229,6 +229,26 @@ fn a_box_without_failures_is_exit_0() {
     assert!(t.starts_with("NOT FALSIFIED"), "{t}");
     assert!(out.join("worst.toml").is_file() && !out.join("minimal.toml").exists());
     assert_eq!(evaluations(&out).len(), 8);
+    // --set changes the base world, and the found world carries it
+    let set = root.join("set");
+    let o = falsify(&spec, &set, &["--set", "mpc.obstacle_method=constraints"]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", text(&o));
+    let worst = std::fs::read_to_string(set.join("worst.toml")).unwrap();
+    assert!(
+        worst.contains("obstacle_method = \"constraints\""),
+        "{worst}"
+    );
+    let o = falsify(
+        &spec,
+        &root.join("bad-set"),
+        &["--set", "mpc.obstacle_method=walls"],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("--set mpc.obstacle_method"),
+        "{}",
+        text(&o)
+    );
     std::fs::remove_dir_all(&root).unwrap();
 }
 

@@ -40,7 +40,7 @@ use super::{SweepError, SweepFile, err, get_path, param_paths, set_path};
 use crate::report::falsify::{Dimension, Evaluation, PhaseInfo, Stop};
 use crate::report::gate::{self, Objective};
 use crate::sim::disturbance::stream_seed;
-use crate::world::{World, WorldFile};
+use crate::world::{World, WorldError, WorldFile};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -358,6 +358,34 @@ pub fn load_str(text: &str, file: &str, dir: &Path) -> Result<Problem, SweepErro
 const GEOMETRY: &str = "(geometry) ";
 
 impl Problem {
+    /// The problem on the base world with `--set PATH=VALUE` overrides applied (as `run`
+    /// takes them); the nominal values are read again from the new base, and the overrides
+    /// are part of the problem's hash.
+    pub fn with_overrides(mut self, sets: &[String]) -> Result<Self, WorldError> {
+        if sets.is_empty() {
+            return Ok(self);
+        }
+        let base = super::with_overrides(&self.base, sets)?;
+        let value = toml::Value::try_from(&base.spec).map_err(|e| WorldError {
+            file: "command line".into(),
+            line: None,
+            column: None,
+            field: "--set".into(),
+            message: e.to_string(),
+        })?;
+        for d in &mut self.dims {
+            let current = get_path(&value, &d.paths[0]);
+            if let Some(v) = current.and_then(|v| v.as_float().or(v.as_integer().map(|i| i as f64)))
+            {
+                d.nominal = v.clamp(d.lo, d.hi);
+            }
+        }
+        self.hash = super::fnv_hex(format!("{}\n{}", self.hash, sets.join("\n")).as_bytes());
+        self.base = base;
+        self.base_value = value;
+        Ok(self)
+    }
+
     /// The parameters' values at a point of the unit box (integers rounded).
     pub fn values(&self, u: &[f64]) -> Vec<f64> {
         self.dims

@@ -58,6 +58,17 @@ pub struct ViewFrames {
     pub area: [i32; 4],
 }
 
+impl Figure {
+    /// A plot over time.
+    fn over_time(svg: String, axis: Option<TimeAxis>) -> Self {
+        Self {
+            svg,
+            time_axis: axis,
+            frames: None,
+        }
+    }
+}
+
 fn time_axis<DB: DrawingBackend>(
     c: &ChartContext<
         '_,
@@ -535,16 +546,7 @@ fn clearance_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
         axis = Some(time_axis(&c, t1, 400));
         root.present().map_err(err)?;
     }
-    Ok(Figure {
-        svg: s,
-        time_axis: axis,
-        frames: None,
-    })
-}
-
-/// The SVG of [`clearance_fig`].
-pub fn clearance(world: &World, r: &RunResult) -> PlotResult {
-    clearance_fig(world, r).map(|f| f.svg)
+    Ok(Figure::over_time(s, axis))
 }
 
 /// Model mismatch over time: the one-step errors (load position, cable length, attitude) and the
@@ -656,16 +658,7 @@ fn mismatch_fig(r: &RunResult) -> Result<Figure, String> {
         axis = Some(time_axis(&c, t1, 930));
         root.present().map_err(err)?;
     }
-    Ok(Figure {
-        svg: s,
-        time_axis: axis,
-        frames: None,
-    })
-}
-
-/// The SVG of [`mismatch_fig`].
-pub fn mismatch(r: &RunResult) -> PlotResult {
-    mismatch_fig(r).map(|f| f.svg)
+    Ok(Figure::over_time(s, axis))
 }
 
 /// Cable length over time with its bounds.
@@ -706,16 +699,7 @@ fn cable_length_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
         axis = Some(time_axis(&c, t1, 350));
         root.present().map_err(err)?;
     }
-    Ok(Figure {
-        svg: s,
-        time_axis: axis,
-        frames: None,
-    })
-}
-
-/// The SVG of [`cable_length_fig`].
-pub fn cable_length(world: &World, r: &RunResult) -> PlotResult {
-    cable_length_fig(world, r).map(|f| f.svg)
+    Ok(Figure::over_time(s, axis))
 }
 
 /// The five inputs over time, one panel each: held over each control interval, as the plant
@@ -775,20 +759,10 @@ fn inputs_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
         root.present().map_err(err)?;
     }
     let s = with_dashes(s, &dashes);
-    Ok(Figure {
-        svg: s,
-        time_axis: axis,
-        frames: None,
-    })
+    Ok(Figure::over_time(s, axis))
 }
 
-/// The SVG of [`inputs_fig`].
-pub fn inputs(world: &World, r: &RunResult) -> PlotResult {
-    inputs_fig(world, r).map(|f| f.svg)
-}
-
-/// Attitude (roll, pitch, yaw) and body rates over time, in degrees, with the planner's tilt
-/// and rate bounds dashed when it has them.
+/// Attitude (roll, pitch, yaw) and body rates over time, in degrees.
 fn attitude_fig(r: &RunResult) -> Result<Figure, String> {
     let t1 = r.final_time.max(1e-3);
     let deg = 180.0 / std::f64::consts::PI;
@@ -857,11 +831,7 @@ fn attitude_fig(r: &RunResult) -> Result<Figure, String> {
         }
         root.present().map_err(err)?;
     }
-    Ok(Figure {
-        svg: s,
-        time_axis: axis,
-        frames: None,
-    })
+    Ok(Figure::over_time(s, axis))
 }
 
 /// The planner's time per control step (ms), with the control period dashed: a step above it
@@ -917,11 +887,7 @@ fn solve_time_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
         root.present().map_err(err)?;
     }
     let s = with_dashes(s, &dashes);
-    Ok(Figure {
-        svg: s,
-        time_axis: axis,
-        frames: None,
-    })
+    Ok(Figure::over_time(s, axis))
 }
 
 /// A tick label without "-0.0" (plotters formats a tiny negative value with its sign), in

@@ -36,7 +36,7 @@
 //! run still fails without it; each that must stay is bisected toward its nominal value to the
 //! smallest deviation that still fails (to 1/64 of its range).
 
-use super::{SweepError, SweepFile, err, get_path, param_paths, set_path};
+use super::{SweepError, SweepFile, err, get_path, paths_of, set_path};
 use crate::report::falsify::{Dimension, Evaluation, PhaseInfo, Stop};
 use crate::report::gate::{self, Objective};
 use crate::sim::disturbance::stream_seed;
@@ -227,14 +227,7 @@ pub fn load_str(text: &str, file: &str, dir: &Path) -> Result<Problem, SweepErro
     let mut dims = Vec::new();
     for (i, p) in sweep.parameters.iter().enumerate() {
         let f = |k: &str| format!("parameters[{i}].{k}");
-        let paths = param_paths(p).ok_or_else(|| {
-            err(
-                file,
-                text,
-                &format!("parameters[{i}]"),
-                "needs `path` or `paths`".into(),
-            )
-        })?;
+        let paths = paths_of(p, i, file, text)?;
         let (lo, hi, field) = match (&p.uniform, &p.range, &p.values, &p.normal) {
             (Some([lo, hi]), None, None, None) => (*lo, *hi, f("uniform")),
             (None, Some(r), None, None) => (r.start, r.stop, f("range")),

@@ -379,14 +379,7 @@ pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> 
     let mut labels = Vec::new();
     for (i, p) in spec.parameters.iter().enumerate() {
         let f = |k: &str| format!("parameters[{i}].{k}");
-        let paths = param_paths(p).ok_or_else(|| {
-            err(
-                file,
-                text,
-                &format!("parameters[{i}]"),
-                "needs `path` or `paths`".into(),
-            )
-        })?;
+        let paths = paths_of(p, i, file, text)?;
         labels.push(p.name.clone().unwrap_or_else(|| paths[0].clone()));
         // every path must exist in the resolved base world
         let pf = f(if p.path.is_some() { "path" } else { "paths" });
@@ -617,6 +610,18 @@ pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> 
         runs,
         hash,
         labels,
+    })
+}
+
+/// Parameter `i`'s paths, or the error that it has none.
+fn paths_of(p: &ParamSpec, i: usize, file: &str, text: &str) -> Result<Vec<String>, SweepError> {
+    param_paths(p).ok_or_else(|| {
+        err(
+            file,
+            text,
+            &format!("parameters[{i}]"),
+            "needs `path` or `paths`".into(),
+        )
     })
 }
 

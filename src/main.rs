@@ -230,9 +230,7 @@ fn cmd_run(
         .collect();
     report::output::check_target(&dir, "run", &inputs).map_err(CliError::Io)?;
     let stage = report::output::Staging::new(&dir, "run", None).map_err(CliError::Io)?;
-    let mut mpc = sim::controller(&w);
-    let mut plant = sim::plant(&w);
-    let result = sim::run(&w, plant.as_mut(), &mut mpc);
+    let result = sim::simulate(&w);
     let rep = report::build(&w, &result);
     report::write_outputs(stage.path(), &w, &result, &rep)
         .map_err(|e| CliError::Io(format!("{}: cannot write the outputs: {e}", dir.display())))?;
@@ -612,9 +610,7 @@ struct FalsifyArgs {
 
 fn cmd_falsify(a: FalsifyArgs) -> Result<bool, CliError> {
     use quadpulley::sweep::{exec, falsify};
-    let mut problem = falsify::load(&a.spec)
-        .and_then(|p| p.with_overrides(&a.sets))
-        .map_err(CliError::World)?;
+    let mut problem = falsify::load(&a.spec, &a.sets).map_err(CliError::World)?;
     if let Some(b) = a.budget {
         if b == 0 || b > falsify::MAX_EVALS {
             return Err(CliError::Input(format!(
@@ -633,7 +629,13 @@ fn cmd_falsify(a: FalsifyArgs) -> Result<bool, CliError> {
         Some(j) => j.min(cores),
         None => cores,
     };
-    report::output::check_target(&a.out, "falsify", &[a.spec.as_path()]).map_err(CliError::Io)?;
+    // the spec and its base world are inputs (the built-in world has no file)
+    let base = PathBuf::from(&problem.base.source);
+    let mut inputs = vec![a.spec.as_path()];
+    if base.is_file() {
+        inputs.push(base.as_path());
+    }
+    report::output::check_target(&a.out, "falsify", &inputs).map_err(CliError::Io)?;
     let key = format!(
         "falsify {} seed {} budget {}",
         problem.hash, problem.seed, problem.spec.budget
@@ -818,8 +820,8 @@ fn cmd_sweep(a: SweepArgs) -> Result<bool, CliError> {
         None => errln!("[{done}/{total}] {} {}", exec::run_label(s), s.verdict),
     };
     let fresh = exec::run_all(
+        &plan,
         &todo,
-        &plan.source,
         partial.stage.path(),
         jobs,
         partial.done.len(),
@@ -874,15 +876,7 @@ fn cmd_sweep(a: SweepArgs) -> Result<bool, CliError> {
         a.out.display()
     );
     // the failures by check, the gate's threshold and where to look
-    let mut by_check: std::collections::BTreeMap<&str, usize> = Default::default();
-    for s in &summaries {
-        if s.verdict == "error" {
-            *by_check.entry("error (the run broke)").or_default() += 1;
-        }
-        for c in &s.failed_checks {
-            *by_check.entry(c.as_str()).or_default() += 1;
-        }
-    }
+    let by_check = report::summary::failures_by_check(&summaries);
     let g = &info.gate;
     outln!(
         "  gate: {}",
@@ -893,7 +887,11 @@ fn cmd_sweep(a: SweepArgs) -> Result<bool, CliError> {
         }
     );
     for (check, count) in &by_check {
-        outln!("  failed {check}: {count} run(s)");
+        if *check == "error" {
+            outln!("  broke (error): {count} run(s)");
+        } else {
+            outln!("  failed {check}: {count} run(s)");
+        }
     }
     outln!("  report: {}", a.out.join("report.html").display());
     Ok(ok)

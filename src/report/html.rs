@@ -71,13 +71,9 @@ fn responsive(body: &str) -> String {
     out
 }
 
-fn svg_or_note(r: Result<String, String>) -> String {
-    match r {
-        Ok(s) => s
-            .trim_start_matches("<?xml version=\"1.0\" encoding=\"UTF-8\"?>")
-            .to_string(),
-        Err(e) => format!("<p>plot unavailable: {}</p>", esc(&e)),
-    }
+/// An SVG document as an inline element (without its XML declaration).
+fn inline_svg(s: &str) -> &str {
+    s.trim_start_matches("<?xml version=\"1.0\" encoding=\"UTF-8\"?>")
 }
 
 /// A check's value in the unit a person reads: mm for clearances and the goal error, s, N, ms,
@@ -117,13 +113,15 @@ pub struct RunContext {
     pub command: String,
 }
 
-/// The report of one run.
-pub fn run_page(world: &World, r: &RunResult, rep: &Report) -> String {
-    run_page_in(world, r, rep, None)
-}
-
-/// The report of one run, with a link back to the page it belongs to.
-pub fn run_page_in(world: &World, r: &RunResult, rep: &Report, ctx: Option<&RunContext>) -> String {
+/// The report of one run, drawn with its figures ([`plot::figures`], made once by the caller,
+/// which also writes them as files), with a link back to the page it belongs to, if any.
+pub fn run_page(
+    world: &World,
+    r: &RunResult,
+    rep: &Report,
+    figs: &Result<plot::Figures, String>,
+    ctx: Option<&RunContext>,
+) -> String {
     let j = &rep.json;
     let mut b = String::new();
     let verdict = if rep.passed { "pass" } else { "fail" };
@@ -223,16 +221,15 @@ pub fn run_page_in(world: &World, r: &RunResult, rep: &Report, ctx: Option<&RunC
         }
         b += "</table>\n";
     }
-    let figs = plot::figures(world, r);
     let fig = |name: &str| -> String {
-        match &figs {
+        match figs {
             Ok(v) => v
                 .iter()
                 .find(|(n, _)| n.trim_end_matches(".svg") == name)
                 .map_or(String::new(), |(_, f)| {
                     format!(
                         "<div class=fig data-fig=\"{name}\">{}</div>\n",
-                        svg_or_note(Ok(f.svg.clone()))
+                        inline_svg(&f.svg)
                     )
                 }),
             Err(e) => format!("<p>plot unavailable: {}</p>", esc(e)),
@@ -303,7 +300,7 @@ pub fn run_page_in(world: &World, r: &RunResult, rep: &Report, ctx: Option<&RunC
     }
     b += "</table>\n";
     b += &fig("mismatch");
-    if let Ok(v) = &figs {
+    if let Ok(v) = figs {
         b += &replay_data(world, r, v);
     }
     b += REPLAY_SCRIPT;
@@ -811,23 +808,9 @@ pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f6
         );
     }
     // how the runs failed
-    let mut groups: Vec<(String, Vec<&RunSummary>)> = Vec::new();
-    for r in summaries {
-        let k = super::summary::signature(r);
-        match groups.iter_mut().find(|g| g.0 == k) {
-            Some(g) => g.1.push(r),
-            None => groups.push((k, vec![r])),
-        }
-    }
-    groups.sort_by(|a, b| {
-        (a.0 == "pass")
-            .cmp(&(b.0 == "pass"))
-            .then(b.1.len().cmp(&a.1.len()))
-    });
+    let groups = super::summary::by_signature(summaries);
     b += "<h2>How the runs failed</h2>\n<table><tr><th class=l>failure signature (checks: body at plate)</th><th>runs</th><th class=l>runs (worst first)</th></tr>\n";
     for (k, rs) in &groups {
-        let mut rs = rs.clone();
-        rs.sort_by(|a, b| worst_key(a).total_cmp(&worst_key(b)));
         let links: Vec<String> = rs
             .iter()
             .take(8)

@@ -291,8 +291,13 @@ pub fn write_outputs(
     std::fs::create_dir_all(dir)?;
     let csv = trajectory_csv(r).map_err(std::io::Error::other)?;
     write_atomic(&dir.join("trajectory.csv"), &csv)?;
-    for (name, svg) in plot::all(world, r).map_err(std::io::Error::other)? {
-        write_atomic(&dir.join(name), svg.as_bytes())?;
+    // the figures once: as files, and in the page
+    let figs = plot::figures(world, r);
+    for (name, f) in figs
+        .as_ref()
+        .map_err(|e| std::io::Error::other(e.clone()))?
+    {
+        write_atomic(&dir.join(name), f.svg.as_bytes())?;
     }
     write_atomic(
         &dir.join("world.resolved.toml"),
@@ -304,7 +309,7 @@ pub fn write_outputs(
     )?;
     write_atomic(
         &dir.join("report.html"),
-        html::run_page(world, r, rep).as_bytes(),
+        html::run_page(world, r, rep, &figs, None).as_bytes(),
     )?;
     let mut text = serde_json::to_string_pretty(&rep.json).map_err(std::io::Error::other)?;
     text.push('\n');

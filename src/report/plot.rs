@@ -7,8 +7,6 @@ use crate::sim::RunResult;
 use crate::world::World;
 use plotters::prelude::*;
 
-type PlotResult = Result<String, String>;
-
 /// A plot with what the replay needs to draw on it.
 #[derive(Clone, Debug, Default)]
 pub struct Figure {
@@ -93,16 +91,11 @@ fn err<E: std::fmt::Debug>(e: E) -> String {
     format!("plot: {e:?}")
 }
 
-/// Every plot of a run, as (file name, SVG text).
-pub fn all(world: &World, r: &RunResult) -> Result<Vec<(&'static str, String)>, String> {
-    Ok(figures(world, r)?
-        .into_iter()
-        .map(|(name, f)| (name, f.svg))
-        .collect())
-}
+/// A run's plots: (file name, figure), in the page's order.
+pub type Figures = Vec<(&'static str, Figure)>;
 
-/// Every plot of a run with its replay data, as (file name, figure), in the page's order.
-pub fn figures(world: &World, r: &RunResult) -> Result<Vec<(&'static str, Figure)>, String> {
+/// Every plot of a run with its replay data, in the page's order.
+pub fn figures(world: &World, r: &RunResult) -> Result<Figures, String> {
     Ok(vec![
         (
             "side_view.svg",
@@ -214,16 +207,6 @@ fn convex_hull(pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
         hull.pop();
     }
     hull
-}
-
-/// Side view (x-z): plates, load and quadrotor paths, the cable every 0.4 s, collisions.
-pub fn side_view(world: &World, r: &RunResult) -> PlotResult {
-    plan_view(world, r, 0, 2, "side view (x-z)", false).map(|f| f.svg)
-}
-
-/// Top view (x-y): plate footprints, load and quadrotor paths, the cable every 0.4 s, collisions.
-pub fn top_view(world: &World, r: &RunResult) -> PlotResult {
-    plan_view(world, r, 0, 1, "top view (x-y)", false).map(|f| f.svg)
 }
 
 /// A view on axes `h` (horizontal) and `v` (vertical). A plate whose normal is one of the view's

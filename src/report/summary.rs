@@ -148,3 +148,39 @@ pub fn signature(s: &RunSummary) -> String {
     }
     out
 }
+
+/// How many runs failed each check, and how many broke (under `"error"`), by name.
+pub fn failures_by_check(summaries: &[RunSummary]) -> std::collections::BTreeMap<&str, usize> {
+    let mut by_check: std::collections::BTreeMap<&str, usize> = Default::default();
+    for r in summaries {
+        if r.verdict == "error" {
+            *by_check.entry("error").or_default() += 1;
+        }
+        for c in &r.failed_checks {
+            *by_check.entry(c.as_str()).or_default() += 1;
+        }
+    }
+    by_check
+}
+
+/// The runs grouped by [`signature`], the largest group first (`"pass"` last), each group's
+/// runs worst first.
+pub fn by_signature(summaries: &[RunSummary]) -> Vec<(String, Vec<&RunSummary>)> {
+    let mut groups: Vec<(String, Vec<&RunSummary>)> = Vec::new();
+    for r in summaries {
+        let k = signature(r);
+        match groups.iter_mut().find(|g| g.0 == k) {
+            Some(g) => g.1.push(r),
+            None => groups.push((k, vec![r])),
+        }
+    }
+    for g in &mut groups {
+        g.1.sort_by(|a, b| worst_key(a).total_cmp(&worst_key(b)));
+    }
+    groups.sort_by(|a, b| {
+        (a.0 == "pass")
+            .cmp(&(b.0 == "pass"))
+            .then(b.1.len().cmp(&a.1.len()))
+    });
+    groups
+}

@@ -157,33 +157,58 @@ pub struct Sample {
     /// Smallest cable tension over the interval (N).
     pub min_tension_n: f64,
     /// The plan the MPC held at `t`, for the replay: the planned (load, quadrotor) positions at
-    /// [`PLAN_NODES`] nodes spread over the horizon, its end included.
-    pub plan: Vec<[[f64; 3]; 2]>,
+    /// about [`PLAN_NODES`] nodes spread over the horizon, its end included.
+    pub plan: PlanPath,
 }
 
-/// Nodes of the plan kept per sample (besides the first).
+/// Nodes of the plan kept per sample (besides the first and the last).
 pub const PLAN_NODES: usize = 8;
 
-/// The plan's (load, quadrotor) positions at about [`PLAN_NODES`] nodes, the last included.
-fn plan_positions(xs: &[State]) -> Vec<[[f64; 3]; 2]> {
-    let n = xs.len().saturating_sub(1);
-    let stride = n.div_ceil(PLAN_NODES).max(1);
-    let mut out: Vec<[[f64; 3]; 2]> = (0..=n)
-        .step_by(stride)
-        .map(|k| {
-            [
-                [xs[k][0], xs[k][1], xs[k][2]],
-                crate::model::quadrotor_position(&xs[k]),
-            ]
-        })
-        .collect();
-    if n % stride != 0 && n > 0 {
-        out.push([
-            [xs[n][0], xs[n][1], xs[n][2]],
-            crate::model::quadrotor_position(&xs[n]),
-        ]);
+/// A plan's (load, quadrotor) positions at a few nodes, held inline: the closed loop keeps one
+/// per control step without allocating.
+#[derive(Clone, Copy, Debug)]
+pub struct PlanPath {
+    len: usize,
+    nodes: [[[f64; 3]; 2]; PLAN_NODES + 2],
+}
+
+impl PlanPath {
+    /// The positions at about [`PLAN_NODES`] nodes of the plan `xs`, the last included.
+    pub fn of(xs: &[State]) -> Self {
+        let mut p = PlanPath {
+            len: 0,
+            nodes: [[[0.0; 3]; 2]; PLAN_NODES + 2],
+        };
+        let Some(n) = xs.len().checked_sub(1) else {
+            return p;
+        };
+        let stride = n.div_ceil(PLAN_NODES).max(1);
+        let mut push = |x: &State| {
+            p.nodes[p.len] = [[x[0], x[1], x[2]], model::quadrotor_position(x)];
+            p.len += 1;
+        };
+        // at most n / stride + 1 <= PLAN_NODES + 1 nodes on the grid, then the end
+        for k in (0..=n).step_by(stride) {
+            push(&xs[k]);
+        }
+        if n % stride != 0 {
+            push(&xs[n]);
+        }
+        p
     }
-    out
+}
+
+impl Serialize for PlanPath {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        (**self).serialize(s)
+    }
+}
+
+impl std::ops::Deref for PlanPath {
+    type Target = [[[f64; 3]; 2]];
+    fn deref(&self) -> &Self::Target {
+        &self.nodes[..self.len]
+    }
 }
 
 /// How the run ended.
@@ -301,6 +326,13 @@ pub fn plant(world: &World) -> Box<dyn Plant> {
     }
 }
 
+/// The world's closed loop with its own planner and plant ([`controller`], [`plant`]).
+pub fn simulate(world: &World) -> RunResult {
+    let mut mpc = controller(world);
+    let mut plant = plant(world);
+    run(world, plant.as_mut(), &mut mpc)
+}
+
 /// Runs the closed loop of a world to `t_final`.
 pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
     let t_start = Instant::now();
@@ -337,7 +369,7 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         planner_wall += t0.elapsed().as_secs_f64();
         let (mm, hm) = mismatch.control_step(i, &x_true, &u);
         mismatch.plan(i, mpc.plan().0);
-        let plan = plan_positions(mpc.plan().0);
+        let plan = PlanPath::of(mpc.plan().0);
         let mut interval_tension = f64::INFINITY;
         let mut failed = None;
         for _ in 0..sub {
@@ -442,5 +474,29 @@ mod tests {
             "{x:?}"
         );
         assert!((p.time() - 2.0).abs() < 1e-9);
+    }
+}
+
+#[cfg(test)]
+mod plan_tests {
+    use super::*;
+
+    #[test]
+    fn a_plan_keeps_its_first_and_last_node_within_the_inline_capacity() {
+        for n in [0usize, 1, 7, 8, 9, 17, 60, 61, 999, 1000] {
+            let xs: Vec<State> = (0..=n)
+                .map(|k| {
+                    let mut x = [0.0; crate::model::NX];
+                    x[0] = k as f64;
+                    x
+                })
+                .collect();
+            let p = PlanPath::of(&xs);
+            assert!(p.len() <= PLAN_NODES + 2, "n = {n}: {}", p.len());
+            assert_eq!(p[0][0][0], 0.0);
+            assert_eq!(p[p.len() - 1][0][0], n as f64, "n = {n}");
+            // in order, no node twice
+            assert!(p.windows(2).all(|w| w[0][0][0] < w[1][0][0]), "n = {n}");
+        }
     }
 }

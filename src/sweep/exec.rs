@@ -20,12 +20,10 @@ use std::sync::Mutex;
 
 /// Runs one planned run; writes its pages to `dir/runs/<id>/`. `Err` when the pages could not
 /// be written (an I/O failure of the sweep, not an outcome of the run).
-pub fn run_one(run: &PlannedRun, dir: &Path, source: &str) -> Result<RunSummary, String> {
+pub fn run_one(plan: &Plan, run: &PlannedRun, dir: &Path) -> Result<RunSummary, String> {
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         let w = &run.world;
-        let mut mpc = sim::controller(w);
-        let mut plant = sim::plant(w);
-        let r = sim::run(w, plant.as_mut(), &mut mpc);
+        let r = sim::simulate(w);
         let rep = report::build(w, &r);
         let page_dir = dir.join("runs").join(&run.id);
         let pages = std::fs::create_dir_all(&page_dir)
@@ -34,24 +32,23 @@ pub fn run_one(run: &PlannedRun, dir: &Path, source: &str) -> Result<RunSummary,
                     serde_json::to_string_pretty(&rep.json).map_err(std::io::Error::other)?;
                 text.push('\n');
                 write_atomic(&page_dir.join("report.json"), text.as_bytes())?;
+                let figs = report::plot::figures(w, &r);
                 // the side view alone, for the sweep page's thumbnail
-                if let Ok(svg) = report::plot::side_view(w, &r) {
-                    write_atomic(&page_dir.join("side_view.svg"), svg.as_bytes())?;
+                let side = figs.iter().flatten().find(|(n, _)| *n == "side_view.svg");
+                if let Some((name, f)) = side {
+                    write_atomic(&page_dir.join(name), f.svg.as_bytes())?;
                 }
                 let ctx = report::html::RunContext {
                     back: "../../report.html".into(),
-                    label: format!(
-                        "sweep {}",
-                        run.world
-                            .spec
-                            .name
-                            .trim_end_matches(&format!("-{}", run.id))
+                    label: format!("sweep {}", plan.spec.name),
+                    command: format!(
+                        "quadpulley run --from-sweep {} --id {}",
+                        plan.source, run.id
                     ),
-                    command: format!("quadpulley run --from-sweep {source} --id {}", run.id),
                 };
                 write_atomic(
                     &page_dir.join("report.html"),
-                    report::html::run_page_in(w, &r, &rep, Some(&ctx)).as_bytes(),
+                    report::html::run_page(w, &r, &rep, &figs, Some(&ctx)).as_bytes(),
                 )
             })
             .err();
@@ -142,8 +139,8 @@ pub const PARTIAL: &str = "runs.jsonl.partial";
 /// [`PARTIAL`] as it ends; `progress` reports each (counting from `done_before`). The first
 /// I/O failure stops the sweep: no new run starts, and it is the error.
 pub fn run_all(
+    plan: &Plan,
     runs: &[&PlannedRun],
-    source: &str,
     dir: &Path,
     jobs: usize,
     done_before: usize,
@@ -176,7 +173,7 @@ pub fn run_all(
             if stop.load(std::sync::atomic::Ordering::SeqCst) {
                 return;
             }
-            let s = match run_one(r, dir, source) {
+            let s = match run_one(plan, r, dir) {
                 Ok(s) => s,
                 Err(e) => return fail(e),
             };
@@ -407,15 +404,7 @@ fn markdown(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f64) -> 
         info.seed
     );
     // failures by check, by signature, then the worst runs
-    let mut by_check: std::collections::BTreeMap<&str, usize> = Default::default();
-    for r in summaries {
-        if r.verdict == "error" {
-            *by_check.entry("error").or_default() += 1;
-        }
-        for c in &r.failed_checks {
-            *by_check.entry(c.as_str()).or_default() += 1;
-        }
-    }
+    let by_check = crate::report::summary::failures_by_check(summaries);
     if !by_check.is_empty() {
         s += "| failed check | runs |\n|---|---|\n";
         for (c, n) in &by_check {
@@ -423,15 +412,10 @@ fn markdown(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f64) -> 
         }
         s += "\n";
     }
-    let mut sigs: Vec<(String, Vec<&RunSummary>)> = Vec::new();
-    for r in summaries.iter().filter(|r| r.verdict != "pass") {
-        let k = crate::report::summary::signature(r);
-        match sigs.iter_mut().find(|g| g.0 == k) {
-            Some(g) => g.1.push(r),
-            None => sigs.push((k, vec![r])),
-        }
-    }
-    sigs.sort_by(|a, b| b.1.len().cmp(&a.1.len()));
+    let sigs: Vec<_> = crate::report::summary::by_signature(summaries)
+        .into_iter()
+        .filter(|g| g.0 != "pass")
+        .collect();
     if !sigs.is_empty() {
         s += "| failure signature | runs | e.g. (`quadpulley run --from-sweep SWEEP --id ID`) |\n|---|---|---|\n";
         for (k, rs) in &sigs {

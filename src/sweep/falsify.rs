@@ -121,16 +121,22 @@ pub struct Problem {
     pub hash: String,
 }
 
-/// Reads a falsification spec.
-pub fn load(path: &Path) -> Result<Problem, SweepError> {
+/// Reads a falsification spec, with `--set PATH=VALUE` overrides of its base world (as `run`
+/// takes them: the nominal values and the bounds' checks are those of the overridden world).
+pub fn load(path: &Path, sets: &[String]) -> Result<Problem, SweepError> {
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path)
         .map_err(|e| err(&file, "", "<file>", format!("cannot read: {e}")))?;
-    load_str(&text, &file, path.parent().unwrap_or(Path::new(".")))
+    load_str(&text, &file, path.parent().unwrap_or(Path::new(".")), sets)
 }
 
 /// Reads falsification spec text; `dir` resolves the base world's relative path.
-pub fn load_str(text: &str, file: &str, dir: &Path) -> Result<Problem, SweepError> {
+pub fn load_str(
+    text: &str,
+    file: &str,
+    dir: &Path,
+    sets: &[String],
+) -> Result<Problem, SweepError> {
     let sweep: SweepFile = toml::from_str(text).map_err(|e| {
         if toml::from_str::<toml::Table>(text).is_ok_and(|t| !t.contains_key("base")) {
             err(
@@ -222,6 +228,7 @@ pub fn load_str(text: &str, file: &str, dir: &Path) -> Result<Problem, SweepErro
             }
         })?
     };
+    let base = super::with_overrides(&base, sets)?;
     let base_value =
         toml::Value::try_from(&base.spec).map_err(|e| err(file, text, "base", e.to_string()))?;
     let mut dims = Vec::new();
@@ -311,6 +318,7 @@ pub fn load_str(text: &str, file: &str, dir: &Path) -> Result<Problem, SweepErro
             integer,
         });
     }
+    // the overridden base is in the resolved world, so its text names the search
     let hash = super::fnv_hex(format!("{text}\n{}", base.resolved_toml()).as_bytes());
     let problem = Problem {
         name: sweep.name.clone(),
@@ -331,9 +339,7 @@ pub fn load_str(text: &str, file: &str, dir: &Path) -> Result<Problem, SweepErro
         for v in [d.lo, d.hi] {
             let mut x = nominal.clone();
             x[i] = v;
-            if let Err(m) = problem.world_at(&x)
-                && !m.starts_with(GEOMETRY)
-            {
+            if let Err(PointError::Field(m)) = problem.world_at(&x) {
                 let field = if sweep.parameters[i].uniform.is_some() {
                     "uniform"
                 } else {
@@ -346,39 +352,25 @@ pub fn load_str(text: &str, file: &str, dir: &Path) -> Result<Problem, SweepErro
     Ok(problem)
 }
 
-/// The start of a world's error that depends on the point (the start or goal inside a plate),
-/// which makes the point invalid rather than the spec.
-const GEOMETRY: &str = "(geometry) ";
+/// Why the world at a point of the box is not a world to run.
+#[derive(Clone, Debug, PartialEq)]
+pub enum PointError {
+    /// A value the world's schema or limits reject: the spec's bounds are wrong.
+    Field(String),
+    /// The start or the goal meets a plate there (a plate moved onto it): the point is
+    /// invalid, the spec is not.
+    Blocked(String),
+}
+
+impl std::fmt::Display for PointError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PointError::Field(m) | PointError::Blocked(m) => f.write_str(m),
+        }
+    }
+}
 
 impl Problem {
-    /// The problem on the base world with `--set PATH=VALUE` overrides applied (as `run`
-    /// takes them); the nominal values are read again from the new base, and the overrides
-    /// are part of the problem's hash.
-    pub fn with_overrides(mut self, sets: &[String]) -> Result<Self, WorldError> {
-        if sets.is_empty() {
-            return Ok(self);
-        }
-        let base = super::with_overrides(&self.base, sets)?;
-        let value = toml::Value::try_from(&base.spec).map_err(|e| WorldError {
-            file: "command line".into(),
-            line: None,
-            column: None,
-            field: "--set".into(),
-            message: e.to_string(),
-        })?;
-        for d in &mut self.dims {
-            let current = get_path(&value, &d.paths[0]);
-            if let Some(v) = current.and_then(|v| v.as_float().or(v.as_integer().map(|i| i as f64)))
-            {
-                d.nominal = v.clamp(d.lo, d.hi);
-            }
-        }
-        self.hash = super::fnv_hex(format!("{}\n{}", self.hash, sets.join("\n")).as_bytes());
-        self.base = base;
-        self.base_value = value;
-        Ok(self)
-    }
-
     /// The parameters' values at a point of the unit box (integers rounded).
     pub fn values(&self, u: &[f64]) -> Vec<f64> {
         self.dims
@@ -406,35 +398,34 @@ impl Problem {
     }
 
     /// The world at `values`, with the base world's seed (so that `run` replays it bit for
-    /// bit). `Err` says why it is not a valid world; an error of the geometry of the start or
-    /// the goal starts with [`GEOMETRY`].
-    pub fn world_at(&self, values: &[f64]) -> Result<World, String> {
+    /// bit).
+    pub fn world_at(&self, values: &[f64]) -> Result<World, PointError> {
         let mut v = self.base_value.clone();
         for (d, x) in self.dims.iter().zip(values) {
             let value = if d.integer {
                 if *x < 0.0 {
-                    return Err(format!("{} = {x}: must not be negative", d.label));
+                    return Err(PointError::Field(format!(
+                        "{} = {x}: must not be negative",
+                        d.label
+                    )));
                 }
                 toml::Value::Integer(x.round() as i64)
             } else {
                 toml::Value::Float(*x)
             };
             for p in &d.paths {
-                set_path(&mut v, p, value.clone())?;
+                set_path(&mut v, p, value.clone()).map_err(PointError::Field)?;
             }
         }
-        let wf: WorldFile = v
-            .try_into()
-            .map_err(|e: toml::de::Error| crate::world::user_message(e.message()))?;
-        World::from_spec(wf, "", &self.base.source).map_err(|e| {
-            let geometric = e.message.contains("inside");
-            format!(
-                "{}`{}`: {}",
-                if geometric { GEOMETRY } else { "" },
-                e.field,
-                e.message
-            )
-        })
+        let wf: WorldFile = v.try_into().map_err(|e: toml::de::Error| {
+            PointError::Field(crate::world::user_message(e.message()))
+        })?;
+        let shown = |e: WorldError| format!("`{}`: {}", e.field, e.message);
+        let w = World::from_spec_unplaced(wf, "", &self.base.source)
+            .map_err(|e| PointError::Field(shown(e)))?;
+        w.check_start_clear("")
+            .map_err(|e| PointError::Blocked(shown(e)))?;
+        Ok(w)
     }
 
     /// The robustness of a run with these margins and gate verdict.
@@ -465,14 +456,12 @@ impl Problem {
         let w = match self.world_at(values) {
             Ok(w) => w,
             Err(m) => {
-                e.reasons.push(m.trim_start_matches(GEOMETRY).to_string());
+                e.reasons.push(m.to_string());
                 return e;
             }
         };
         let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            let mut mpc = crate::sim::controller(&w);
-            let mut plant = crate::sim::plant(&w);
-            let r = crate::sim::run(&w, plant.as_mut(), &mut mpc);
+            let r = crate::sim::simulate(&w);
             let rep = crate::report::build(&w, &r);
             let margins = gate::margins(&w, &r, &rep.checks);
             (r, rep, margins)
@@ -1001,7 +990,7 @@ pub fn found_world(
     e: &Evaluation,
     label: &str,
 ) -> Result<(World, String), String> {
-    let mut w = problem.world_at(&e.values)?;
+    let mut w = problem.world_at(&e.values).map_err(|e| e.to_string())?;
     w.spec.name = format!("{}-{label}", problem.name);
     let values: Vec<String> = problem
         .dims
@@ -1057,9 +1046,7 @@ pub fn write_outputs(
         }
         // the replay: the world read back from its own text
         let w = World::from_str(&text, &file).map_err(|e| e.to_string())?;
-        let mut mpc = crate::sim::controller(&w);
-        let mut plant = crate::sim::plant(&w);
-        let r = crate::sim::run(&w, plant.as_mut(), &mut mpc);
+        let r = crate::sim::simulate(&w);
         let rep = report::build(&w, &r);
         let again = problem.score(&gate::margins(&w, &r, &rep.checks), rep.passed);
         if again.to_bits() != e.robustness.to_bits() {

@@ -38,9 +38,7 @@ pub fn assignment(path: &str, value: f64, integer: bool) -> String {
 /// Runs `world` with `path = value`; whether it passes its gate.
 pub fn passes(world: &World, path: &str, value: f64, integer: bool) -> Result<bool, WorldError> {
     let w = super::with_overrides(world, &[assignment(path, value, integer)])?;
-    let mut mpc = sim::controller(&w);
-    let mut plant = sim::plant(&w);
-    let r = sim::run(&w, plant.as_mut(), &mut mpc);
+    let r = sim::simulate(&w);
     Ok(report::build(&w, &r).passed)
 }
 

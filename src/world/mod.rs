@@ -74,16 +74,28 @@ impl World {
 
     /// Validates an already-parsed spec; `text` is used to locate fields in errors.
     pub fn from_spec(spec: WorldFile, text: &str, file: &str) -> Result<Self, WorldError> {
+        let world = Self::from_spec_unplaced(spec, text, file)?;
+        world.check_start_clear(text)?;
+        Ok(world)
+    }
+
+    /// Validates a spec's fields and limits, but not where its start and goal are: a world
+    /// whose start or goal meets a plate is returned (see [`World::check_start_clear`]).
+    pub fn from_spec_unplaced(spec: WorldFile, text: &str, file: &str) -> Result<Self, WorldError> {
         let err = |field: &str, message: String| WorldError::at(text, file, field, message);
         validate(&spec).map_err(|(f, m)| err(&f, m))?;
         let plates = resolve_plates(&spec).map_err(|(f, m)| err(&f, m))?;
-        let world = World {
+        Ok(World {
             spec,
             source: file.into(),
             plates,
-        };
-        check_start_clear(&world).map_err(|(f, m)| err(&f, m))?;
-        Ok(world)
+        })
+    }
+
+    /// Whether the start and the goal keep every body clear of every plate; `Err` names the
+    /// body and the plate.
+    pub fn check_start_clear(&self, text: &str) -> Result<(), WorldError> {
+        check_start_clear(self).map_err(|(f, m)| WorldError::at(text, &self.source, &f, m))
     }
 
     /// Planner parameters.

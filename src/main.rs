@@ -5,7 +5,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use quadpulley::model::{self, Input, NU, NX, State};
 use quadpulley::world::{PlantKind, World, WorldError};
 use quadpulley::{report, sim};
-use std::io::{BufRead, Write};
+use std::io::{BufRead, Read, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -128,13 +128,15 @@ enum CliError {
     Input(String),
     Io(String),
     Numerical(String),
+    /// A panic: a bug of quadpulley's, not of the input.
+    Internal(String),
 }
 
 impl CliError {
     fn code(&self) -> u8 {
         match self {
             CliError::World(_) | CliError::Input(_) | CliError::Io(_) => 2,
-            CliError::Numerical(_) => 3,
+            CliError::Numerical(_) | CliError::Internal(_) => 3,
         }
     }
 }
@@ -144,6 +146,10 @@ impl std::fmt::Display for CliError {
         match self {
             CliError::World(e) => write!(f, "{e}"),
             CliError::Input(m) | CliError::Io(m) | CliError::Numerical(m) => write!(f, "{m}"),
+            CliError::Internal(m) => write!(
+                f,
+                "internal error: {m}; this is a bug of quadpulley (please report it with the command and its input)"
+            ),
         }
     }
 }
@@ -248,31 +254,89 @@ fn cmd_run(
     Ok(rep.passed)
 }
 
-fn cmd_model(world: Option<PathBuf>) -> Result<(), CliError> {
-    #[derive(serde::Deserialize)]
-    #[serde(deny_unknown_fields)]
-    struct Line {
-        x: Vec<f64>,
-        u: Vec<f64>,
+/// The longest line `model` reads from standard input: a line of 25 numbers in full precision
+/// is under 1 kB.
+const MODEL_MAX_LINE: usize = 64 * 1024;
+
+/// One line of `model`'s input, `{"x": [NX numbers], "u": [NU numbers]}`, checked field by
+/// field so that a message names the field and what it must be.
+fn model_line(line: &str) -> Result<(State, Input), String> {
+    let v: serde_json::Value = serde_json::from_str(line).map_err(|e| {
+        format!(
+            "not a JSON object {{\"x\": [{NX} numbers], \"u\": [{NU} numbers]}} (column {})",
+            e.column()
+        )
+    })?;
+    let serde_json::Value::Object(map) = v else {
+        return Err(format!(
+            "a line must be a JSON object {{\"x\": [{NX} numbers], \"u\": [{NU} numbers]}}"
+        ));
+    };
+    if let Some(k) = map.keys().find(|k| *k != "x" && *k != "u") {
+        return Err(format!("unknown field `{k}`: a line has only `x` and `u`"));
     }
+    let numbers = |name: &str, n: usize| -> Result<Vec<f64>, String> {
+        let must = format!("`{name}` must be a list of {n} numbers");
+        let arr = match map.get(name) {
+            None => return Err(format!("missing field `{name}`: {must}")),
+            Some(serde_json::Value::Array(a)) => a,
+            Some(_) => return Err(must),
+        };
+        if arr.len() != n {
+            return Err(format!("{must}, got {}", arr.len()));
+        }
+        arr.iter()
+            .enumerate()
+            .map(|(i, e)| {
+                e.as_f64()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| format!("`{name}[{i}]` must be a finite number"))
+            })
+            .collect()
+    };
+    let x: State = numbers("x", NX)?.try_into().unwrap_or([0.0; NX]);
+    let u: Input = numbers("u", NU)?.try_into().unwrap_or([0.0; NU]);
+    Ok((x, u))
+}
+
+/// Reads one line of at most `max` bytes (without its newline) into `buf`; `Ok(false)` at the
+/// end of the input. A longer line is an error before it is read whole.
+fn read_bounded_line(r: &mut impl BufRead, buf: &mut Vec<u8>, max: usize) -> Result<bool, String> {
+    buf.clear();
+    let n = r
+        .by_ref()
+        .take(max as u64 + 1)
+        .read_until(b'\n', buf)
+        .map_err(|e| e.to_string())?;
+    if n == 0 {
+        return Ok(false);
+    }
+    if buf.last() == Some(&b'\n') {
+        buf.pop();
+    } else if buf.len() > max {
+        return Err(format!("a line is longer than {max} bytes"));
+    }
+    Ok(true)
+}
+
+fn cmd_model(world: Option<PathBuf>) -> Result<(), CliError> {
     let w = load_world(world.as_ref())?;
     let prm = w.params();
     let dt = w.spec.mpc.dt;
     let stdin = std::io::stdin();
+    let mut input = stdin.lock();
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
-    for (i, line) in stdin.lock().lines().enumerate() {
-        let line = line.map_err(|e| CliError::Io(format!("stdin: {e}")))?;
+    let mut buf = Vec::new();
+    for i in 1.. {
+        let bad = |m: String| CliError::Input(format!("stdin:{i}: {m}"));
+        if !read_bounded_line(&mut input, &mut buf, MODEL_MAX_LINE).map_err(bad)? {
+            break;
+        }
+        let line = std::str::from_utf8(&buf).map_err(|_| bad("not UTF-8 text".into()))?;
         if line.trim().is_empty() {
             continue;
         }
-        let bad = |m: String| CliError::Input(format!("stdin:{}: {m}", i + 1));
-        let l: Line = serde_json::from_str(&line).map_err(|e| bad(e.to_string()))?;
-        let x: State =
-            l.x.try_into()
-                .map_err(|v: Vec<f64>| bad(format!("`x` needs {NX} numbers, got {}", v.len())))?;
-        let u: Input =
-            l.u.try_into()
-                .map_err(|v: Vec<f64>| bad(format!("`u` needs {NU} numbers, got {}", v.len())))?;
+        let (x, u) = model_line(line).map_err(bad)?;
         let value = match (model::dynamics(&prm, &x, &u), model::rk4(&prm, &x, &u, dt)) {
             (Ok(xd), Ok(xn)) => serde_json::json!({ "xdot": xd, "x_next": xn }),
             (Err(e), _) | (_, Err(e)) => serde_json::json!({ "error": e.to_string() }),
@@ -612,13 +676,7 @@ fn cmd_falsify(a: FalsifyArgs) -> Result<bool, CliError> {
     use quadpulley::sweep::{exec, falsify};
     let mut problem = falsify::load(&a.spec, &a.sets).map_err(CliError::World)?;
     if let Some(b) = a.budget {
-        if b == 0 || b > falsify::MAX_EVALS {
-            return Err(CliError::Input(format!(
-                "--budget must be between 1 and {} evaluations",
-                falsify::MAX_EVALS
-            )));
-        }
-        problem.spec.budget = b;
+        problem.set_budget(b).map_err(CliError::Input)?;
     }
     if let Some(s) = a.seed {
         problem.seed = s;
@@ -944,9 +1002,54 @@ fn cmd_check(world: PathBuf, resolved: bool, sets: &[String]) -> Result<(), CliE
     Ok(())
 }
 
+/// The message and place of the last panic on this thread, kept by the panic hook for
+/// [`guarded`].
+static LAST_PANIC: std::sync::Mutex<Option<String>> = std::sync::Mutex::new(None);
+
+/// Runs `f`, turning a panic anywhere below it into [`CliError::Internal`] (exit 3) instead of
+/// Rust's exit 101. The hook keeps the message instead of printing it: a panic of one run of a
+/// sweep, caught there, becomes that run's `error` line, and one here is printed once, by `main`.
+fn guarded<T>(f: impl FnOnce() -> Result<T, CliError>) -> Result<T, CliError> {
+    std::panic::set_hook(Box::new(|info| {
+        let msg = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("a panic");
+        let at = info
+            .location()
+            .map_or(String::new(), |l| format!(" at {}:{}", l.file(), l.line()));
+        *LAST_PANIC.lock().unwrap_or_else(|p| p.into_inner()) = Some(format!("{msg}{at}"));
+    }));
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
+        Ok(r) => r,
+        Err(_) => {
+            let what = LAST_PANIC
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .take()
+                .unwrap_or_else(|| "a panic".into());
+            Err(CliError::Internal(what))
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.command {
+    let result = guarded(|| dispatch(cli));
+    match result {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            errln!("quadpulley: error: {e}");
+            ExitCode::from(e.code())
+        }
+    }
+}
+
+/// Runs the command; the exit code of its verdict.
+fn dispatch(cli: Cli) -> Result<u8, CliError> {
+    Ok(match cli.command {
         Command::Run {
             world,
             from_sweep,
@@ -971,12 +1074,70 @@ fn main() -> ExitCode {
             resolved,
             sets,
         } => cmd_check(world, resolved, &sets).map(|_| 0),
-    };
-    match result {
-        Ok(code) => ExitCode::from(code),
-        Err(e) => {
-            errln!("quadpulley: error: {e}");
-            ExitCode::from(e.code())
+    }?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_panic_is_an_internal_error_with_exit_3() {
+        let e = guarded(|| -> Result<(), CliError> { panic!("boom {}", 7) }).unwrap_err();
+        assert_eq!(e.code(), 3);
+        let m = e.to_string();
+        assert!(
+            m.starts_with("internal error: boom 7 at src/main.rs:"),
+            "{m}"
+        );
+        // no panic: the closure's own result, unchanged
+        assert_eq!(guarded(|| Ok::<u8, CliError>(1)).unwrap(), 1);
+        assert_eq!(
+            guarded(|| Err::<(), _>(CliError::Input("x".into())))
+                .unwrap_err()
+                .code(),
+            2
+        );
+    }
+
+    #[test]
+    fn model_lines_are_checked_field_by_field_in_words() {
+        let ok = format!("{{\"x\": {:?}, \"u\": {:?}}}", vec![0.0; NX], vec![1.0; NU]);
+        assert!(model_line(&ok).is_ok());
+        let cases = [
+            ("[1, 2]", "JSON object"),
+            ("{\"x\": 1, \"u\": []}", "`x` must be a list of 20 numbers"),
+            ("{\"x\": [], \"u\": []}", "got 0"),
+            ("{\"u\": []}", "missing field `x`"),
+            ("{\"x\": [], \"u\": [], \"v\": 1}", "unknown field `v`"),
+            ("{\"x\": [\"a\"", "not a JSON object"),
+        ];
+        for (line, want) in cases {
+            let e = model_line(line).unwrap_err();
+            assert!(e.contains(want), "{line}: {e}");
+            assert!(!e.contains("f64") && !e.contains("expected"), "{line}: {e}");
         }
+        let bad = ok.replacen("0.0", "\"z\"", 1);
+        assert!(
+            model_line(&bad)
+                .unwrap_err()
+                .contains("`x[0]` must be a finite number")
+        );
+    }
+
+    #[test]
+    fn a_line_without_end_is_refused_before_it_is_read_whole() {
+        // an endless line: only `max + 1` bytes are ever taken from it
+        let mut endless = std::io::BufReader::new(std::io::repeat(b'0'));
+        let mut buf = Vec::new();
+        let e = read_bounded_line(&mut endless, &mut buf, 1000).unwrap_err();
+        assert!(e.contains("longer than 1000 bytes"), "{e}");
+        assert_eq!(buf.len(), 1001);
+        let mut two = "ab\ncd".as_bytes();
+        assert!(read_bounded_line(&mut two, &mut buf, 10).unwrap());
+        assert_eq!(buf, b"ab");
+        assert!(read_bounded_line(&mut two, &mut buf, 10).unwrap());
+        assert_eq!(buf, b"cd");
+        assert!(!read_bounded_line(&mut two, &mut buf, 10).unwrap());
     }
 }

@@ -151,12 +151,27 @@ fn riccati_closed_loop_passes_like_clarabel_and_allocates_nothing_per_step() {
         counted, 0,
         "the control step allocated {counted} times in 55 steady-state steps"
     );
-    // and the whole run passes the gate as the Clarabel one does
-    let mut mpc = sim::controller(&w);
-    let mut plant = sim::plant(&w);
-    let r = sim::run(&w, plant.as_mut(), &mut mpc);
-    let rep = quadpulley::report::build(&w, &r);
-    assert!(rep.passed, "{:?}", rep.checks);
+    // and the whole run passes the gate as the Clarabel one does, on the same path
+    let closed_loop = |w: &World| {
+        let mut mpc = sim::controller(w);
+        let mut plant = sim::plant(w);
+        let r = sim::run(w, plant.as_mut(), &mut mpc);
+        let rep = quadpulley::report::build(w, &r);
+        (r, rep)
+    };
+    let (r, rep) = closed_loop(&w);
+    let (rc, repc) = closed_loop(&world_with(QpBackend::Clarabel));
+    assert!(rep.passed, "riccati: {:?}", rep.checks);
+    assert!(repc.passed, "clarabel: {:?}", repc.checks);
+    assert_eq!(r.samples.len(), rc.samples.len());
+    // the two loops solve the same QPs to their tolerances, so the flights stay close
+    let far = r
+        .samples
+        .iter()
+        .zip(&rc.samples)
+        .map(|(a, b)| (0..3).map(|k| (a.x[k] - b.x[k]).abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max);
+    assert!(far < 0.02, "the loads' paths differ by {far} m");
 }
 
 #[test]

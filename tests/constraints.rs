@@ -36,7 +36,10 @@ fn riccati_and_clarabel_agree_on_the_qps_of_the_constrained_rti_loop() {
     let mut reference = ClarabelQp::with_tolerance(1e-11);
     let (mut sa, mut sb) = (QpSolution::new(n), QpSolution::new(n));
     let sub = (w.spec.mpc.dt / w.spec.simulation.step).round() as usize;
-    let (mut active, mut rows_on, mut worst, mut skipped) = (0usize, 0usize, 0.0f64, 0usize);
+    // the loop's own tolerances, for the QPs whose tight tolerances are beyond double precision
+    let mut loose = RiccatiQp::new();
+    let (mut sl, mut active, mut rows_on) = (QpSolution::new(n), 0usize, 0usize);
+    let (mut worst, mut worst_loose, mut at_loose) = (0.0f64, 0.0f64, 0usize);
     // 1.6 s: the approach, the reeling in and the tunnel's entrance, where the rows bite
     for i in 0..40 {
         let t = i as f64 * w.spec.mpc.dt;
@@ -51,39 +54,46 @@ fn riccati_and_clarabel_agree_on_the_qps_of_the_constrained_rti_loop() {
             QpStatus::Solved,
             "step {i}"
         );
-        if riccati.solve(qp, &mut sa).status != QpStatus::Solved {
-            // these tolerances are beyond double precision on a few of the first, large QPs
-            // (the loop's own, default tolerances solve them): counted, not compared
-            skipped += 1;
-            for _ in 0..sub {
-                plant
-                    .advance(&u, &quadpulley::sim::ExternalForces::default())
-                    .unwrap();
-            }
-            continue;
-        }
-        let r = kkt_residual(qp, &sa);
-        assert!(r.bounds < 1e-7 && r.dual_sign < 1e-9, "step {i}: {r:?}");
-        active += sa.mu_g.iter().filter(|m| **m > 1e-3).count();
-        // relative to the step's size, as the unconstrained cross-check (tests/backends.rs)
-        let scale = sa
-            .du
-            .iter()
-            .map(|v| v.amax())
-            .chain(sa.dx.iter().map(|v| v.amax()))
-            .fold(1.0, f64::max);
-        for k in 0..n {
-            let d = (sa.du[k] - sb.du[k]).amax() / scale;
-            worst = worst.max(d);
-            assert!(
-                d < 1e-6,
-                "step {i} du[{k}]: {} vs {} (scale {scale}); kkt {:?} vs {:?}",
-                sa.du[k],
-                sb.du[k],
-                r,
-                kkt_residual(qp, &sb)
+        // every QP is compared: at the tight tolerances where Riccati reaches them (tolerance
+        // 1e-6 of the step), else at the loop's own (1e-4)
+        let (s, tol) = if riccati.solve(qp, &mut sa).status == QpStatus::Solved {
+            (&sa, 1e-6)
+        } else {
+            assert_eq!(
+                loose.solve(qp, &mut sl).status,
+                QpStatus::Solved,
+                "step {i}"
             );
+            at_loose += 1;
+            (&sl, 1e-4)
+        };
+        let r = kkt_residual(qp, s);
+        assert!(r.bounds < 1e-7 && r.dual_sign < 1e-9, "step {i}: {r:?}");
+        active += s.mu_g.iter().filter(|m| **m > 1e-3).count();
+        // relative to the step's size, as the unconstrained cross-check (tests/backends.rs):
+        // the inputs, the states and the rows' slacks
+        let scale =
+            s.du.iter()
+                .map(|v| v.amax())
+                .chain(s.dx.iter().map(|v| v.amax()))
+                .fold(1.0, f64::max);
+        let du = (0..n).map(|k| (s.du[k] - sb.du[k]).amax());
+        let dx = (0..=n).map(|k| (s.dx[k] - sb.dx[k]).amax());
+        let slack = (0..s.slack_g.len())
+            .filter(|&j| qp.gd[j].is_finite())
+            .map(|j| (s.slack_g[j] - sb.slack_g[j]).abs());
+        let d = du.chain(dx).chain(slack).fold(0.0, f64::max) / scale;
+        if tol < 1e-5 {
+            worst = worst.max(d);
+        } else {
+            worst_loose = worst_loose.max(d);
         }
+        assert!(
+            d < tol,
+            "step {i}: relative difference {d:.2e} (scale {scale}); kkt {:?} vs {:?}",
+            r,
+            kkt_residual(qp, &sb)
+        );
         for _ in 0..sub {
             plant
                 .advance(&u, &quadpulley::sim::ExternalForces::default())
@@ -95,14 +105,14 @@ fn riccati_and_clarabel_agree_on_the_qps_of_the_constrained_rti_loop() {
         rows_on > 1000 && active > 20,
         "rows on {rows_on}, active {active}"
     );
-    // most QPs are compared: the tight tolerances fail on a few of the first, large ones
+    // most QPs reach the tight tolerances
     assert!(
-        skipped <= 8,
-        "{skipped} of 40 QPs not solved to the tight tolerances"
+        at_loose <= 8,
+        "{at_loose} of 40 QPs only at the loop's tolerances"
     );
     eprintln!(
-        "largest relative input difference {worst:.2e} over {} constrained QPs",
-        40 - skipped
+        "largest relative difference {worst:.2e} over {} QPs at tight tolerances, {worst_loose:.2e} over {at_loose} at the loop's",
+        40 - at_loose
     );
 }
 
@@ -247,14 +257,41 @@ fn the_paper_s_planner_flies_the_default_world_as_in_the_last_release() {
     let rep: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
     assert_eq!(rep["solver"]["obstacle_method"], "potential");
+    // the numbers live in a golden file, with the command that refreshes them and why they may
+    // change
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/default-world.json");
+    let mut g: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&golden).unwrap()).unwrap();
     let b = &rep["clearance"]["bodies"];
-    for (body, was) in [("quadrotor", 0.0398), ("cable", 0.0774), ("load", 0.0294)] {
-        let m = b[body]["min_m"].as_f64().unwrap();
-        assert!((m - was).abs() < 5e-5, "{body}: {m} (was {was})");
-    }
     let mm = rep["model_mismatch"]["one_step"]["load_position_m"]["rms"]
         .as_f64()
         .unwrap();
-    assert!((mm - 5.13e-5).abs() < 5e-8, "{mm}");
+    if std::env::var_os("QUADPULLEY_BLESS").is_some() {
+        for body in ["quadrotor", "cable", "load"] {
+            let m = b[body]["min_m"].as_f64().unwrap();
+            g["clearance_min_m"][body] = serde_json::json!((m * 1e4).round() / 1e4);
+        }
+        g["one_step_load_position_rms_m"] =
+            serde_json::json!(format!("{mm:.3e}").parse::<f64>().unwrap());
+        std::fs::write(&golden, serde_json::to_string_pretty(&g).unwrap() + "\n").unwrap();
+        eprintln!("refreshed {}", golden.display());
+    }
+    let tol = g["clearance_tolerance_m"].as_f64().unwrap();
+    for body in ["quadrotor", "cable", "load"] {
+        let was = g["clearance_min_m"][body].as_f64().unwrap();
+        let m = b[body]["min_m"].as_f64().unwrap();
+        assert!(
+            (m - was).abs() < tol,
+            "{body}: {m} (golden {was}; {})",
+            g["refresh"]
+        );
+    }
+    let was = g["one_step_load_position_rms_m"].as_f64().unwrap();
+    let tol = g["one_step_tolerance_m"].as_f64().unwrap();
+    assert!(
+        (mm - was).abs() < tol,
+        "{mm} (golden {was}; {})",
+        g["refresh"]
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -58,8 +58,13 @@ fn it_finds_shrinks_and_replays_a_failure() {
     for e in &evals {
         assert!((0.0..=12.0).contains(&value(e, 0)) && value(e, 0).fract() == 0.0);
         assert!(value(e, 1).abs() <= 0.05);
+        // each margin as computed from the run, before it is clamped to its check's verdict,
+        // has the check's sign: the margins measure what the checks judge
+        for m in e["margins"].as_array().unwrap() {
+            let (raw, clamped) = (m["raw"].as_f64().unwrap(), m["value"].as_f64().unwrap());
+            assert_eq!(raw < 0.0, clamped < 0.0, "{m} of {e}");
+        }
         let r = e["robustness"].as_f64().unwrap();
-        // robustness is negative exactly when the gate fails
         assert_eq!(r < 0.0, e["verdict"] != "pass", "{e}");
     }
     let search: Vec<_> = evals.iter().filter(|e| e["phase"] == "search").collect();

@@ -525,7 +525,10 @@ impl Tmpfs {
             .status()
             .is_ok_and(|s| s.success());
         if !ok {
-            eprintln!("skipped: cannot mount a tmpfs here (needs root)");
+            common::skip(
+                &format!("the test on a small tmpfs ({name})"),
+                "cannot mount a tmpfs here (needs root)",
+            );
             let _ = std::fs::remove_dir(&d);
             return None;
         }
@@ -587,7 +590,7 @@ fn a_full_disk_is_exit_2_and_keeps_the_previous_outputs() {
     // a sweep on the full disk: exit 2, never a PASS
     let s = fs.0.join("sweep");
     let o = sweep(&fixture("sweep-small.toml"), &s, &[]);
-    assert_refused(&o, "");
+    assert_refused(&o, "cannot write");
     assert!(!String::from_utf8_lossy(&o.stdout).contains("PASS"));
     assert!(!s.join("runs.jsonl").exists());
 }

@@ -18,7 +18,7 @@ fn as_published_on_the_model() -> World {
 }
 
 #[test]
-fn paper_fig2_rti_passes_the_tunnel() {
+fn paper_fig2_as_published_clears_the_tunnel_but_fails_on_its_slack_cable() {
     let w = as_published_on_the_model();
     let mut mpc = sim::controller(&w);
     let mut plant = sim::plant(&w);

@@ -161,8 +161,9 @@ fn dead_links(dom: &str, dir: &Path) -> Vec<String> {
 #[test]
 fn the_pages_render_in_chromium_and_the_replay_moves_the_bodies() {
     let Some(chrome) = chromium() else {
-        eprintln!(
-            "skipped: Chromium is not installed (apt-get install chromium; .ci/run installs it)"
+        common::skip(
+            "the_pages_render_in_chromium_and_the_replay_moves_the_bodies",
+            "Chromium is not installed (apt-get install chromium; .ci/run installs it)",
         );
         return;
     };
@@ -255,7 +256,10 @@ fn the_pages_render_in_chromium_and_the_replay_moves_the_bodies() {
 fn a_page_error_would_be_seen() {
     // the check above is not vacuous: a page that throws is reported in the log
     let Some(chrome) = chromium() else {
-        eprintln!("skipped: Chromium is not installed");
+        common::skip(
+            "a_page_error_would_be_seen",
+            "Chromium is not installed (apt-get install chromium; .ci/run installs it)",
+        );
         return;
     };
     let root = tmp("browser-error");

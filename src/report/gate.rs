@@ -248,8 +248,14 @@ pub struct Margin {
     /// The check (`clearance`, `goal`, ...; `tension` is the cable's margin when the gate does
     /// not fail on slack).
     pub check: String,
-    /// The margin, in the check's unit (m for clearances, otherwise normalized).
+    /// The margin, in the check's unit (m for clearances, otherwise normalized), its sign
+    /// clamped to the check's verdict.
     pub value: f64,
+    /// The margin as computed from the run, before that clamp (floored at [`MARGIN_FLOOR`]):
+    /// its sign is the check's verdict unless the margin and the check disagree, which the
+    /// tests look for.
+    #[serde(default)]
+    pub raw: f64,
 }
 
 /// The signed margin of every check, continuous where the check is (clearances in metres, the
@@ -263,6 +269,7 @@ pub fn margins(world: &World, r: &RunResult, checks: &[Check]) -> Vec<Margin> {
         out.push(Margin {
             check: "run_completed".into(),
             value: BROKEN,
+            raw: BROKEN,
         });
     }
     let mut push = |name: &str, raw: f64, ok: Option<bool>| {
@@ -275,6 +282,7 @@ pub fn margins(world: &World, r: &RunResult, checks: &[Check]) -> Vec<Margin> {
         out.push(Margin {
             check: name.into(),
             value,
+            raw,
         });
     };
     if let Some((_, m)) = r.true_clearance() {

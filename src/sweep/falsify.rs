@@ -100,6 +100,15 @@ impl Default for FalsifySpec {
     }
 }
 
+/// Why a budget below one population is refused: the search would run nothing and report
+/// "not falsified".
+fn budget_message(budget: usize, smallest: usize, n: usize) -> String {
+    format!(
+        "{budget} evaluations cannot hold one CMA-ES population ({smallest} for {n} parameter{}): the smallest budget is {smallest}",
+        if n == 1 { "" } else { "s" }
+    )
+}
+
 /// A falsification problem: the base world and the box of parameters.
 #[derive(Clone, Debug)]
 pub struct Problem {
@@ -123,6 +132,25 @@ pub struct Problem {
 
 /// Reads a falsification spec, with `--set PATH=VALUE` overrides of its base world (as `run`
 /// takes them: the nominal values and the bounds' checks are those of the overridden world).
+impl Problem {
+    /// Sets the search budget (`--budget`), refused when it is 0, above [`MAX_EVALS`] or below
+    /// one CMA-ES population.
+    pub fn set_budget(&mut self, budget: usize) -> Result<(), String> {
+        let smallest = first_population(self.dims.len(), self.spec.population);
+        if budget > MAX_EVALS {
+            return Err(format!("--budget must be at most {MAX_EVALS} evaluations"));
+        }
+        if budget < smallest {
+            return Err(format!(
+                "--budget {}",
+                budget_message(budget, smallest, self.dims.len())
+            ));
+        }
+        self.spec.budget = budget;
+        Ok(())
+    }
+}
+
 pub fn load(path: &Path, sets: &[String]) -> Result<Problem, SweepError> {
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path)
@@ -317,6 +345,15 @@ pub fn load_str(
             nominal,
             integer,
         });
+    }
+    let smallest = first_population(dims.len(), spec.population);
+    if spec.budget < smallest {
+        return Err(err(
+            file,
+            text,
+            "falsify.budget",
+            budget_message(spec.budget, smallest, dims.len()),
+        ));
     }
     // the overridden base is in the resolved world, so its text names the search
     let hash = super::fnv_hex(format!("{text}\n{}", base.resolved_toml()).as_bytes());
@@ -577,6 +614,14 @@ fn reflect(z: f64) -> f64 {
 }
 
 /// CMA-ES with IPOP restarts on the unit box, minimizing `f`, from `x0`. Each generation is a
+/// The first CMA-ES population for `n` parameters: the spec's, else `4 + 3 ln n` (Hansen's
+/// default), at least 2.
+pub fn first_population(n: usize, population: Option<usize>) -> usize {
+    population
+        .unwrap_or(4 + (3.0 * (n.max(1) as f64).ln()).floor() as usize)
+        .max(2)
+}
+
 /// batch evaluated in parallel on the current rayon pool; `abort` is asked after each batch
 /// (an I/O failure of the caller stops the search).
 pub fn cma_es(
@@ -588,10 +633,7 @@ pub fn cma_es(
 ) -> Trace {
     let n = x0.len();
     let mut trace = Trace::default();
-    let base_lambda = s
-        .population
-        .unwrap_or(4 + (3.0 * (n as f64).ln()).floor() as usize)
-        .max(2);
+    let base_lambda = first_population(n, s.population);
     let mut restart_rng = ChaCha8Rng::seed_from_u64(stream_seed(s.seed, 0xC3A));
     for run in 0usize.. {
         let lambda = base_lambda.saturating_mul(1usize << run.min(20));

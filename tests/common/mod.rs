@@ -50,3 +50,20 @@ pub fn kill_after_lines(args: &[&std::ffi::OsStr], file: &Path, lines: usize, ou
     }
     false
 }
+
+/// Says loudly that a test skipped and why: on standard error past the test harness's capture
+/// (so `cargo test` shows it), and as a line of `target/tmp/skipped-tests.txt`, which `.ci/run`
+/// prints at the end.
+pub fn skip(test: &str, why: &str) {
+    use std::io::Write;
+    let line = format!("SKIPPED {test}: {why}\n");
+    let _ = std::io::stderr().write_all(line.as_bytes());
+    let list = Path::new(env!("CARGO_TARGET_TMPDIR")).join("skipped-tests.txt");
+    if let Ok(mut f) = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(list)
+    {
+        let _ = f.write_all(line.as_bytes());
+    }
+}

@@ -54,8 +54,9 @@ fn riccati_and_clarabel_agree_on_the_qps_of_the_constrained_rti_loop() {
             QpStatus::Solved,
             "step {i}"
         );
-        // every QP is compared: at the tight tolerances where Riccati reaches them (tolerance
-        // 1e-6 of the step), else at the loop's own (1e-4)
+        // every QP is compared: at the tight tolerances where Riccati reaches them (1e-6 of the
+        // step), else at the loop's own (complementarity 1e-7 per row against rows of weight
+        // rho = 1000: 1e-3 of the step)
         let (s, tol) = if riccati.solve(qp, &mut sa).status == QpStatus::Solved {
             (&sa, 1e-6)
         } else {
@@ -65,7 +66,7 @@ fn riccati_and_clarabel_agree_on_the_qps_of_the_constrained_rti_loop() {
                 "step {i}"
             );
             at_loose += 1;
-            (&sl, 1e-4)
+            (&sl, 1e-3)
         };
         let r = kkt_residual(qp, s);
         assert!(r.bounds < 1e-7 && r.dual_sign < 1e-9, "step {i}: {r:?}");

@@ -189,6 +189,11 @@ fn the_pages_render_in_chromium_and_the_replay_moves_the_bodies() {
     );
     assert_ne!(st["start"], st["middle"], "the load moved: {st}");
     assert!(st["readout"].as_str().unwrap().contains("cable"), "{st}");
+    // the paper's planner cuts two-tunnels' plates with its cable: at the deepest frame the
+    // readout shows the depth, never a bare "-"
+    let deepest = st["deepest"].as_str().unwrap();
+    assert!(deepest.contains(" mm (inside)"), "{st}");
+    assert!(!deepest.contains("cable -,"), "{st}");
     // at a phone's width the page does not scroll sideways (its tables scroll in their boxes)
     assert!(
         st["page_width"].as_u64().unwrap() <= st["window_width"].as_u64().unwrap(),

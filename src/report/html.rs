@@ -337,6 +337,15 @@ fn replay_data(world: &World, r: &RunResult, figs: &[(&str, plot::Figure)]) -> S
             axes.insert(key, serde_json::to_value(a).unwrap_or_default());
         }
     }
+    // a clearance in mm, or null where it was not measured (a negative one is a collision's
+    // depth and is shown as such)
+    let mm_or_null = |v: f64| {
+        if v.is_finite() {
+            serde_json::json!(r3(1000.0 * v))
+        } else {
+            serde_json::Value::Null
+        }
+    };
     let rows: Vec<serde_json::Value> = r
         .samples
         .iter()
@@ -360,21 +369,9 @@ fn replay_data(world: &World, r: &RunResult, figs: &[(&str, plot::Figure)]) -> S
                 r3(m.u[2]),
                 r3(m.u[3]),
                 r3(m.u[4]),
-                if c[0].is_finite() {
-                    r3(1000.0 * c[0])
-                } else {
-                    -1.0
-                },
-                if c[1].is_finite() {
-                    r3(1000.0 * c[1])
-                } else {
-                    -1.0
-                },
-                if c[2].is_finite() {
-                    r3(1000.0 * c[2])
-                } else {
-                    -1.0
-                },
+                mm_or_null(c[0]),
+                mm_or_null(c[1]),
+                mm_or_null(c[2]),
                 r3(m.info.time_ms)
             ])
         })

@@ -52,7 +52,10 @@
       var A = c.A, x = A.x0 + (A.x1 - A.x0) * (t - A.t0) / Math.max(A.t1 - A.t0, 1e-9);
       c.line.setAttribute('x1', x); c.line.setAttribute('x2', x);
     });
-    var mm = function (v) { return v < 0 ? '-' : f(v, 0) + ' mm'; };
+    // null: not measured; below zero: inside a plate by that depth
+    var mm = function (v) {
+      return v === null ? '-' : v < 0 ? f(v, 0) + ' mm (inside)' : f(v, 0) + ' mm';
+    };
     out.textContent = 'load at (' + f(r[0], 2) + ', ' + f(r[1], 2) + ', ' + f(r[2], 2) + ') m, ' +
       f(r[7], 2) + ' m/s; cable ' + f(r[3], 3) + ' m; roll ' + f(r[4], 1) + ', pitch ' + f(r[5], 1) +
       ', yaw ' + f(r[6], 1) + ' deg | thrust ' + f(r[8], 2) + ' N, moments (' + f(r[9], 3) + ', ' +
@@ -84,8 +87,17 @@
     var a = views[0].load.getAttribute('cx') + ',' + views[0].load.getAttribute('cy');
     show((n - 1) / 2);
     var b = views[0].load.getAttribute('cx') + ',' + views[0].load.getAttribute('cy');
+    var readout = out.textContent, deepest = 0, least = Infinity;
+    // the frame of the smallest clearance of any body: its readout shows a collision's depth
+    for (var k = 0; k < n; k++) {
+      for (var j = 13; j <= 15; j++) {
+        var v = D.rows[k][j];
+        if (v !== null && v < least) { least = v; deepest = k; }
+      }
+    }
+    show(deepest);
     document.body.setAttribute('data-selftest', JSON.stringify({frames: n, views: views.length,
-      cursors: cursors.length, start: a, middle: b, readout: out.textContent,
+      cursors: cursors.length, start: a, middle: b, readout: readout, deepest: out.textContent,
       page_width: document.documentElement.scrollWidth, window_width: window.innerWidth}));
     // and play: from the start, the slider moves on its own
     show(0);

@@ -279,3 +279,57 @@ fn a_page_error_would_be_seen() {
     assert!(!page_errors(&log).is_empty(), "{log}");
     std::fs::remove_dir_all(&root).unwrap();
 }
+
+#[test]
+fn the_planner_that_flew_is_named_on_the_terminal_the_page_and_in_report_json() {
+    let root = tmp("planner-named");
+    let world = fixture("short-hover.toml");
+    let mut seen = Vec::new();
+    for (sets, want) in [
+        (&[][..], "the paper's (potential field), riccati QP, rti"),
+        (
+            &["--set", "mpc.obstacle_method=constraints"][..],
+            "ours (constraints on the true shapes), riccati QP, rti",
+        ),
+    ] {
+        let out = root.join(seen.len().to_string());
+        let o = bin()
+            .arg("run")
+            .arg(&world)
+            .args(sets)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&o.stdout).into_owned();
+        // the verdict first, the planner on the next line
+        assert_eq!(
+            text.lines().nth(1),
+            Some(format!("planner {want}").as_str()),
+            "{text}"
+        );
+        let page = std::fs::read_to_string(out.join("report.html")).unwrap();
+        let title = page
+            .split("<title>")
+            .nth(1)
+            .unwrap()
+            .split("</title>")
+            .next()
+            .unwrap();
+        assert!(
+            title.contains(&want.replace('\'', "&#39;")) || title.contains(want),
+            "{title}"
+        );
+        assert!(
+            page.contains("<p class=planner>planner: "),
+            "no planner line on the page"
+        );
+        let rep: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap())
+                .unwrap();
+        assert_eq!(rep["solver"]["planner"], want);
+        seen.push(title.to_string());
+    }
+    assert_ne!(seen[0], seen[1], "two planners, one title");
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -134,8 +134,9 @@ pub fn run_page(
         );
     }
     b += &format!(
-        "<h1>quadpulley collision audit: {}</h1>\n",
-        esc(&world.spec.name)
+        "<h1>quadpulley collision audit: {}</h1>\n<p class=planner>planner: {}</p>\n",
+        esc(&world.spec.name),
+        esc(&super::planner_label(world))
     );
     b += &format!(
         "<div class=\"banner {}\"><span class=\"{verdict}\">{}</span></div>\n<p>{}</p>\n",
@@ -310,7 +311,14 @@ pub fn run_page(
         esc(&j["versions"].to_string()),
         esc(&world.resolved_toml())
     );
-    page(&format!("quadpulley: {}", world.spec.name), &b)
+    page(
+        &format!(
+            "quadpulley: {} ({})",
+            world.spec.name,
+            super::planner_label(world)
+        ),
+        &b,
+    )
 }
 
 /// The replay's controls: a bar that stays at the top of the window while the page scrolls.

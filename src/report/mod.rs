@@ -162,6 +162,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "qp_backend": r.qp_backend,
             "qp_failures": qp_failures,
             "obstacle_method": world.spec.mpc.obstacle_method,
+            "planner": planner_label(world),
             "constraint_violations": {
                 "steps": r.samples.iter().filter(|s| s.info.max_slack > gate::SLACK_TOLERANCE).count(),
                 "max_slack": r.samples.iter().map(|s| s.info.max_slack).fold(0.0, f64::max),
@@ -393,9 +394,31 @@ pub fn headline(world: &World, r: &RunResult, rep: &Report) -> String {
 }
 
 /// One-paragraph summary for the terminal: the headline first.
+/// Which planner flew, in words: its obstacle method, QP backend and solver mode
+/// ("ours (constraints on the true shapes), riccati QP, rti").
+pub fn planner_label(world: &World) -> String {
+    use crate::world::{ObstacleMethod, QpBackend, SolverMode};
+    let m = &world.spec.mpc;
+    let method = match m.obstacle_method {
+        ObstacleMethod::Potential => "the paper's (potential field)",
+        ObstacleMethod::Constraints => "ours (constraints on the true shapes)",
+        ObstacleMethod::Both => "potential field and constraints",
+    };
+    let qp = match m.qp {
+        QpBackend::Riccati => "riccati",
+        QpBackend::Clarabel => "clarabel",
+    };
+    let mode = match m.mode {
+        SolverMode::Rti => "rti",
+        SolverMode::Converged => "converged SQP",
+    };
+    format!("{method}, {qp} QP, {mode}")
+}
+
 pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
     let s = &rep.json["solver"]["step_ms"];
     let mut out = headline(world, r, rep) + "\n";
+    out += &format!("planner {}\n", planner_label(world));
     out += &format!(
         "world {} ({} s, {} control steps, {} / {}, plant {})\n",
         world.spec.name,

@@ -209,6 +209,69 @@ fn convex_hull(pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
     hull
 }
 
+/// A view's frame `[x0, x1, y0, y1]` in data units.
+type Frame = [f64; 4];
+
+fn inside(p: (f64, f64), f: Frame) -> bool {
+    p.0 >= f[0] && p.0 <= f[1] && p.1 >= f[2] && p.1 <= f[3]
+}
+
+/// The part of segment `a`-`b` inside the frame (Liang and Barsky), if any.
+fn clip_segment(a: (f64, f64), b: (f64, f64), f: Frame) -> Option<((f64, f64), (f64, f64))> {
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [
+        (-dx, a.0 - f[0]),
+        (dx, f[1] - a.0),
+        (-dy, a.1 - f[2]),
+        (dy, f[3] - a.1),
+    ] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let r = q / p;
+            if p < 0.0 {
+                t0 = t0.max(r);
+            } else {
+                t1 = t1.min(r);
+            }
+        }
+    }
+    (t0 <= t1).then(|| {
+        (
+            (a.0 + t0 * dx, a.1 + t0 * dy),
+            (a.0 + t1 * dx, a.1 + t1 * dy),
+        )
+    })
+}
+
+/// The pieces of a path inside the frame, each cut where it crosses the frame: plotters would
+/// pin the points outside to the frame's edge, drawing the body where it never was.
+fn clip_path(pts: &[(f64, f64)], f: Frame) -> Vec<Vec<(f64, f64)>> {
+    let mut out: Vec<Vec<(f64, f64)>> = Vec::new();
+    let mut open = false;
+    if pts.len() == 1 && inside(pts[0], f) {
+        return vec![pts.to_vec()];
+    }
+    for w in pts.windows(2) {
+        match clip_segment(w[0], w[1], f) {
+            Some((a, b)) => {
+                if !open {
+                    out.push(vec![a]);
+                }
+                let piece = out.last_mut().expect("a piece was opened");
+                piece.push(b);
+                // the path goes on inside only if the segment ended inside
+                open = b == w[1];
+            }
+            None => open = false,
+        }
+    }
+    out
+}
+
 /// A view on axes `h` (horizontal) and `v` (vertical). A plate whose normal is one of the view's
 /// axes is drawn as a thick segment; one facing the viewer as a shaded rectangle.
 fn plan_view(
@@ -249,6 +312,7 @@ fn plan_view(
         height = 300.0;
     }
     let (width, height) = (width as u32, height as u32);
+    let frame: Frame = [x0, x1, y0, y1];
     let mut fr = ViewFrames::default();
     let mut s = String::new();
     {
@@ -326,27 +390,43 @@ fn plan_view(
         snaps.sort_unstable();
         snaps.dedup();
         let half = world.spec.vehicle.body_size.map(|x| 0.5 * x);
+        // only what lies in the view is drawn (a zoom cuts the paths at its frame)
         for &i in &snaps {
             let (l, q) = (load[i], quad[i]);
-            c.draw_series(LineSeries::new([l, q], cable)).map_err(err)?;
+            if let Some((a, b)) = clip_segment(l, q, frame) {
+                c.draw_series(LineSeries::new([a, b], cable)).map_err(err)?;
+            }
             let hull = box_outline(&r.samples[i].x, q, half, h, v);
-            c.draw_series([Polygon::new(hull.clone(), RED.mix(0.25).filled())])
-                .map_err(err)?;
-            let mut outline = hull;
-            outline.push(outline[0]);
-            c.draw_series(LineSeries::new(outline, RED.stroke_width(1)))
-                .map_err(err)?;
-            c.draw_series([Circle::new(l, ball_px, BLUE.mix(0.5).filled())])
-                .map_err(err)?;
+            if hull.iter().all(|p| inside(*p, frame)) {
+                c.draw_series([Polygon::new(hull.clone(), RED.mix(0.25).filled())])
+                    .map_err(err)?;
+                let mut outline = hull;
+                outline.push(outline[0]);
+                c.draw_series(LineSeries::new(outline, RED.stroke_width(1)))
+                    .map_err(err)?;
+            }
+            if inside(l, frame) {
+                c.draw_series([Circle::new(l, ball_px, BLUE.mix(0.5).filled())])
+                    .map_err(err)?;
+            }
         }
-        c.draw_series(LineSeries::new(load.clone(), BLUE.stroke_width(2)))
-            .map_err(err)?
-            .label("load")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-        c.draw_series(LineSeries::new(quad.clone(), RED.stroke_width(2)))
-            .map_err(err)?
-            .label("quadrotor")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
+        for (path, colour, name) in [(&load, BLUE, "load"), (&quad, RED, "quadrotor")] {
+            let mut pieces = clip_path(path, frame);
+            if pieces.is_empty() {
+                // nothing in view: the legend keeps its entry
+                pieces.push(Vec::new());
+            }
+            for (k, piece) in pieces.into_iter().enumerate() {
+                let a = c
+                    .draw_series(LineSeries::new(piece, colour.stroke_width(2)))
+                    .map_err(err)?;
+                if k == 0 {
+                    a.label(name).legend(move |(x, y)| {
+                        PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(2))
+                    });
+                }
+            }
+        }
         // each collision marked where the body met the obstacle, in the body's colour
         let colour = |body: &str| match body {
             "quadrotor" => RED,
@@ -358,7 +438,11 @@ fn plan_view(
             ("cable", "cable collision"),
             ("load", "load collision"),
         ] {
-            let ks: Vec<_> = r.collisions.iter().filter(|k| k.body == body).collect();
+            let ks: Vec<_> = r
+                .collisions
+                .iter()
+                .filter(|k| k.body == body && inside((k.at_obstacle[h], k.at_obstacle[v]), frame))
+                .collect();
             if ks.is_empty() {
                 continue;
             }
@@ -376,6 +460,10 @@ fn plan_view(
         let mut k = 1.0;
         while let Some(i) = r.samples.iter().position(|m| m.t >= k - 1e-9) {
             let p = load[i];
+            if !inside(p, frame) {
+                k += 1.0;
+                continue;
+            }
             c.draw_series([Circle::new(p, 3, BLACK.filled())])
                 .map_err(err)?;
             c.draw_series([Text::new(
@@ -395,6 +483,9 @@ fn plan_view(
             let col = [RED, RGBColor(90, 90, 90), BLUE][b];
             let a = (m.witness_body[h], m.witness_body[v]);
             let o = (m.witness_obstacle[h], m.witness_obstacle[v]);
+            if !(inside(a, frame) && inside(o, frame)) {
+                continue;
+            }
             c.draw_series(LineSeries::new([a, o], col.stroke_width(2)))
                 .map_err(err)?;
             c.draw_series([Circle::new(o, 3, col.filled())])
@@ -937,4 +1028,91 @@ fn bounds(v: &[f64], pad: f64) -> (f64, f64) {
     }
     let span = (hi - lo).max(1e-3 * lo.abs().max(hi.abs()).max(1e-3));
     (lo - pad * span, hi + pad * span)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const F: Frame = [0.0, 10.0, 0.0, 5.0];
+
+    #[test]
+    fn segments_are_cut_at_the_frame() {
+        // through the frame from left to right: cut at x = 0 and x = 10, at the line's height
+        let (a, b) = clip_segment((-5.0, 1.0), (15.0, 3.0), F).unwrap();
+        assert!(
+            (a.0 - 0.0).abs() < 1e-12 && (a.1 - 1.5).abs() < 1e-12,
+            "{a:?}"
+        );
+        assert!(
+            (b.0 - 10.0).abs() < 1e-12 && (b.1 - 2.5).abs() < 1e-12,
+            "{b:?}"
+        );
+        // wholly inside: unchanged; wholly outside (even beside a corner): nothing
+        assert_eq!(
+            clip_segment((1.0, 1.0), (2.0, 2.0), F),
+            Some(((1.0, 1.0), (2.0, 2.0)))
+        );
+        assert_eq!(clip_segment((-1.0, 6.0), (11.0, 6.0), F), None);
+        assert_eq!(clip_segment((-2.0, 4.0), (1.0, 7.0), F), None);
+    }
+
+    #[test]
+    fn a_path_that_leaves_and_comes_back_is_two_pieces() {
+        let pts = [
+            (1.0, 1.0),
+            (5.0, 1.0),
+            (15.0, 1.0),
+            (20.0, 1.0),
+            (5.0, 2.0),
+            (6.0, 2.0),
+        ];
+        let pieces = clip_path(&pts, F);
+        assert_eq!(pieces.len(), 2, "{pieces:?}");
+        assert_eq!(pieces[0], vec![(1.0, 1.0), (5.0, 1.0), (10.0, 1.0)]);
+        let back = &pieces[1];
+        assert!((back[0].0 - 10.0).abs() < 1e-12, "{back:?}");
+        assert_eq!(back[back.len() - 1], (6.0, 2.0));
+        assert!(pieces.iter().flatten().all(|p| inside(*p, F)));
+    }
+
+    #[test]
+    fn the_zoom_draws_no_path_along_its_frame() {
+        // the paper's Fig. 2: the load starts and ends outside the zoom on the tunnel; the
+        // old view pinned 152 of its 200 points to the frame's edges
+        let w = World::default_world();
+        let r = crate::sim::simulate(&w);
+        let fig = plan_view(&w, &r, 0, 2, "zoom", true).unwrap();
+        let fr = fig.frames.unwrap();
+        let [x0, _, x1, _] = fr.area;
+        let paths = fig.svg.split("<polyline").skip(1).filter(|p| {
+            p.contains("stroke=\"#0000FF\" stroke-width=\"2\"")
+                || p.contains("stroke=\"#FF0000\" stroke-width=\"2\"")
+        });
+        let mut n = 0;
+        for p in paths {
+            let pts: Vec<(i32, i32)> = p
+                .split("points=\"")
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap()
+                .split_whitespace()
+                .map(|xy| {
+                    let (a, b) = xy.split_once(',').unwrap();
+                    (a.parse().unwrap(), b.parse().unwrap())
+                })
+                .collect();
+            n += pts.len();
+            let on_edge = |q: &(i32, i32)| (q.0 - x0).abs() <= 1 || (q.0 - x1).abs() <= 1;
+            // a piece may start or end on the frame, where it was cut, but never runs along it
+            let along = pts
+                .windows(2)
+                .filter(|w| on_edge(&w[0]) && on_edge(&w[1]) && w[0].0 == w[1].0)
+                .count();
+            assert_eq!(along, 0, "{pts:?}");
+        }
+        assert!(n > 20, "the paths are drawn: {n} points");
+    }
 }

@@ -54,6 +54,48 @@ pub struct ViewFrames {
     pub plan_quad: Vec<Vec<[i32; 2]>>,
     /// The plotting area (x0, y0, x1, y1), to clip the replay's drawing to.
     pub area: [i32; 4],
+    /// The boxes (x0, y0, x1, y1) of the labels, time ticks and legend drawn on the view: no
+    /// two overlap.
+    #[serde(skip)]
+    pub labels: Vec<[i32; 4]>,
+}
+
+/// Pixel boxes already taken on a view, for placing labels where they cover no other label.
+#[derive(Default)]
+struct Taken(Vec<[i32; 4]>);
+
+impl Taken {
+    fn free(&self, b: [i32; 4]) -> bool {
+        self.0
+            .iter()
+            .all(|o| b[2] <= o[0] || o[2] <= b[0] || b[3] <= o[1] || o[3] <= b[1])
+    }
+
+    /// The first of `b` moved down (then up) by whole lines, on the right of `left` (then on
+    /// its left), that is free and inside `area`; taken, and returned. `None` when every place
+    /// is taken.
+    fn place(&mut self, b: [i32; 4], left: i32, area: [i32; 4]) -> Option<[i32; 4]> {
+        let (h, w) = (b[3] - b[1] + 2, b[2] - b[0]);
+        let moved = |k: i32, x: i32| [x, b[1] + k * h, x + w, b[3] + k * h];
+        let fits =
+            |c: &[i32; 4]| c[0] >= area[0] && c[2] <= area[2] && c[1] >= area[1] && c[3] <= area[3];
+        let found = (0..12)
+            .flat_map(|k| {
+                [b[0], left - w - (b[0] - left)]
+                    .into_iter()
+                    .flat_map(move |x| [moved(k, x), moved(-k, x)])
+            })
+            .find(|c| fits(c) && self.free(*c))?;
+        self.0.push(found);
+        Some(found)
+    }
+}
+
+/// The box of `text` at `font_px` drawn from its top left corner `(x, y)`, as plotters places
+/// text (sans-serif: about 0.6 of the size a character).
+fn text_box(text: &str, font_px: i32, x: i32, y: i32) -> [i32; 4] {
+    let w = (0.6 * font_px as f64 * text.chars().count() as f64).ceil() as i32;
+    [x, y, x + w, y + font_px]
 }
 
 impl Figure {
@@ -365,6 +407,47 @@ fn plan_view(
                 .map_err(err)?;
             }
         }
+        let spec = c.as_coord_spec().clone();
+        let to_px = |p: (f64, f64)| spec.translate(&p);
+        let (xr, yr) = c.plotting_area().get_pixel_range();
+        let area = [xr.start, yr.start, xr.end, yr.end];
+        // the legend in the corner that covers the fewest points of the paths
+        let legend_entries = 2 + ["quadrotor", "cable", "load"]
+            .iter()
+            .filter(|b| r.collisions.iter().any(|k| k.body == **b))
+            .count() as i32;
+        let (lw, lh) = (190, 20 * legend_entries + 10);
+        let corners = [
+            (
+                SeriesLabelPosition::UpperRight,
+                [area[2] - lw - 10, area[1] + 10],
+            ),
+            (SeriesLabelPosition::UpperLeft, [area[0] + 10, area[1] + 10]),
+            (
+                SeriesLabelPosition::LowerRight,
+                [area[2] - lw - 10, area[3] - lh - 10],
+            ),
+            (
+                SeriesLabelPosition::LowerLeft,
+                [area[0] + 10, area[3] - lh - 10],
+            ),
+        ];
+        let covered = |o: [i32; 2]| {
+            load.iter()
+                .chain(quad.iter())
+                .map(|p| to_px(*p))
+                .filter(|q| q.0 >= o[0] && q.0 <= o[0] + lw && q.1 >= o[1] && q.1 <= o[1] + lh)
+                .count()
+        };
+        let (legend_at, corner) = corners
+            .iter()
+            .min_by_key(|(_, o)| covered(*o))
+            .map(|(p, o)| (p.clone(), *o))
+            .expect("four corners");
+        let mut taken = Taken::default();
+        taken
+            .0
+            .push([corner[0], corner[1], corner[0] + lw, corner[1] + lh]);
         let every = ((0.4 / world.spec.mpc.dt).round() as usize).max(1);
         let cable = ShapeStyle {
             color: RGBColor(120, 120, 120).to_rgba(),
@@ -460,18 +543,22 @@ fn plan_view(
         let mut k = 1.0;
         while let Some(i) = r.samples.iter().position(|m| m.t >= k - 1e-9) {
             let p = load[i];
-            if !inside(p, frame) {
-                k += 1.0;
-                continue;
-            }
-            c.draw_series([Circle::new(p, 3, BLACK.filled())])
+            let label = format!("{k:.0} s");
+            let (x, y) = to_px(p);
+            // a tick whose label would cover another (they stack where the load slows down
+            // at the goal) is left out
+            let bx = text_box(&label, 12, x + 4, y + 2);
+            if inside(p, frame) && taken.free(bx) {
+                taken.0.push(bx);
+                c.draw_series([Circle::new(p, 3, BLACK.filled())])
+                    .map_err(err)?;
+                root.draw(&Text::new(
+                    label,
+                    (bx[0], bx[1]),
+                    ("sans-serif", 12).into_font().color(&BLACK.mix(0.8)),
+                ))
                 .map_err(err)?;
-            c.draw_series([Text::new(
-                format!("{k:.0} s"),
-                p,
-                ("sans-serif", 12).into_font().color(&BLACK.mix(0.8)),
-            )])
-            .map_err(err)?;
+            }
             k += 1.0;
         }
         // the witness segment of each body's closest approach, labelled
@@ -490,31 +577,43 @@ fn plan_view(
                 .map_err(err)?;
             c.draw_series([Circle::new(o, 3, col.filled())])
                 .map_err(err)?;
-            c.draw_series([Text::new(
-                format!(
-                    "{} {:.0} mm at {:.2} s",
-                    crate::sim::audit::BODY_NAMES[b],
-                    1000.0 * m.min_m,
-                    m.t_s
-                ),
-                a,
-                ("sans-serif", 13).into_font().color(&col),
-            )])
-            .map_err(err)?;
+            let label = format!(
+                "{} {:.0} mm at {:.2} s",
+                crate::sim::audit::BODY_NAMES[b],
+                1000.0 * m.min_m,
+                m.t_s
+            );
+            // beside the witness, moved by whole lines off any other label and the legend
+            let (x, y) = to_px(a);
+            if let Some(bx) = taken.place(text_box(&label, 13, x + 6, y - 18), x, area) {
+                // on a light ground, readable over a plate's edge or a path
+                root.draw(&Rectangle::new(
+                    [(bx[0] - 2, bx[1] - 1), (bx[2] - 8, bx[3] - 1)],
+                    WHITE.mix(0.75).filled(),
+                ))
+                .map_err(err)?;
+                root.draw(&Text::new(
+                    label,
+                    (bx[0], bx[1]),
+                    ("sans-serif", 13).into_font().color(&col),
+                ))
+                .map_err(err)?;
+            }
         }
         c.configure_series_labels()
+            .position(legend_at)
             .border_style(BLACK)
             .background_style(WHITE.mix(0.9))
             .draw()
             .map_err(err)?;
+        fr.labels = taken.0;
         // the replay's frames: every sample's bodies and plan, in this view's pixels
         let px = |p: (f64, f64)| {
             let (a, b) = c.as_coord_spec().translate(&p);
             [a, b]
         };
         fr.ball = ball_px;
-        let (xr, yr) = c.plotting_area().get_pixel_range();
-        fr.area = [xr.start, yr.start, xr.end, yr.end];
+        fr.area = area;
         for (i, smp) in r.samples.iter().enumerate() {
             let q = quad[i];
             fr.load.push(px(load[i]));
@@ -1114,5 +1213,58 @@ mod tests {
             assert_eq!(along, 0, "{pts:?}");
         }
         assert!(n > 20, "the paths are drawn: {n} points");
+    }
+
+    /// The boxes of the labels drawn on an SVG view (witness labels and time ticks), from its
+    /// text elements.
+    fn label_boxes(svg: &str) -> Vec<(String, [i32; 4])> {
+        svg.split("<text ")
+            .skip(1)
+            .filter_map(|t| {
+                let attr = |k: &str| -> Option<f64> {
+                    t.split(&format!("{k}=\""))
+                        .nth(1)?
+                        .split('"')
+                        .next()?
+                        .parse()
+                        .ok()
+                };
+                let body = t.split('>').nth(1)?.split('<').next()?.trim().to_string();
+                let is_label = body.contains(" mm at ") || body.ends_with(" s") && body.len() <= 5;
+                is_label.then(|| {
+                    let (x, y, size) = (attr("x")?, attr("y")?, attr("font-size")?);
+                    let w = 0.6 * size * body.chars().count() as f64;
+                    Some((
+                        body,
+                        [x as i32, y as i32, (x + w) as i32, (y + size) as i32],
+                    ))
+                })?
+            })
+            .collect()
+    }
+
+    #[test]
+    fn no_label_of_a_view_covers_another() {
+        // the top view of the paper's Fig. 2 had "load 29 mm" on "cable 77 mm", and time ticks
+        // stacked at the goal
+        let w = World::default_world();
+        let r = crate::sim::simulate(&w);
+        for (h, v, zoom) in [(0, 1, false), (0, 2, false), (0, 2, true)] {
+            let fig = plan_view(&w, &r, h, v, "view", zoom).unwrap();
+            let boxes = label_boxes(&fig.svg);
+            assert!(
+                boxes.iter().any(|(t, _)| t.contains(" mm at ")),
+                "{boxes:?}"
+            );
+            for (i, (ta, a)) in boxes.iter().enumerate() {
+                for (tb, b) in &boxes[i + 1..] {
+                    let apart = a[2] <= b[0] || b[2] <= a[0] || a[3] <= b[1] || b[3] <= a[1];
+                    assert!(
+                        apart,
+                        "view {h}{v} zoom {zoom}: `{ta}` {a:?} covers `{tb}` {b:?}"
+                    );
+                }
+            }
+        }
     }
 }

@@ -316,6 +316,42 @@ pub fn write_outputs(
     write_atomic(&dir.join("report.json"), text.as_bytes())
 }
 
+/// A sweep run page's report (its `sweep` object names the plan and the run, for `merge`).
+pub const RUN_PAGE_JSON: &str = "report.json";
+/// A sweep run page's side view, the sweep page's thumbnail.
+pub const RUN_PAGE_THUMB: &str = "side_view.svg";
+/// A sweep run page.
+pub const RUN_PAGE_HTML: &str = "report.html";
+/// Every file [`write_run_page`] writes into a sweep run's folder `runs/<id>/`: the one list
+/// that resuming, `--restart` and `merge` go by.
+pub const RUN_PAGE_FILES: [&str; 3] = [RUN_PAGE_JSON, RUN_PAGE_THUMB, RUN_PAGE_HTML];
+
+/// Writes a sweep run's page folder `dir`: [`RUN_PAGE_FILES`], the report with `sweep` (the
+/// plan and run it belongs to) added, the side view, the page; the page last.
+pub fn write_run_page(
+    dir: &Path,
+    world: &World,
+    r: &RunResult,
+    rep: &Report,
+    ctx: &html::RunContext,
+    sweep: Value,
+) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let mut json = rep.json.clone();
+    json["sweep"] = sweep;
+    let mut text = serde_json::to_string_pretty(&json).map_err(std::io::Error::other)?;
+    text.push('\n');
+    write_atomic(&dir.join(RUN_PAGE_JSON), text.as_bytes())?;
+    let figs = plot::figures(world, r);
+    if let Some((_, f)) = figs.iter().flatten().find(|(n, _)| *n == RUN_PAGE_THUMB) {
+        write_atomic(&dir.join(RUN_PAGE_THUMB), f.svg.as_bytes())?;
+    }
+    write_atomic(
+        &dir.join(RUN_PAGE_HTML),
+        html::run_page(world, r, rep, &figs, Some(ctx)).as_bytes(),
+    )
+}
+
 /// The verdict in one sentence that says why, in units a person reads (mm, s): for a failure
 /// the deepest collision (body, plate, depth, when) or the first failed check, and whether the
 /// paper's point clearance saw it; for a pass the closest approach and its margin.

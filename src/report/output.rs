@@ -45,12 +45,69 @@ impl Marker {
     }
 }
 
-/// Reads the marker of `dir`, if it has a valid one.
+/// Reads the marker of `dir`, if it has a valid one (see [`read_marker_checked`]).
 pub fn read_marker(dir: &Path) -> Option<Marker> {
-    let text = std::fs::read_to_string(dir.join(MARKER)).ok()?;
-    serde_json::from_str::<Marker>(&text)
-        .ok()
-        .filter(|m| m.tool == "quadpulley")
+    read_marker_checked(dir).ok().flatten()
+}
+
+/// Reads the marker of `dir`: `None` when there is none, an error naming the marker when it is
+/// not ours, corrupt, or lists an entry that is not a file inside `dir` (see [`entry_inside`]):
+/// such a marker is never used to delete anything.
+pub fn read_marker_checked(dir: &Path) -> Result<Option<Marker>, String> {
+    let p = dir.join(MARKER);
+    let text = match std::fs::read_to_string(&p) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(format!("{}: cannot read: {e}", p.display())),
+    };
+    let corrupt = |why: String| {
+        format!(
+            "{}: corrupt marker ({why}): the folder holds files that quadpulley did not write, or its marker was edited; move it, or give another folder",
+            p.display()
+        )
+    };
+    let m = serde_json::from_str::<Marker>(&text)
+        .map_err(|_| corrupt("not the JSON quadpulley writes".into()))?;
+    if m.tool != "quadpulley" {
+        return Err(corrupt(format!(
+            "`tool` is {:?}, not \"quadpulley\"",
+            m.tool
+        )));
+    }
+    if let Some(f) = m.files.iter().find(|f| !entry_inside(dir, f)) {
+        return Err(corrupt(format!(
+            "it lists {f:?}, which is not a file inside the folder"
+        )));
+    }
+    Ok(Some(m))
+}
+
+/// Whether `name` is one plain name: a single normal path component (no `/`, `..`, `.`,
+/// absolute path, NUL, or empty name). Names read from files (run IDs) must be.
+pub fn plain_name(name: &str) -> bool {
+    !name.is_empty() && !name.contains(['/', '\\', '\0']) && name != "." && name != ".."
+}
+
+/// Whether `rel` is a relative, `/`-separated path of plain names (see [`plain_name`]).
+pub fn relative_layout(rel: &str) -> bool {
+    !rel.is_empty() && rel.split('/').all(plain_name)
+}
+
+/// Whether the marker entry `rel` names a place inside `dir`: a relative layout of plain names
+/// none of whose folders is a symbolic link (which could lead out of `dir`).
+pub fn entry_inside(dir: &Path, rel: &str) -> bool {
+    if !relative_layout(rel) {
+        return false;
+    }
+    let parts: Vec<&str> = rel.split('/').collect();
+    let mut p = dir.to_path_buf();
+    for part in &parts[..parts.len() - 1] {
+        p.push(part);
+        if std::fs::symlink_metadata(&p).is_ok_and(|m| !m.is_dir()) {
+            return false;
+        }
+    }
+    true
 }
 
 /// What a checked target is.
@@ -122,6 +179,7 @@ pub fn list_files(dir: &Path) -> std::io::Result<Vec<String>> {
 /// Checks that a command of `kind` may write its outputs to `out`, having read `inputs`.
 /// The message of a refusal says why and what to do.
 pub fn check_target(out: &Path, kind: &str, inputs: &[&Path]) -> Result<Target, String> {
+    check_file_targets(inputs, &[out])?;
     let shown = out.display();
     let abs = resolve(out).map_err(|e| format!("{shown}: cannot resolve the path: {e}"))?;
     if abs.file_name().is_none() || abs.parent().is_none() {
@@ -169,7 +227,7 @@ pub fn check_target(out: &Path, kind: &str, inputs: &[&Path]) -> Result<Target, 
     if !nonempty {
         return Ok(Target::Empty);
     }
-    let Some(marker) = read_marker(&abs) else {
+    let Some(marker) = read_marker_checked(&abs)? else {
         return Err(format!(
             "{shown}: holds files that quadpulley did not write (first: {}); give a new or empty folder",
             files.first().map_or("a folder", |s| s.as_str())
@@ -200,6 +258,36 @@ fn foreign_file(dir: &Path, marker: &Marker, files: &[String]) -> Result<(), Str
     Ok(())
 }
 
+/// Name of the file inside every staging folder that says whose it is: only a folder holding
+/// it (and naming a process that is gone) is ever removed as a killed command's staging.
+pub const STAGING_MARKER: &str = ".quadpulley-staging.json";
+
+/// What [`STAGING_MARKER`] holds.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+struct StagingMarker {
+    tool: String,
+    kind: String,
+    pid: u32,
+    /// The absolute target folder.
+    target: PathBuf,
+}
+
+/// A short hidden name beside `target` for a folder of `what` (`run`, `old`, ...): bounded in
+/// length whatever the target's name (a name of 255 bytes works), distinct per target by a
+/// hash of its name, per process and per call.
+pub fn hidden_name(target: &Path, what: &str) -> String {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static N: AtomicU64 = AtomicU64::new(0);
+    let name = target.file_name().unwrap_or_default().as_encoded_bytes();
+    format!(
+        ".qp-{what}-{}-{}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed),
+        &crate::sweep::fnv_hex(name)[..8]
+    )
+}
+
 /// A staging folder beside a target; removed when dropped uncommitted (unless kept).
 #[derive(Debug)]
 pub struct Staging {
@@ -215,30 +303,32 @@ impl Staging {
     /// A fresh staging folder for `kind` outputs to `target` (checked by [`check_target`]).
     pub fn new(target: &Path, kind: &str, key: Option<String>) -> Result<Self, String> {
         let abs = resolve(target).map_err(|e| format!("{}: {e}", target.display()))?;
-        let name = abs
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let nanos = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.subsec_nanos());
-        let dir = abs.with_file_name(format!(
-            ".{name}.quadpulley-{kind}-{}-{nanos}",
-            std::process::id()
-        ));
+        let dir = abs.with_file_name(hidden_name(&abs, kind));
         let parent = abs.parent().unwrap_or(Path::new("/"));
-        remove_stale(parent, &format!(".{name}.quadpulley-{kind}-"));
+        remove_stale(parent, &abs, kind);
+        let cannot = |e: std::io::Error| {
+            format!("{}: cannot create the output folder: {e}", target.display())
+        };
         std::fs::create_dir_all(parent)
             .and_then(|_| std::fs::create_dir(&dir))
-            .map_err(|e| format!("{}: cannot create the output folder: {e}", target.display()))?;
-        Ok(Staging {
+            .map_err(cannot)?;
+        let staging = Staging {
             dir,
-            target: abs,
+            target: abs.clone(),
             kind: kind.into(),
             key,
             keep: false,
             done: false,
-        })
+        };
+        let mark = StagingMarker {
+            tool: "quadpulley".into(),
+            kind: kind.into(),
+            pid: std::process::id(),
+            target: abs,
+        };
+        let text = serde_json::to_string_pretty(&mark).map_err(|e| cannot(e.into()))?;
+        super::write_atomic(&staging.dir.join(STAGING_MARKER), text.as_bytes()).map_err(cannot)?;
+        Ok(staging)
     }
 
     /// Adopts an existing folder (a resumable sweep's) as the staging folder; it is kept when
@@ -264,7 +354,7 @@ impl Staging {
     pub fn commit(mut self, exclude: &[&str]) -> Result<(), String> {
         let t = self.target.display().to_string();
         let io = |e: std::io::Error| format!("{t}: cannot write the outputs: {e}");
-        for x in exclude {
+        for x in exclude.iter().chain(&[STAGING_MARKER]) {
             let _ = std::fs::remove_file(self.dir.join(x));
         }
         let mut marker = Marker::new(&self.kind, self.key.clone());
@@ -307,23 +397,29 @@ impl Drop for Staging {
     }
 }
 
-/// Removes staging folders `<prefix><pid>-<n>` of ours whose process is gone (killed part-way).
-fn remove_stale(parent: &Path, prefix: &str) {
+/// Removes the staging folders of `kind` outputs to `target` left in `parent` by a command
+/// that is gone (killed part-way): folders (not links) holding a [`STAGING_MARKER`] that names
+/// this target and a process that no longer runs. Anything else is left alone, whatever its
+/// name.
+fn remove_stale(parent: &Path, target: &Path, kind: &str) {
     let Ok(rd) = std::fs::read_dir(parent) else {
         return;
     };
     for e in rd.flatten() {
-        let n = e.file_name().to_string_lossy().into_owned();
-        let Some(pid) = n
-            .strip_prefix(prefix)
-            .and_then(|r| r.split('-').next())
-            .and_then(|p| p.parse::<u32>().ok())
+        if !e.file_name().as_encoded_bytes().starts_with(b".qp-")
+            || !e.file_type().is_ok_and(|t| t.is_dir())
+        {
+            continue;
+        }
+        let Some(m) = std::fs::read_to_string(e.path().join(STAGING_MARKER))
+            .ok()
+            .and_then(|t| serde_json::from_str::<StagingMarker>(&t).ok())
         else {
             continue;
         };
         let alive =
-            Path::new(&format!("/proc/{pid}")).exists() || !Path::new("/proc/self").exists();
-        if !alive && e.file_type().is_ok_and(|t| t.is_dir()) {
+            Path::new(&format!("/proc/{}", m.pid)).exists() || !Path::new("/proc/self").exists();
+        if m.tool == "quadpulley" && m.kind == kind && m.target == target && !alive {
             let _ = std::fs::remove_dir_all(e.path());
         }
     }
@@ -355,13 +451,7 @@ fn exchange(a: &Path, b: &Path) -> std::io::Result<()> {
         }
     }
     // fallback: b -> aside, a -> b, aside -> a
-    let aside = b.with_file_name(format!(
-        ".{}.quadpulley-old-{}",
-        b.file_name()
-            .map(|n| n.to_string_lossy())
-            .unwrap_or_default(),
-        std::process::id()
-    ));
+    let aside = b.with_file_name(hidden_name(b, "old"));
     std::fs::rename(b, &aside)?;
     if let Err(e) = std::fs::rename(a, b) {
         let _ = std::fs::rename(&aside, b);
@@ -371,9 +461,14 @@ fn exchange(a: &Path, b: &Path) -> std::io::Result<()> {
 }
 
 /// Removes the files `marker` lists (and the marker) from `dir`, then the folders left empty.
+/// Only regular files inside `dir` are removed: an entry that is not a relative layout, that
+/// leads through a link, or that is a link or a folder itself is skipped.
 fn remove_listed(dir: &Path, marker: &Marker) {
     for f in marker.files.iter().map(|s| s.as_str()).chain([MARKER]) {
-        let _ = std::fs::remove_file(dir.join(f));
+        let p = dir.join(f);
+        if entry_inside(dir, f) && std::fs::symlink_metadata(&p).is_ok_and(|m| m.is_file()) {
+            let _ = std::fs::remove_file(p);
+        }
     }
     fn prune(d: &Path) {
         if let Ok(rd) = std::fs::read_dir(d) {
@@ -388,22 +483,79 @@ fn remove_listed(dir: &Path, marker: &Marker) {
     prune(dir);
 }
 
+/// The file targets checked so far in this process (`--summary FILE`), checked again against
+/// the inputs and the output folder of the command as soon as [`check_target`] learns them.
+static FILE_TARGETS: std::sync::Mutex<Vec<(PathBuf, String)>> = std::sync::Mutex::new(Vec::new());
+
 /// Checks before any work that `path` can take a summary file: not a folder, in a folder that
-/// exists.
+/// exists. The path is remembered: the command's [`check_target`] (and
+/// [`check_file_targets`]) then refuse it if it is one of the command's inputs, lies inside an
+/// input folder, or inside the output folder.
 pub fn check_file_target(path: &Path, what: &str) -> Result<(), String> {
+    check_file_target_for(path, what, &[], &[])?;
+    let mut t = FILE_TARGETS.lock().unwrap_or_else(|p| p.into_inner());
+    if !t.iter().any(|(p, _)| p == path) {
+        t.push((path.to_path_buf(), what.to_string()));
+    }
+    Ok(())
+}
+
+/// Checks the file targets remembered by [`check_file_target`] against `inputs` (files or
+/// folders the command reads) and `outs` (folders it writes).
+pub fn check_file_targets(inputs: &[&Path], outs: &[&Path]) -> Result<(), String> {
+    let t = FILE_TARGETS
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .clone();
+    for (p, what) in &t {
+        check_file_target_for(p, what, inputs, outs)?;
+    }
+    Ok(())
+}
+
+/// Checks that `path` can take a summary file of a command that reads `inputs` and writes into
+/// the folders `outs`: not a folder, in a folder that exists, not an input, not inside an input
+/// folder or an output folder.
+pub fn check_file_target_for(
+    path: &Path,
+    what: &str,
+    inputs: &[&Path],
+    outs: &[&Path],
+) -> Result<(), String> {
+    let shown = path.display();
     if path.is_dir() {
-        return Err(format!("{what} {}: is a folder", path.display()));
+        return Err(format!("{what} {shown}: is a folder"));
     }
-    let parent = resolve(path)
-        .ok()
-        .and_then(|p| p.parent().map(Path::to_path_buf));
-    match parent {
-        Some(p) if p.is_dir() => Ok(()),
-        _ => Err(format!(
-            "{what} {}: its folder does not exist",
-            path.display()
-        )),
+    let abs = resolve(path).map_err(|e| format!("{what} {shown}: cannot resolve the path: {e}"))?;
+    match abs.parent() {
+        Some(p) if p.is_dir() => {}
+        _ => return Err(format!("{what} {shown}: its folder does not exist")),
     }
+    for input in inputs {
+        let Ok(inp) = resolve(input) else { continue };
+        if inp == abs {
+            return Err(format!(
+                "{what} {shown}: is the input {}; it would be appended to; give another file",
+                input.display()
+            ));
+        }
+        if inp.is_dir() && abs.starts_with(&inp) {
+            return Err(format!(
+                "{what} {shown}: lies inside the input {}; give a file outside it",
+                input.display()
+            ));
+        }
+    }
+    for out in outs {
+        let Ok(o) = resolve(out) else { continue };
+        if abs.starts_with(&o) {
+            return Err(format!(
+                "{what} {shown}: lies inside the output folder {}; give a file outside it",
+                out.display()
+            ));
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -513,17 +665,83 @@ mod tests {
     }
 
     #[test]
-    fn a_killed_commands_staging_is_removed_by_the_next() {
+    fn a_killed_commands_staging_is_removed_by_the_next_and_nothing_else() {
         let d = tmp("stale");
+        let target = resolve(&d.join("out")).unwrap();
+        let staging = |name: &str, pid: u32, target: &Path| {
+            let dir = d.join(name);
+            std::fs::create_dir_all(&dir).unwrap();
+            let m = StagingMarker {
+                tool: "quadpulley".into(),
+                kind: "run".into(),
+                pid,
+                target: target.to_path_buf(),
+            };
+            std::fs::write(dir.join(STAGING_MARKER), serde_json::to_string(&m).unwrap()).unwrap();
+            dir
+        };
         // no process has pid 4294967295
-        let stale = d.join(".out.quadpulley-run-4294967295-1");
-        std::fs::create_dir_all(&stale).unwrap();
-        let mine = d.join(format!(".out.quadpulley-run-{}-1", std::process::id()));
-        std::fs::create_dir_all(&mine).unwrap();
+        let stale = staging(".qp-run-4294967295-0-x", u32::MAX, &target);
+        let mine = staging(".qp-run-1-0-x", std::process::id(), &target);
+        let other = staging(".qp-run-4294967295-1-x", u32::MAX, &d.join("other"));
+        let unmarked = d.join(".qp-run-4294967295-2-x");
+        std::fs::create_dir_all(&unmarked).unwrap();
         let s = Staging::new(&d.join("out"), "run", None).unwrap();
-        assert!(!stale.exists() && mine.exists());
+        assert!(!stale.exists());
+        assert!(mine.exists() && other.exists() && unmarked.exists());
         drop(s);
         std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn names_read_from_files_must_be_plain() {
+        for ok in ["a", "0123456789abcdef", ".hidden", "a.b"] {
+            assert!(plain_name(ok), "{ok}");
+        }
+        for bad in ["", ".", "..", "a/b", "/abs", "a\0b", "../x"] {
+            assert!(!plain_name(bad), "{bad}");
+        }
+        assert!(relative_layout("runs/x/report.json"));
+        for bad in [
+            "/etc/passwd",
+            "../v",
+            "runs/../../v",
+            "runs//x",
+            "runs/./x",
+            "x/",
+        ] {
+            assert!(!relative_layout(bad), "{bad}");
+        }
+        let d = tmp("layout");
+        std::fs::create_dir_all(d.join("real")).unwrap();
+        std::os::unix::fs::symlink(std::env::temp_dir(), d.join("link")).unwrap();
+        assert!(entry_inside(&d, "real/x") && entry_inside(&d, "link"));
+        assert!(!entry_inside(&d, "link/x"));
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn remove_listed_removes_only_regular_files_inside() {
+        let d = tmp("listed");
+        let inside = d.join("in");
+        std::fs::create_dir_all(&inside).unwrap();
+        std::fs::write(d.join("victim"), "keep").unwrap();
+        std::fs::write(inside.join("a"), "").unwrap();
+        std::os::unix::fs::symlink(d.join("victim"), inside.join("ln")).unwrap();
+        let mut m = Marker::new("run", None);
+        m.files = vec!["../victim".into(), "a".into(), "ln".into()];
+        remove_listed(&inside, &m);
+        assert!(!inside.join("a").exists());
+        assert!(inside.join("ln").symlink_metadata().is_ok());
+        assert_eq!(std::fs::read_to_string(d.join("victim")).unwrap(), "keep");
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn staging_names_are_short_whatever_the_target() {
+        let long = Path::new("/x").join("n".repeat(255));
+        assert!(hidden_name(&long, "falsify").len() < 64);
+        assert_ne!(hidden_name(&long, "run"), hidden_name(&long, "run"));
     }
 
     #[test]

@@ -25,33 +25,24 @@ pub fn run_one(plan: &Plan, run: &PlannedRun, dir: &Path) -> Result<RunSummary, 
         let w = &run.world;
         let r = sim::simulate(w);
         let rep = report::build(w, &r);
+        let ctx = report::html::RunContext {
+            back: "../../report.html".into(),
+            label: format!("sweep {}", plan.spec.name),
+            command: format!(
+                "quadpulley run --from-sweep {} --id {}",
+                plan.source, run.id
+            ),
+        };
+        let stamp = serde_json::json!({
+            "name": plan.spec.name,
+            "plan_hash": plan.hash,
+            "id": run.id,
+            "index": run.index,
+            "seed": run.seed,
+            "gate": plan.spec.gate,
+        });
         let page_dir = dir.join("runs").join(&run.id);
-        let pages = std::fs::create_dir_all(&page_dir)
-            .and_then(|_| {
-                let mut text =
-                    serde_json::to_string_pretty(&rep.json).map_err(std::io::Error::other)?;
-                text.push('\n');
-                write_atomic(&page_dir.join("report.json"), text.as_bytes())?;
-                let figs = report::plot::figures(w, &r);
-                // the side view alone, for the sweep page's thumbnail
-                let side = figs.iter().flatten().find(|(n, _)| *n == "side_view.svg");
-                if let Some((name, f)) = side {
-                    write_atomic(&page_dir.join(name), f.svg.as_bytes())?;
-                }
-                let ctx = report::html::RunContext {
-                    back: "../../report.html".into(),
-                    label: format!("sweep {}", plan.spec.name),
-                    command: format!(
-                        "quadpulley run --from-sweep {} --id {}",
-                        plan.source, run.id
-                    ),
-                };
-                write_atomic(
-                    &page_dir.join("report.html"),
-                    report::html::run_page(w, &r, &rep, &figs, Some(&ctx)).as_bytes(),
-                )
-            })
-            .err();
+        let pages = report::write_run_page(&page_dir, w, &r, &rep, &ctx, stamp).err();
         (r, rep, pages)
     }));
     let base = |verdict: &str, reasons: Vec<String>| RunSummary {
@@ -223,7 +214,8 @@ pub fn resume_done(dir: &Path, wanted: &[&PlannedRun]) -> Result<Vec<RunSummary>
         };
         let pages = dir.join("runs").join(&s.id);
         let complete = s.verdict == "error"
-            || (pages.join("report.json").is_file() && pages.join("report.html").is_file());
+            || (pages.join(report::RUN_PAGE_JSON).is_file()
+                && pages.join(report::RUN_PAGE_HTML).is_file());
         if want.get(s.id.as_str()) == Some(&s.index) && complete && seen.insert(s.id.clone()) {
             lines += l;
             lines.push('\n');
@@ -468,10 +460,51 @@ pub fn read_jsonl(path: &Path) -> Result<Vec<RunSummary>, String> {
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
-            serde_json::from_str(l)
-                .map_err(|e| format!("{}:{}: corrupt run line: {e}", path.display(), i + 1))
+            serde_json::from_str(l).map_err(|e| {
+                format!(
+                    "{}:{}: corrupt run line: {}",
+                    path.display(),
+                    i + 1,
+                    user_words(&e)
+                )
+            })
         })
         .collect()
+}
+
+/// A JSON error in the user's words: where, and what was expected, without Rust's type names.
+fn user_words(e: &serde_json::Error) -> String {
+    use serde_json::error::Category;
+    let col = e.column();
+    match e.classify() {
+        Category::Syntax | Category::Eof => format!("not valid JSON (column {col})"),
+        Category::Io => e.to_string(),
+        Category::Data => {
+            let msg = e.to_string();
+            let msg = msg.split(" at line ").next().unwrap_or(&msg);
+            let mut out = msg.replace("invalid type: ", "found ");
+            for (rust, words) in [
+                ("expected usize", "expected a whole number, 0 or more"),
+                ("expected u64", "expected a whole number, 0 or more"),
+                ("expected u32", "expected a whole number, 0 or more"),
+                ("expected f64", "expected a number"),
+                ("expected a string", "expected text"),
+                ("expected a sequence", "expected a list"),
+                (
+                    "expected a tuple of size 2",
+                    "expected a pair [name, value]",
+                ),
+                ("invalid value: ", "found "),
+            ] {
+                out = out.replace(rust, words);
+            }
+            if let Some(i) = out.find("expected struct ") {
+                out.truncate(i);
+                out += "expected an object";
+            }
+            format!("{out} (column {col})")
+        }
+    }
 }
 
 /// Name of the lock file in an unfinished sweep's folder.
@@ -487,14 +520,24 @@ pub struct Partial {
     _lock: std::fs::File,
 }
 
-/// The unfinished sweep's folder of `out`: `<out>.partial` beside it.
+/// The unfinished sweep's folder of `out`: `<out>.partial` beside it (for a name too long to
+/// take the suffix, its first 200 bytes, `~` and a hash of the whole name before `.partial`).
 pub fn partial_dir(out: &Path) -> Result<std::path::PathBuf, String> {
     let abs = output::resolve(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let name = abs
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    Ok(abs.with_file_name(format!("{name}.partial")))
+    let short = if name.len() + ".partial".len() <= 255 {
+        name
+    } else {
+        let mut cut = 200;
+        while !name.is_char_boundary(cut) {
+            cut -= 1;
+        }
+        format!("{}~{}", &name[..cut], super::fnv_hex(name.as_bytes()))
+    };
+    Ok(abs.with_file_name(format!("{short}.partial")))
 }
 
 /// Opens (or makes) the unfinished sweep's folder of `out` for the plan and shard `key`, and
@@ -507,6 +550,10 @@ pub fn open_partial(
     runs: &[&PlannedRun],
     restart: bool,
 ) -> Result<Partial, String> {
+    // a --summary may not be the base world of a run, nor lie inside the unfinished folder
+    let worlds: Vec<&Path> = runs.iter().map(|r| Path::new(&r.world.source)).collect();
+    let dir = partial_dir(out)?;
+    output::check_file_targets(&worlds, &[dir.as_path()])?;
     let w = open_work(out, "sweep", key, restart, &sweep_file)?;
     let done = if w.resumed {
         resume_done(w.stage.path(), runs)?
@@ -525,9 +572,7 @@ fn sweep_file(f: &str) -> bool {
     let parts: Vec<&str> = f.split('/').collect();
     match parts.as_slice() {
         [top] => [PARTIAL].contains(top),
-        ["runs", _, page] => {
-            ["report.json", "report.html"].contains(page) || page.contains(".tmp-")
-        }
+        ["runs", _, page] => report::RUN_PAGE_FILES.contains(page) || page.contains(".tmp-"),
         _ => false,
     }
 }

@@ -197,7 +197,9 @@ fn parse_shard(p: &Path, text: &str) -> Result<ShardInfo, String> {
     let sweep = text_of("sweep")?;
     let plan_hash = text_of("plan_hash")?;
     let shard = match get("shard")?.as_array().map(|a| a.as_slice()) {
-        Some([k, n]) => [whole("shard", k)?, whole("shard", n)?],
+        Some([k, n]) if k.is_u64() && n.is_u64() => {
+            [k.as_u64().unwrap_or(0), n.as_u64().unwrap_or(0)]
+        }
         _ => return Err(bad("shard", "a pair [K, N] of whole numbers")),
     };
     let plan_ids = ids("plan_ids")?;

@@ -831,7 +831,17 @@ fn cmd_sweep(a: SweepArgs) -> Result<bool, CliError> {
         )));
     }
     if let Some(p) = &a.summary {
-        report::output::check_file_target(p, "--summary").map_err(CliError::Io)?;
+        // not an input (the sweep, a base world), nor inside the outputs or the unfinished folder
+        let mut inputs = vec![a.sweep.as_path()];
+        inputs.extend(runs.iter().map(|r| std::path::Path::new(&r.world.source)));
+        let partial = exec::partial_dir(&a.out).map_err(CliError::Io)?;
+        report::output::check_file_target_for(
+            p,
+            "--summary",
+            &inputs,
+            &[a.out.as_path(), partial.as_path()],
+        )
+        .map_err(CliError::Io)?;
     }
     report::output::check_target(&a.out, "sweep", &[a.sweep.as_path()]).map_err(CliError::Io)?;
     let key = format!("plan {} shard {k}/{n}", plan.hash);

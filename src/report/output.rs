@@ -179,7 +179,6 @@ pub fn list_files(dir: &Path) -> std::io::Result<Vec<String>> {
 /// Checks that a command of `kind` may write its outputs to `out`, having read `inputs`.
 /// The message of a refusal says why and what to do.
 pub fn check_target(out: &Path, kind: &str, inputs: &[&Path]) -> Result<Target, String> {
-    check_file_targets(inputs, &[out])?;
     let shown = out.display();
     let abs = resolve(out).map_err(|e| format!("{shown}: cannot resolve the path: {e}"))?;
     if abs.file_name().is_none() || abs.parent().is_none() {
@@ -481,36 +480,6 @@ fn remove_listed(dir: &Path, marker: &Marker) {
         let _ = std::fs::remove_dir(d);
     }
     prune(dir);
-}
-
-/// The file targets checked so far in this process (`--summary FILE`), checked again against
-/// the inputs and the output folder of the command as soon as [`check_target`] learns them.
-static FILE_TARGETS: std::sync::Mutex<Vec<(PathBuf, String)>> = std::sync::Mutex::new(Vec::new());
-
-/// Checks before any work that `path` can take a summary file: not a folder, in a folder that
-/// exists. The path is remembered: the command's [`check_target`] (and
-/// [`check_file_targets`]) then refuse it if it is one of the command's inputs, lies inside an
-/// input folder, or inside the output folder.
-pub fn check_file_target(path: &Path, what: &str) -> Result<(), String> {
-    check_file_target_for(path, what, &[], &[])?;
-    let mut t = FILE_TARGETS.lock().unwrap_or_else(|p| p.into_inner());
-    if !t.iter().any(|(p, _)| p == path) {
-        t.push((path.to_path_buf(), what.to_string()));
-    }
-    Ok(())
-}
-
-/// Checks the file targets remembered by [`check_file_target`] against `inputs` (files or
-/// folders the command reads) and `outs` (folders it writes).
-pub fn check_file_targets(inputs: &[&Path], outs: &[&Path]) -> Result<(), String> {
-    let t = FILE_TARGETS
-        .lock()
-        .unwrap_or_else(|p| p.into_inner())
-        .clone();
-    for (p, what) in &t {
-        check_file_target_for(p, what, inputs, outs)?;
-    }
-    Ok(())
 }
 
 /// Checks that `path` can take a summary file of a command that reads `inputs` and writes into

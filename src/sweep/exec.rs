@@ -550,10 +550,6 @@ pub fn open_partial(
     runs: &[&PlannedRun],
     restart: bool,
 ) -> Result<Partial, String> {
-    // a --summary may not be the base world of a run, nor lie inside the unfinished folder
-    let worlds: Vec<&Path> = runs.iter().map(|r| Path::new(&r.world.source)).collect();
-    let dir = partial_dir(out)?;
-    output::check_file_targets(&worlds, &[dir.as_path()])?;
     let w = open_work(out, "sweep", key, restart, &sweep_file)?;
     let done = if w.resumed {
         resume_done(w.stage.path(), runs)?

@@ -8,7 +8,7 @@ use serde::Serialize;
 #[derive(Clone, Debug, Serialize)]
 pub struct Check {
     /// Stable identifier (`run_completed`, `clearance`, `collisions`, `slack_cable`, `goal`,
-    /// `qp_failures`, `step_time`, `constraint_violations`, `self_collision`).
+    /// `qp_failures`, `step_time`, `constraint_violations`, `self_collision`, `deadline_misses`).
     pub name: &'static str,
     /// Whether it passed.
     pub passed: bool,
@@ -175,6 +175,19 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
         threshold: Some(g.max_qp_failures as f64),
         message: format!("{fails} failed QPs (at most {} allowed)", g.max_qp_failures),
     });
+    if let Some(max) = g.max_deadline_misses {
+        let n = r.steps_over(1.0);
+        out.push(Check {
+            name: "deadline_misses",
+            passed: n <= max,
+            value: Some(n as f64),
+            threshold: Some(max as f64),
+            message: format!(
+                "{n} planner steps over the control period {:.0} ms (at most {max} allowed)",
+                r.period_ms
+            ),
+        });
+    }
     if let Some(budget) = g.max_step_ms {
         let max = r.samples.iter().map(|s| s.info.time_ms).fold(0.0, f64::max);
         out.push(Check {
@@ -306,7 +319,7 @@ pub fn margins(world: &World, r: &RunResult, checks: &[Check]) -> Vec<Margin> {
             continue;
         };
         match c.name {
-            "constraint_violations" | "qp_failures" => {
+            "constraint_violations" | "qp_failures" | "deadline_misses" => {
                 push(c.name, (t + 0.5 - v) / (t + 1.0), Some(c.passed));
             }
             "step_time" => push(c.name, (t - v) / t.max(1e-9), Some(c.passed)),

@@ -184,6 +184,11 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "audit_s": r.audit_wall_s,
             "total_s": r.total_wall_s,
             "real_time_factor": if wall > 0.0 { sim_time / wall } else { 0.0 },
+            "deadline": {
+                "period_ms": r.period_ms,
+                "steps_over_period": r.steps_over(1.0),
+                "steps_over_half_period": r.steps_over(0.5),
+            },
         },
         "world": world_json,
         "versions": versions(),
@@ -232,6 +237,8 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
             "mismatch_attitude_rad",
             "mismatch_cable_length_m",
             "constraint_slack",
+            "qp_cold_restarts",
+            "deadline_missed",
         ]
         .iter()
         .map(|s| s.to_string()),
@@ -275,6 +282,8 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
             );
         }
         row.push(format!("{:.3e}", s.info.max_slack));
+        row.push(s.info.qp_cold_restarts.to_string());
+        row.push(u8::from(s.info.time_ms > r.period_ms).to_string());
         w.write_record(&row)?;
     }
     w.into_inner().map_err(|e| csv::Error::from(e.into_error()))

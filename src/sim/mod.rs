@@ -287,9 +287,19 @@ pub struct RunResult {
     pub audit_wall_s: f64,
     /// Wall time of the whole loop (s).
     pub total_wall_s: f64,
+    /// The control period `mpc.dt` (ms): each step's deadline.
+    pub period_ms: f64,
 }
 
 impl RunResult {
+    /// Control steps whose planner time exceeded `fraction` of the control period.
+    pub fn steps_over(&self, fraction: f64) -> usize {
+        self.samples
+            .iter()
+            .filter(|s| s.info.time_ms > fraction * self.period_ms)
+            .count()
+    }
+
     /// The smallest true clearance of any body, with the body's index into
     /// [`audit::BODY_NAMES`]; `None` without obstacles.
     pub fn true_clearance(&self) -> Option<(usize, &BodyMin)> {
@@ -452,6 +462,7 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         plant_wall_s: plant_wall,
         audit_wall_s: audit.wall_s,
         total_wall_s: t_start.elapsed().as_secs_f64(),
+        period_ms: dt * 1e3,
     }
 }
 

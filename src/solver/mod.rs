@@ -85,6 +85,9 @@ pub struct StepInfo {
     pub qp_iterations: u32,
     /// QPs that failed in this step.
     pub qp_failures: usize,
+    /// QPs whose warm start was given up for a cold start (their iterations are in
+    /// `qp_iterations`).
+    pub qp_cold_restarts: usize,
     /// Wall time of the whole step (ms).
     pub time_ms: f64,
     /// Of which: sensitivities and cost linearization (ms).
@@ -201,6 +204,7 @@ impl Mpc {
             sqp_iterations: 0,
             qp_iterations: 0,
             qp_failures: 0,
+            qp_cold_restarts: 0,
             time_ms: 0.0,
             linearize_ms: 0.0,
             qp_ms: 0.0,
@@ -407,6 +411,7 @@ impl Mpc {
         let q = self.backend.solve(&self.ws.qp, &mut self.ws.sol);
         info.qp_ms += t0.elapsed().as_secs_f64() * 1e3;
         info.qp_iterations += q.iterations;
+        info.qp_cold_restarts += usize::from(q.cold_restart);
         info.qp_status = q.status;
         if q.status.is_usable() && self.ws.qp.ng > 0 && self.step_norm() > MAX_STEP {
             // with soft rows, a solution that moves the plan by more than the world's size is
@@ -416,7 +421,7 @@ impl Mpc {
             info.qp_failures += 1;
             return QpInfo {
                 status: QpStatus::NumericalError,
-                iterations: q.iterations,
+                ..q
             };
         }
         if !q.status.is_usable() {

@@ -544,6 +544,10 @@ pub struct GateSpec {
     /// 1e-4); unset: not checked (the true clearance is the verdict on the geometry).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_constraint_violations: Option<usize>,
+    /// Most control steps whose planner time exceeds the control period `mpc.dt` (a missed
+    /// deadline); unset: not checked (timings are machine-bound).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_deadline_misses: Option<usize>,
 }
 
 impl Default for GateSpec {
@@ -555,6 +559,7 @@ impl Default for GateSpec {
             max_step_ms: None,
             fail_on_slack: true,
             max_constraint_violations: None,
+            max_deadline_misses: None,
         }
     }
 }

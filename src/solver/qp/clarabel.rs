@@ -264,10 +264,7 @@ impl QpSolver for ClarabelQp {
     fn solve(&mut self, qp: &OcpQp, sol: &mut QpSolution) -> QpInfo {
         let rows = Rows::new(qp);
         self.fill_vectors(qp, &rows);
-        let fail = QpInfo {
-            status: QpStatus::NumericalError,
-            iterations: 0,
-        };
+        let fail = QpInfo::failed(QpStatus::NumericalError);
         if let Some(s) = self.solver.as_mut() {
             self.p_val.clear();
             visit_p(qp, |_, _, v| self.p_val.push(v));
@@ -329,6 +326,12 @@ impl QpSolver for ClarabelQp {
         QpInfo {
             status: super::checked(status, sol),
             iterations,
+            warm_started: false,
+            cold_restart: false,
+            stationarity: s.solution.r_dual,
+            equality: s.solution.r_prim,
+            complementarity: f64::NAN,
+            solve_ms: s.solution.solve_time * 1e3,
         }
     }
 }

@@ -218,13 +218,42 @@ pub(crate) fn checked(status: QpStatus, sol: &QpSolution) -> QpStatus {
     }
 }
 
-/// Information about one QP solve.
+/// Information about one QP solve (as Clarabel's and HPIPM's: status, iterations, the final
+/// residuals and the time).
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct QpInfo {
     /// Outcome.
     pub status: QpStatus,
-    /// Interior-point iterations.
+    /// Interior-point iterations, a retry's included.
     pub iterations: u32,
+    /// Whether the solve started from the last solution (warm).
+    pub warm_started: bool,
+    /// Whether the warm start was given up and the QP solved again from a cold start.
+    pub cold_restart: bool,
+    /// Final stationarity residual (infinity norm; NaN when not reported).
+    pub stationarity: f64,
+    /// Final equality (primal) residual.
+    pub equality: f64,
+    /// Final mean complementarity (Riccati; NaN for Clarabel).
+    pub complementarity: f64,
+    /// Wall time of the solve (ms).
+    pub solve_ms: f64,
+}
+
+impl QpInfo {
+    /// A solve that did nothing but fail.
+    pub fn failed(status: QpStatus) -> Self {
+        Self {
+            status,
+            iterations: 0,
+            warm_started: false,
+            cold_restart: false,
+            stationarity: f64::NAN,
+            equality: f64::NAN,
+            complementarity: f64::NAN,
+            solve_ms: 0.0,
+        }
+    }
 }
 
 /// A QP backend. Built once for a QP structure; `solve` reuses its workspace.

@@ -54,6 +54,11 @@ pub struct RiccatiSettings {
     pub warm_start: bool,
     /// Floor of warm-started slacks and bound multipliers.
     pub warm_floor: f64,
+    /// Start cold instead when a row on is violated by more than this at `dw = 0` beyond the
+    /// slack kept from the last solution (m, or the row's unit). Measured on the constrained
+    /// worlds: 0.05 keeps paper-fig2 and paper-fig4c at 20 iterations or fewer per step (78-80
+    /// with the retry) and takes fewer in all than 0.01 or 0.02.
+    pub cold_violation: f64,
 }
 
 impl Default for RiccatiSettings {
@@ -66,6 +71,7 @@ impl Default for RiccatiSettings {
             step_fraction: 0.995,
             warm_start: WARM_START_DEFAULT,
             warm_floor: 1e-2,
+            cold_violation: 0.05,
         }
     }
 }
@@ -356,7 +362,14 @@ impl RiccatiQp {
         w.started_warm = st.warm_start && w.warm;
         if w.started_warm {
             w.warm_start(qp, st.warm_floor);
-        } else {
+            // rows that switched on far violated (or a plan that jumped): the warm start would
+            // creep at step lengths near 0 (60 iterations on paper-fig2's steps 1-2) where a
+            // cold start takes 16-20
+            if w.far_violated_rows(qp, st.cold_violation) > 0 {
+                w.started_warm = false;
+            }
+        }
+        if !w.started_warm {
             w.cold_start(qp);
         }
         w.transpose_dynamics(qp);
@@ -1177,6 +1190,7 @@ impl QpSolver for RiccatiQp {
     }
 
     fn solve(&mut self, qp: &OcpQp, sol: &mut QpSolution) -> QpInfo {
+        let t0 = std::time::Instant::now();
         let st = self.settings.clone();
         let prepared = self
             .w
@@ -1188,47 +1202,84 @@ impl QpSolver for RiccatiQp {
             self.start(qp)
         };
         w.prepared = false;
-        let (mut status, mut iterations) = w.iterate(qp, &st, prepared);
-        if !status.is_usable() && w.started_warm {
+        let warm_started = w.started_warm;
+        let mut out = w.iterate(qp, &st, prepared);
+        let mut cold_restart = false;
+        if !out.status.is_usable() && warm_started {
             // a warm start can sit in a bad corner (a row switched on far from its old value):
             // the same QP once more from a cold start
             w.cold_start(qp);
             w.started_warm = false;
-            let (s2, i2) = w.iterate(qp, &st, false);
-            status = s2;
-            iterations += i2;
+            cold_restart = true;
+            let iterations = out.iterations;
+            out = w.iterate(qp, &st, false);
+            out.iterations += iterations;
         }
         w.export(qp, sol);
-        let status = super::checked(status, sol);
+        let status = super::checked(out.status, sol);
         w.warm = status.is_usable();
-        QpInfo { status, iterations }
+        QpInfo {
+            status,
+            iterations: out.iterations,
+            warm_started,
+            cold_restart,
+            stationarity: out.stationarity,
+            equality: out.equality,
+            complementarity: out.mu,
+            solve_ms: t0.elapsed().as_secs_f64() * 1e3,
+        }
     }
 }
 
+/// Where the iterations ended.
+struct Outcome {
+    status: QpStatus,
+    iterations: u32,
+    stationarity: f64,
+    equality: f64,
+    mu: f64,
+}
+
 impl Work {
+    /// Rows on whose bound `d` is violated by more than `tol` beyond the slack kept from the
+    /// last solution (rows that switched on, or a plan that jumped).
+    fn far_violated_rows(&self, qp: &OcpQp, tol: f64) -> usize {
+        qp.gd
+            .iter()
+            .zip(&self.g_sig)
+            .filter(|(d, sig)| d.is_finite() && **d + **sig < -tol)
+            .count()
+    }
+
     /// The interior-point iterations from the current iterate; `prepared`: its first
     /// factorization is already done.
-    fn iterate(&mut self, qp: &OcpQp, st: &RiccatiSettings, prepared: bool) -> (QpStatus, u32) {
+    fn iterate(&mut self, qp: &OcpQp, st: &RiccatiSettings, prepared: bool) -> Outcome {
         let w = self;
         let gscale = 1.0 + qp.g.iter().map(|g| g.amax()).fold(qp.g_n.amax(), f64::max);
-        let mut status = QpStatus::MaxIterations;
-        let mut iterations = 0;
+        let mut out = Outcome {
+            status: QpStatus::MaxIterations,
+            iterations: 0,
+            stationarity: f64::NAN,
+            equality: f64::NAN,
+            mu: f64::NAN,
+        };
         for it in 0..=st.max_iter {
             let (rs, re, mu) = w.residuals(qp);
+            (out.stationarity, out.equality, out.mu) = (rs, re, mu);
             if !(rs.is_finite() && re.is_finite() && mu.is_finite()) {
-                status = QpStatus::NumericalError;
+                out.status = QpStatus::NumericalError;
                 break;
             }
             if rs <= st.tol_stat * gscale && re <= st.tol_eq && mu <= st.tol_comp {
-                status = QpStatus::Solved;
+                out.status = QpStatus::Solved;
                 break;
             }
             if it == st.max_iter {
                 break;
             }
-            iterations = it + 1;
+            out.iterations = it + 1;
             if !(it == 0 && prepared) && !w.factorize(qp) {
-                status = QpStatus::NumericalError;
+                out.status = QpStatus::NumericalError;
                 break;
             }
             // predictor
@@ -1245,7 +1296,7 @@ impl Work {
             let a = (st.step_fraction * w.step_length(qp)).min(1.0);
             w.take_step(qp, a);
         }
-        (status, iterations)
+        out
     }
 }
 
@@ -1439,6 +1490,28 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn rows_far_violated_at_the_warm_start_start_cold_at_once() {
+        let n = 12;
+        let qp = random_constrained_qp(n, 3, 3, 5.0);
+        let mut rq = RiccatiQp::new();
+        let mut a = QpSolution::new(n);
+        assert_eq!(rq.solve(&qp, &mut a).status, QpStatus::Solved);
+        // the same QP with every row on moved 0.3 away: far violated at dw = 0
+        let mut far = qp.clone();
+        for d in far.gd.iter_mut().filter(|d| d.is_finite()) {
+            *d -= 0.3;
+        }
+        let i = rq.solve(&far, &mut a);
+        let cold = RiccatiQp::new().solve(&far, &mut QpSolution::new(n));
+        assert_eq!(i.status, QpStatus::Solved);
+        assert!(!i.warm_started && !i.cold_restart, "{i:?}");
+        assert_eq!(i.iterations, cold.iterations);
+        // near its last solution the warm start is kept
+        let near = rq.solve(&far, &mut a);
+        assert!(near.warm_started && !near.cold_restart, "{near:?}");
     }
 
     #[test]

@@ -1,0 +1,75 @@
+//! The constrained planner in real time: QP iterations per control step, and the deadline
+//! accounting of the closed loop (step time against the control period).
+
+use quadpulley::sim;
+use quadpulley::solver::qp::QpStatus;
+use quadpulley::sweep::with_overrides;
+use quadpulley::world::World;
+use std::path::Path;
+
+fn world(name: &str, sets: &[&str]) -> World {
+    let w = World::from_path(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("worlds")
+            .join(name),
+    )
+    .unwrap();
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    with_overrides(&w, &sets).unwrap()
+}
+
+/// Steps 1-2 of paper-fig2 under constraints switch on hundreds of rows far violated: a warm
+/// start that ran all 60 iterations before a cold retry took 78 and 76 in all.
+#[test]
+fn first_constrained_steps_of_paper_fig2_take_at_most_25_qp_iterations() {
+    let w = world(
+        "paper-fig2.toml",
+        &["mpc.obstacle_method=constraints", "simulation.t_final=0.4"],
+    );
+    let r = sim::simulate(&w);
+    assert_eq!(r.samples.len(), 10);
+    for (i, s) in r.samples.iter().enumerate() {
+        assert_eq!(s.info.qp_status, QpStatus::Solved, "step {i}: {:?}", s.info);
+        assert!(
+            s.info.qp_iterations <= 25,
+            "step {i}: {} QP iterations ({} cold restarts)",
+            s.info.qp_iterations,
+            s.info.qp_cold_restarts
+        );
+        assert_eq!(s.info.qp_cold_restarts, 0, "step {i}");
+    }
+}
+
+#[test]
+fn deadline_misses_are_counted_and_gated() {
+    // a period no planner step can meet (1 us) makes every step a miss, whatever the machine
+    let w = world("paper-fig2.toml", &["simulation.t_final=0.4"]);
+    let mut r = sim::simulate(&w);
+    assert_eq!(r.period_ms, 40.0);
+    r.period_ms = 1e-3;
+    assert_eq!(r.steps_over(1.0), r.samples.len());
+    assert_eq!(r.steps_over(0.5), r.samples.len());
+    let mut gated = w.clone();
+    gated.spec.gate.max_deadline_misses = Some(3);
+    let c = quadpulley::report::gate::evaluate(&gated, &r);
+    let d = c.iter().find(|c| c.name == "deadline_misses").unwrap();
+    assert!(!d.passed, "{}", d.message);
+    assert_eq!(d.value, Some(10.0));
+    // unset (the default): not checked
+    let c = quadpulley::report::gate::evaluate(&w, &r);
+    assert!(c.iter().all(|c| c.name != "deadline_misses"));
+    // the CSV marks each missed step, the report counts them
+    let csv = quadpulley::report::trajectory_csv(&r).unwrap();
+    let text = String::from_utf8(csv).unwrap();
+    let head: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = head.iter().position(|h| *h == "deadline_missed").unwrap();
+    assert!(
+        text.lines()
+            .skip(1)
+            .all(|l| l.split(',').nth(col) == Some("1"))
+    );
+    let rep = quadpulley::report::build(&gated, &r);
+    assert_eq!(rep.json["timing"]["deadline"]["steps_over_period"], 10);
+    assert_eq!(rep.json["timing"]["deadline"]["steps_over_half_period"], 10);
+    assert!(!rep.passed);
+}

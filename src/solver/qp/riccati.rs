@@ -1509,8 +1509,8 @@ mod tests {
         assert_eq!(i.status, QpStatus::Solved);
         assert!(!i.warm_started && !i.cold_restart, "{i:?}");
         assert_eq!(i.iterations, cold.iterations);
-        // near its last solution the warm start is kept
-        let near = rq.solve(&far, &mut a);
+        // back near the rows (the violations are within the slack kept): warm
+        let near = rq.solve(&qp, &mut a);
         assert!(near.warm_started && !near.cold_restart, "{near:?}");
     }
 

@@ -1509,8 +1509,12 @@ mod tests {
         assert_eq!(i.status, QpStatus::Solved);
         assert!(!i.warm_started && !i.cold_restart, "{i:?}");
         assert_eq!(i.iterations, cold.iterations);
-        // back near the rows (the violations are within the slack kept): warm
-        let near = rq.solve(&qp, &mut a);
+        // no row on violated at dw = 0: warm
+        let mut held = far.clone();
+        for d in held.gd.iter_mut().filter(|d| d.is_finite()) {
+            *d = d.max(0.0);
+        }
+        let near = rq.solve(&held, &mut a);
         assert!(near.warm_started && !near.cold_restart, "{near:?}");
     }
 

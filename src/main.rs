@@ -218,7 +218,7 @@ fn cmd_run(
     // the override must satisfy the same checks as the file
     let text = world.as_ref().map_or_else(
         || quadpulley::world::DEFAULT_WORLD.to_string(),
-        |p| std::fs::read_to_string(p).unwrap_or_default(),
+        |p| quadpulley::world::read_input(p).unwrap_or_default(),
     );
     let w = World::from_spec(w.spec, &text, &w.source).map_err(CliError::World)?;
     let w = quadpulley::sweep::with_overrides(&w, sets).map_err(CliError::World)?;
@@ -496,6 +496,7 @@ struct MarginArgs {
 }
 
 fn cmd_margin(a: MarginArgs) -> Result<bool, CliError> {
+    quadpulley::sweep::margin::check_flags(a.lo, a.hi, a.tol).map_err(CliError::Input)?;
     let w = load_world(a.world.as_ref())?;
     let w = quadpulley::sweep::with_overrides(&w, &a.sets).map_err(CliError::World)?;
     // the world's own value, and the path checked, before any run
@@ -910,8 +911,7 @@ fn cmd_merge(dirs: Vec<PathBuf>, out: PathBuf, summary: Option<PathBuf>) -> Resu
 }
 
 fn cmd_check(world: PathBuf, resolved: bool, sets: &[String]) -> Result<(), CliError> {
-    let text = std::fs::read_to_string(&world)
-        .map_err(|e| CliError::Io(format!("{}: cannot read: {e}", world.display())))?;
+    let text = quadpulley::world::read_input(&world).map_err(CliError::World)?;
     if quadpulley::sweep::is_sweep(&text) {
         if !sets.is_empty() {
             return Err(CliError::Input(

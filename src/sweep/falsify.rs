@@ -125,8 +125,7 @@ pub struct Problem {
 /// takes them: the nominal values and the bounds' checks are those of the overridden world).
 pub fn load(path: &Path, sets: &[String]) -> Result<Problem, SweepError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| err(&file, "", "<file>", format!("cannot read: {e}")))?;
+    let text = crate::world::read_input(path)?;
     load_str(&text, &file, path.parent().unwrap_or(Path::new(".")), sets)
 }
 

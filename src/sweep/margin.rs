@@ -26,13 +26,36 @@ pub struct Margin {
     pub probes: Vec<Probe>,
 }
 
-/// The override `path = value`, a whole number for an integer field.
+/// The override `path = value`, a whole number for an integer field (TOML's `nan`, `inf` for
+/// those values, so that the world's range check names the field).
 pub fn assignment(path: &str, value: f64, integer: bool) -> String {
-    if integer {
+    if integer && value.is_finite() {
         format!("{path}={}", value.round() as i64)
+    } else if value.is_nan() {
+        format!("{path}=nan")
+    } else if value.is_infinite() {
+        format!("{path}={}inf", if value < 0.0 { "-" } else { "" })
     } else {
         format!("{path}={value:?}")
     }
+}
+
+/// The search's flags checked before any run: `--hi`, `--lo` and `--tol` must be finite
+/// (`--tol` positive); `Err` names the flag.
+pub fn check_flags(lo: Option<f64>, hi: f64, tol: Option<f64>) -> Result<(), String> {
+    for (flag, v) in [("--lo", lo), ("--hi", Some(hi)), ("--tol", tol)] {
+        if let Some(v) = v
+            && !v.is_finite()
+        {
+            return Err(format!("{flag} must be a finite number, got {v}"));
+        }
+    }
+    if let Some(t) = tol
+        && t <= 0.0
+    {
+        return Err(format!("--tol must be a positive number, got {t}"));
+    }
+    Ok(())
 }
 
 /// Runs `world` with `path = value`; whether it passes its gate.
@@ -101,6 +124,38 @@ pub fn search(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn non_finite_flags_are_named() {
+        assert!(
+            check_flags(None, f64::NAN, None)
+                .unwrap_err()
+                .starts_with("--hi")
+        );
+        assert!(
+            check_flags(Some(f64::INFINITY), 1.0, None)
+                .unwrap_err()
+                .starts_with("--lo")
+        );
+        assert!(
+            check_flags(None, 1.0, Some(f64::NAN))
+                .unwrap_err()
+                .starts_with("--tol")
+        );
+        assert!(
+            check_flags(None, 1.0, Some(0.0))
+                .unwrap_err()
+                .starts_with("--tol")
+        );
+        assert!(check_flags(Some(0.0), 1.0, Some(0.1)).is_ok());
+        // a non-finite value reaches the world as TOML's own spelling, not as a string
+        assert_eq!(assignment("mpc.dt", f64::NAN, false), "mpc.dt=nan");
+        assert_eq!(assignment("x", f64::NEG_INFINITY, true), "x=-inf");
+        let e = World::default_world()
+            .with_overrides(&[assignment("mpc.dt", f64::INFINITY, false)])
+            .unwrap_err();
+        assert!(e.message.contains("[1e-3, 10] s"), "{e}");
+    }
 
     #[test]
     fn bisection_finds_a_known_threshold_within_its_tolerance() {

@@ -25,7 +25,7 @@ pub mod merge;
 
 pub use crate::report::summary::{GateMode, SweepGate};
 use crate::sim::disturbance::stream_seed;
-use crate::world::{World, WorldError, WorldFile};
+use crate::world::{FieldPath, World, WorldError, WorldFile};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -170,108 +170,19 @@ pub fn is_sweep(text: &str) -> bool {
         .is_ok_and(|t| t.contains_key("base") || t.contains_key("bases"))
 }
 
-enum Seg {
-    Key(String),
-    Index(usize),
-}
-
-fn segments(path: &str) -> Option<Vec<Seg>> {
-    let mut out = Vec::new();
-    for part in path.split('.') {
-        let (name, rest) = part.split_once('[').map_or((part, ""), |(n, r)| (n, r));
-        if name.is_empty() {
-            return None;
-        }
-        out.push(Seg::Key(name.to_string()));
-        if !rest.is_empty() {
-            for idx in rest.split('[') {
-                out.push(Seg::Index(idx.strip_suffix(']')?.parse().ok()?));
-            }
-        }
-    }
-    Some(out)
-}
-
-/// Sets `path` in a TOML value; `Err` says why the path does not exist.
+/// Sets `path` in a TOML value; `Err` says why the path does not exist (see [`FieldPath`]).
 fn set_path(root: &mut toml::Value, path: &str, value: toml::Value) -> Result<(), String> {
-    let segs = segments(path).ok_or_else(|| format!("`{path}` is not a dotted path (a.b[1].c)"))?;
-    let mut cur = root;
-    let n = segs.len();
-    for (i, seg) in segs.into_iter().enumerate() {
-        let last = i + 1 == n;
-        cur = match (cur, seg) {
-            (toml::Value::Table(t), Seg::Key(k)) => {
-                if !t.contains_key(&k) {
-                    if !last {
-                        return Err(format!("`{path}`: the world has no field `{k}` there"));
-                    }
-                    // an optional field left unset: the world's schema decides below
-                    t.insert(k.clone(), toml::Value::Float(0.0));
-                }
-                t.get_mut(&k).expect("present")
-            }
-            (toml::Value::Array(a), Seg::Index(j)) => {
-                let len = a.len();
-                a.get_mut(j)
-                    .ok_or_else(|| format!("`{path}`: index {j} is out of range (length {len})"))?
-            }
-            (_, Seg::Key(k)) => return Err(format!("`{path}`: `{k}` is not inside a table")),
-            (_, Seg::Index(j)) => return Err(format!("`{path}`: [{j}] is not inside an array")),
-        };
-        if last {
-            *cur = value;
-            return Ok(());
-        }
-    }
-    Ok(())
+    FieldPath::parse(path)?.set(root, value)
 }
 
-/// A world with `--set PATH=VALUE` overrides applied (dotted paths of the resolved world, as in
-/// sweeps; the value in TOML syntax, a bare word taken as a string), validated as a file is.
+/// The value at `path`, if there is one.
+fn get_path(root: &toml::Value, path: &str) -> Option<toml::Value> {
+    FieldPath::parse(path).ok()?.get(root).cloned()
+}
+
+/// A world with `--set PATH=VALUE` overrides applied: [`World::with_overrides`].
 pub fn with_overrides(world: &World, sets: &[String]) -> Result<World, WorldError> {
-    if sets.is_empty() {
-        return Ok(world.clone());
-    }
-    let bad = |field: &str, m: String| WorldError {
-        file: "command line".into(),
-        line: None,
-        column: None,
-        field: field.into(),
-        message: m,
-    };
-    let mut value = toml::Value::try_from(&world.spec)
-        .map_err(|e| bad("--set", format!("cannot represent the world: {e}")))?;
-    for s in sets {
-        let Some((path, text)) = s.split_once('=') else {
-            return Err(bad("--set", format!("`{s}`: expected PATH=VALUE")));
-        };
-        let (path, text) = (path.trim(), text.trim());
-        let field = format!("--set {path}");
-        let v = toml::from_str::<toml::Table>(&format!("v = {text}"))
-            .ok()
-            .and_then(|mut t| t.remove("v"))
-            .or_else(|| {
-                let word = !text.is_empty()
-                    && text
-                        .chars()
-                        .all(|c| c.is_ascii_alphanumeric() || "-_".contains(c));
-                word.then(|| toml::Value::String(text.to_string()))
-            })
-            .ok_or_else(|| bad(&field, format!("`{text}` is not a TOML value")))?;
-        set_path(&mut value, path, v).map_err(|m| bad(&field, m))?;
-        // each override on its own, so that a bad one is named
-        value
-            .clone()
-            .try_into::<WorldFile>()
-            .map_err(|e: toml::de::Error| bad(&field, crate::world::user_message(e.message())))?;
-    }
-    let spec: WorldFile = value
-        .try_into()
-        .map_err(|e: toml::de::Error| bad("--set", crate::world::user_message(e.message())))?;
-    World::from_spec(spec, "", &world.source).map_err(|e| WorldError {
-        file: format!("{} with --set", world.source),
-        ..e
-    })
+    world.with_overrides(sets)
 }
 
 fn err(file: &str, text: &str, field: &str, message: String) -> SweepError {
@@ -284,10 +195,12 @@ fn json_of(v: &toml::Value) -> serde_json::Value {
 
 /// Reads and plans a sweep file.
 pub fn plan_file(path: &Path) -> Result<Plan, SweepError> {
-    let file = path.display().to_string();
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| err(&file, "", "<file>", format!("cannot read: {e}")))?;
-    plan_str(&text, &file, path.parent().unwrap_or(Path::new(".")))
+    let text = crate::world::read_input(path)?;
+    plan_str(
+        &text,
+        &path.display().to_string(),
+        path.parent().unwrap_or(Path::new(".")),
+    )
 }
 
 /// Plans sweep text; `dir` resolves the base world's relative path.
@@ -395,7 +308,10 @@ pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> 
                         file,
                         text,
                         &pf,
-                        format!("`{path}` is not a world field: {}", e.message()),
+                        format!(
+                            "`{path}` is not a world field: {}",
+                            crate::world::user_message(e.message())
+                        ),
                     ));
                 }
             }
@@ -435,15 +351,20 @@ pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> 
                     "needs finite start <= stop and step > 0".into(),
                 ));
             }
-            let n = ((r.stop - r.start) / r.step + 1e-9).floor() as usize + 1;
-            if n > 100_000 {
+            // in floating point: a step of 1e-300 must not wrap the count around to 0
+            let count = ((r.stop - r.start) / r.step + 1e-9).floor() + 1.0;
+            if !(count <= MAX_RUNS as f64) {
                 return Err(err(
                     file,
                     text,
                     &f("range"),
-                    format!("{n} values is too many"),
+                    format!(
+                        "has {count:.3e} values (from {} to {} by {}), more than one plan holds (at most {MAX_RUNS} runs)",
+                        r.start, r.stop, r.step
+                    ),
                 ));
             }
+            let n = count as usize;
             grid.push((
                 i,
                 (0..n)
@@ -549,7 +470,7 @@ pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> 
                         .join(", ")
                 );
                 let mut wf: WorldFile = value.try_into().map_err(|e: toml::de::Error| {
-                    err(file, text, &field, e.message().to_string())
+                    err(file, text, &field, crate::world::user_message(e.message()))
                 })?;
                 wf.simulation.seed = 0;
                 let world =
@@ -631,18 +552,6 @@ fn param_paths(p: &ParamSpec) -> Option<Vec<String>> {
         (None, Some(v)) if !v.is_empty() => Some(v.clone()),
         _ => None,
     }
-}
-
-fn get_path(root: &toml::Value, path: &str) -> Option<toml::Value> {
-    let mut cur = root;
-    for seg in segments(path)? {
-        cur = match (cur, seg) {
-            (toml::Value::Table(t), Seg::Key(k)) => t.get(&k)?,
-            (toml::Value::Array(a), Seg::Index(j)) => a.get(j)?,
-            _ => return None,
-        };
-    }
-    Some(cur.clone())
 }
 
 fn sample(p: &ParamSpec, rng: &mut ChaCha8Rng) -> f64 {

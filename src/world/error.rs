@@ -45,44 +45,241 @@ pub fn parse_error(text: &str, file: &str, e: &toml::de::Error) -> WorldError {
         let (l, c) = line_col(text, s.start);
         (Some(l), Some(c))
     });
+    let duplicate = e.message().starts_with("duplicate key");
     let field = e
         .span()
-        .and_then(|s| path_at(text, s.start))
+        .and_then(|s| {
+            if duplicate {
+                duplicate_key_path(text, s)
+            } else {
+                path_at(text, s.start)
+            }
+        })
         .or_else(|| backticked(e.message()))
         .unwrap_or_else(|| "<file>".into());
+    let message = if duplicate {
+        "this key is given twice in its table (TOML takes each key once)".to_string()
+    } else {
+        user_message_at(&field, e.message())
+    };
     WorldError {
         file: file.into(),
         line,
         column,
         field,
-        message: user_message(e.message()),
+        message,
     }
 }
 
+/// The values an enum field takes, by the field's last key (serde's own words for a non-string
+/// value name the Rust type only; a unit test checks these lists against the schema).
+pub(crate) const ENUM_FIELDS: &[(&str, &str)] = &[
+    (
+        "mode",
+        "one of `rti`, `converged` (or for a sweep's gate `every`, `pass_rate`)",
+    ),
+    ("qp", "`clarabel` or `riccati`"),
+    (
+        "obstacle_method",
+        "one of `potential`, `constraints`, `both`",
+    ),
+    ("plant", "`model` or `rapier`"),
+    ("body", "`quadrotor` or `load`"),
+    ("normal", "one of `x`, `y`, `z`"),
+    (
+        "objective",
+        "one of `gate`, `clearance`, `self_collision`, `goal`, `tension`, `qp_failures`",
+    ),
+    ("stop", "`first` or `budget`"),
+];
+
 /// A serde message in the user's words: no Rust type names.
 pub fn user_message(m: &str) -> String {
-    if m.contains("UDesSpec") {
-        return "must be \"hover\", \"paper\" or five numbers [f, M_x, M_y, M_z, tau]".into();
+    user_message_at("", m)
+}
+
+/// A serde or TOML message about `field` (a dotted path, or empty) in the user's words: what
+/// the field must be and what it got, never a Rust type's name.
+pub fn user_message_at(field: &str, m: &str) -> String {
+    let last = field
+        .rsplit('.')
+        .next()
+        .unwrap_or("")
+        .split('[')
+        .next()
+        .unwrap_or("");
+    let enum_words = || {
+        ENUM_FIELDS
+            .iter()
+            .find(|(k, _)| *k == last)
+            .map_or("a name (a string)".to_string(), |(_, w)| w.to_string())
+    };
+    let out = if m.contains("UDesSpec") || (last == "u_des" && m.contains("untagged enum")) {
+        "must be \"hover\", \"paper\" or five numbers [f, M_x, M_y, M_z, tau]".to_string()
+    } else if m.contains("untagged enum") {
+        "has a value of a form this field does not take".to_string()
+    } else if m.contains("floating-point number overflowed") {
+        "is out of range: a number must lie within about +-1.8e308 (or be nan, inf)".to_string()
+    } else if m.contains("integer number overflowed") || m.contains("u64 value was too large") {
+        "is out of range: a whole number must lie within +-9.2e18".to_string()
+    } else if let Some(rest) = m
+        .strip_prefix("invalid type: ")
+        .or_else(|| m.strip_prefix("invalid value: "))
+        && let Some((got, exp)) = rest.rsplit_once(", expected ")
+    {
+        let exp = expected_words(exp, &enum_words);
+        format!("must be {exp}, got {}", got_words(got))
+    } else if let Some(rest) = m.strip_prefix("invalid length ")
+        && let Some((n, exp)) = rest.split_once(", expected ")
+    {
+        let want = exp.strip_prefix("an array of length ").map_or_else(
+            || expected_words(exp, &enum_words),
+            |k| format!("an array of {k} values"),
+        );
+        format!("must be {want}, got {n} values")
+    } else if let Some(rest) = m.strip_prefix("unknown variant ") {
+        let (got, exp) = rest.split_once(", expected ").unwrap_or((rest, ""));
+        let exp = exp.trim_start_matches("one of ");
+        if exp.is_empty() {
+            format!("must be {}, got {got}", enum_words())
+        } else {
+            format!(
+                "must be {}{exp}, got {got}",
+                if exp.contains(" or ") { "" } else { "one of " }
+            )
+        }
+    } else if let Some(rest) = m.strip_prefix("unknown field ") {
+        let (got, exp) = rest.split_once(", expected ").unwrap_or((rest, ""));
+        if exp.is_empty() || exp.starts_with("nothing") {
+            format!("unknown field {got}: this table takes no fields")
+        } else {
+            format!(
+                "unknown field {got}: the fields here are {}",
+                exp.trim_start_matches("one of ")
+            )
+        }
+    } else if let Some(rest) = m.strip_prefix("missing field ") {
+        format!("needs the field {rest}")
+    } else if m.starts_with("wanted exactly 1 element")
+        || m.contains("string only")
+        || m.starts_with("wanted string or table")
+    {
+        format!("must be {}", enum_words())
+    } else {
+        m.to_string()
+    };
+    scrub(&out)
+}
+
+/// What serde's `expected ...` means in a user's words.
+fn expected_words(exp: &str, enum_words: &dyn Fn() -> String) -> String {
+    let exp = exp.trim();
+    if exp.starts_with("struct ") || exp == "a map" {
+        return "a table".into();
     }
-    if m.contains("untagged enum") {
-        return "has a value of a form this field does not take".into();
+    if exp.starts_with("enum ") || exp.contains("string only") || exp.contains("variant") {
+        return enum_words();
     }
-    // serde names Rust types; say what a person would write
+    match exp {
+        "f64" | "f32" | "a floating point number" => "a number".into(),
+        "usize" | "u64" | "u32" | "u16" | "u8" => "a whole number >= 0".into(),
+        "i64" | "i32" | "i16" | "i8" | "isize" => "a whole number".into(),
+        "a boolean" => "true or false".into(),
+        "a sequence" => "an array".into(),
+        "a string" => "a string".into(),
+        e => match e.strip_prefix("an array of length ") {
+            Some(k) => format!("an array of {k} values"),
+            None => e.to_string(),
+        },
+    }
+}
+
+/// What serde's `invalid type: ...` got, in a user's words.
+fn got_words(got: &str) -> String {
+    let got = got.trim();
+    for (rust, words) in [
+        ("integer ", ""),
+        ("floating point ", ""),
+        ("boolean ", ""),
+        ("string ", "the string "),
+        ("character ", "the string "),
+    ] {
+        if let Some(v) = got.strip_prefix(rust) {
+            return format!("{words}{}", v.trim_matches('`'));
+        }
+    }
+    match got {
+        "map" => "a table".into(),
+        "sequence" => "an array".into(),
+        "unit variant" | "unit value" | "newtype variant" | "tuple variant" | "struct variant" => {
+            "a value of another kind".into()
+        }
+        g => g.to_string(),
+    }
+}
+
+/// The last safety net: Rust type names that a message still holds, in words.
+fn scrub(m: &str) -> String {
     let mut out = m.to_string();
     for (rust, words) in [
-        ("expected f64", "expected a number"),
-        ("expected usize", "expected a whole number, 0 or more"),
-        ("expected u64", "expected a whole number, 0 or more"),
-        ("expected u32", "expected a whole number, 0 or more"),
-        ("expected i64", "expected a whole number"),
-        ("expected a sequence", "expected an array"),
-        ("floating point", "number"),
-        ("invalid type: map", "invalid type: a table"),
-        ("invalid type: sequence", "invalid type: an array"),
+        ("f64", "number"),
+        ("f32", "number"),
+        ("usize", "whole number >= 0"),
+        ("u64", "whole number >= 0"),
+        ("u32", "whole number >= 0"),
+        ("i64", "whole number"),
+        ("invalid type", "wrong kind of value"),
+        ("unit variant", "name"),
+        ("variant", "choice"),
+        ("Option<", "optional <"),
+        ("Vec<", "array <"),
     ] {
         out = out.replace(rust, words);
     }
+    for kw in ["struct ", "enum "] {
+        while let Some(i) = out.find(kw) {
+            let end = out[i + kw.len()..]
+                .find(|c: char| !c.is_alphanumeric() && c != '_')
+                .map_or(out.len(), |j| i + kw.len() + j);
+            out.replace_range(i..end, "a value of this field's kind");
+        }
+    }
     out
+}
+
+/// The dotted path of a key given twice: its table's header (the last `[table]` or
+/// `[[array]]` line above it, counted) and the key. The document does not parse, so the path
+/// is read from the lines.
+fn duplicate_key_path(text: &str, span: std::ops::Range<usize>) -> Option<String> {
+    let key = text.get(span.clone())?.trim().trim_matches('"').to_string();
+    let before = &text[..span.start.min(text.len())];
+    let mut header: Option<String> = None;
+    let mut counts: std::collections::HashMap<String, usize> = Default::default();
+    for line in before.lines() {
+        let l = line.trim();
+        if let Some(h) = l.strip_prefix("[[").and_then(|r| r.split("]]").next()) {
+            let h = h.trim().to_string();
+            let n = counts.entry(h.clone()).or_insert(0);
+            header = Some(format!("{h}[{n}]"));
+            *n += 1;
+        } else if let Some(h) = l.strip_prefix('[').and_then(|r| r.split(']').next()) {
+            header = Some(h.trim().to_string());
+        }
+    }
+    // a header given twice: the span is the header's own key
+    let line = text[..span.start].rsplit('\n').next().unwrap_or("");
+    if line.trim_start().starts_with('[') {
+        return Some(
+            line.trim()
+                .trim_matches(|c| c == '[' || c == ']')
+                .trim()
+                .to_string(),
+        );
+    }
+    Some(match header {
+        Some(h) => format!("{h}.{key}"),
+        None => key,
+    })
 }
 
 /// 1-based line and column of a byte offset.
@@ -158,27 +355,19 @@ fn path_at(text: &str, offset: usize) -> Option<String> {
 
 /// Line and column of a dotted field path, or of its nearest ancestor present in the file.
 fn locate(text: &str, field: &str) -> Option<(usize, usize)> {
+    use super::path::Segment;
     use toml::de::{DeTable, DeValue};
     let doc = DeTable::parse(text).ok()?;
-    let mut segs: Vec<Seg> = Vec::new();
-    for part in field.split('.') {
-        let (name, rest) = part.split_once('[').map_or((part, ""), |(n, r)| (n, r));
-        segs.push(Seg::Key(name.to_string()));
-        for idx in rest.split('[') {
-            if let Ok(i) = idx.trim_end_matches(']').parse::<usize>() {
-                segs.push(Seg::Index(i));
-            }
-        }
-    }
+    let segs = super::FieldPath::parse(field).ok()?.0;
     let mut best: Option<usize> = None;
     let mut cur = DeValue::Table(doc.into_inner());
     for seg in segs {
         let next = match (&cur, seg) {
-            (DeValue::Table(t), Seg::Key(k)) => t
+            (DeValue::Table(t), Segment::Key(k)) => t
                 .iter()
                 .find(|(kk, _)| kk.get_ref() == &k)
                 .map(|(kk, v)| (kk.span().start, v.clone())),
-            (DeValue::Array(a), Seg::Index(i)) => a.get(i).map(|v| (v.span().start, v.clone())),
+            (DeValue::Array(a), Segment::Index(i)) => a.get(i).map(|v| (v.span().start, v.clone())),
             _ => None,
         };
         match next {
@@ -192,7 +381,39 @@ fn locate(text: &str, field: &str) -> Option<(usize, usize)> {
     best.map(|o| line_col(text, o))
 }
 
-enum Seg {
-    Key(String),
-    Index(usize),
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::{Axis, ObstacleMethod, PlantKind, PushBody, QpBackend, SolverMode};
+
+    /// The names serde takes for an enum, read from its own message for a wrong one.
+    fn names<T: serde::de::DeserializeOwned>() -> Vec<String> {
+        let e = toml::from_str::<std::collections::HashMap<String, T>>("v = \"?\"")
+            .err()
+            .expect("`?` is no variant");
+        e.message()
+            .split('`')
+            .skip(3)
+            .step_by(2)
+            .map(str::to_string)
+            .collect()
+    }
+
+    #[test]
+    fn enum_words_list_every_name_the_schema_takes() {
+        let words = |k: &str| ENUM_FIELDS.iter().find(|(f, _)| *f == k).unwrap().1;
+        for (field, names) in [
+            ("mode", names::<SolverMode>()),
+            ("qp", names::<QpBackend>()),
+            ("obstacle_method", names::<ObstacleMethod>()),
+            ("plant", names::<PlantKind>()),
+            ("body", names::<PushBody>()),
+            ("normal", names::<Axis>()),
+        ] {
+            assert!(!names.is_empty(), "{field}");
+            for n in names {
+                assert!(words(field).contains(&format!("`{n}`")), "{field}: {n}");
+            }
+        }
+    }
 }

@@ -9,11 +9,15 @@
 //! The paper's Fig. 2 scenario is built in ([`DEFAULT_WORLD`], also `worlds/paper-fig2.toml`).
 
 mod error;
+mod input;
 mod obstacle;
+mod path;
 mod schema;
 mod validate;
 
-pub use error::{WorldError, parse_error, user_message};
+pub use error::{WorldError, parse_error, user_message, user_message_at};
+pub use input::{MAX_INPUT_BYTES, read_input};
+pub use path::{FieldPath, Segment};
 pub use schema::*;
 pub use validate::limits;
 use validate::{check_start_clear, resolve_plates, validate};
@@ -47,15 +51,8 @@ impl World {
 
     /// Reads and validates a world file.
     pub fn from_path(path: &Path) -> Result<Self, WorldError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| WorldError {
-            file: file.clone(),
-            line: None,
-            column: None,
-            field: "<file>".into(),
-            message: format!("cannot read: {e}"),
-        })?;
-        Self::from_str(&text, &file)
+        let text = read_input(path)?;
+        Self::from_str(&text, &path.display().to_string())
     }
 
     /// Parses and validates world-file text; `file` names it in errors.
@@ -98,6 +95,71 @@ impl World {
         check_start_clear(self).map_err(|(f, m)| WorldError::at(text, &self.source, &f, m))
     }
 
+    /// This world with `--set PATH=VALUE` overrides applied (dotted paths of the resolved
+    /// world, as in sweeps; the value in TOML syntax on one line, a bare word taken as a
+    /// string), validated as a file is. Errors name the override (`--set PATH`).
+    pub fn with_overrides(&self, sets: &[String]) -> Result<World, WorldError> {
+        if sets.is_empty() {
+            return Ok(self.clone());
+        }
+        let bad = |field: &str, m: String| WorldError {
+            file: "command line".into(),
+            line: None,
+            column: None,
+            field: field.into(),
+            message: m,
+        };
+        let mut value = toml::Value::try_from(&self.spec)
+            .map_err(|e| bad("--set", format!("cannot represent the world: {e}")))?;
+        for s in sets {
+            let Some((path, text)) = s.split_once('=') else {
+                return Err(bad("--set", format!("`{s}`: expected PATH=VALUE")));
+            };
+            let (path, text) = (path.trim(), text.trim());
+            let field = format!("--set {path}");
+            if text.contains(['\n', '\r']) {
+                return Err(bad(
+                    &field,
+                    "the value must be on one line (a line break would hide a second setting)"
+                        .into(),
+                ));
+            }
+            let target = FieldPath::parse(path).map_err(|m| bad(&field, m))?;
+            let v = match toml::from_str::<toml::Table>(&format!("v = {text}")) {
+                Ok(mut t) => t.remove("v").expect("the key just written"),
+                Err(e) => {
+                    let word = !text.is_empty()
+                        && !text.starts_with(|c: char| c.is_ascii_digit() || "+-.".contains(c))
+                        && text
+                            .chars()
+                            .all(|c| c.is_ascii_alphanumeric() || "-_".contains(c));
+                    if !word {
+                        let why = error::user_message_at(path, e.message());
+                        return Err(bad(&field, format!("`{text}` {why}")));
+                    }
+                    toml::Value::String(text.to_string())
+                }
+            };
+            target.set(&mut value, v).map_err(|m| bad(&field, m))?;
+            // each override on its own, so that a bad one is named
+            check_schema(&value).map_err(|(f, m)| {
+                let inner = if f == path || f == "<file>" {
+                    String::new()
+                } else {
+                    format!("`{f}` ")
+                };
+                bad(&field, format!("{inner}{m}"))
+            })?;
+        }
+        let spec: WorldFile = value
+            .try_into()
+            .map_err(|e: toml::de::Error| bad("--set", error::user_message(e.message())))?;
+        World::from_spec(spec, "", &self.source).map_err(|e| WorldError {
+            file: format!("{} with --set", self.source),
+            ..e
+        })
+    }
+
     /// Planner parameters.
     pub fn params(&self) -> Params {
         self.spec.vehicle.params()
@@ -128,6 +190,19 @@ impl World {
     /// The resolved world as TOML.
     pub fn resolved_toml(&self) -> String {
         toml::to_string(&self.spec).expect("a world serializes")
+    }
+}
+
+/// Whether a TOML value is a world of the schema; `Err` gives the innermost field's dotted
+/// path and what is wrong. The value goes through text so that the parser locates the field.
+fn check_schema(value: &toml::Value) -> Result<(), (String, String)> {
+    let text = toml::to_string(value).map_err(|e| ("--set".to_string(), e.to_string()))?;
+    match toml::from_str::<WorldFile>(&text) {
+        Ok(_) => Ok(()),
+        Err(e) => {
+            let w = parse_error(&text, "", &e);
+            Err((w.field, w.message))
+        }
     }
 }
 

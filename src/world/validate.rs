@@ -19,9 +19,48 @@ pub mod limits {
     /// Largest control steps x horizon x (1 + cable points / 20): about 10 minutes of RTI
     /// steps on the project's machine (the paper's Fig. 2 run is 19,800).
     pub const MAX_WORK: f64 = 2.0e7;
+    /// Largest `mpc.converged.max_iterations` (SQP iterations per control step; default 50).
+    pub const MAX_SQP_ITERATIONS: usize = 1_000;
+    /// Most plates in one world (each is checked against every body at every physics step).
+    pub const MAX_PLATES: usize = 256;
+    /// Most pushes in one world.
+    pub const MAX_PUSHES: usize = 256;
+
+    // The ranges where the model and parry's queries are sound (parry's EPA panics on boxes
+    // of 1e200 m). Every shipped world lies well inside them.
+    /// Positions (the load, every plate, at every time of the run): within +-1e4 m.
+    pub const MAX_POSITION_M: f64 = 1e4;
+    /// Sizes (the quadrotor's box, the load's ball, a plate's thickness and extents, the pulley
+    /// radius): at least 1 mm ...
+    pub const MIN_SIZE_M: f64 = 1e-3;
+    /// ... and at most 1 km; also the longest cable and the cable's radius.
+    pub const MAX_SIZE_M: f64 = 1e3;
+    /// Masses: within [1e-3, 1e4] kg.
+    pub const MASS_KG: [f64; 2] = [1e-3, 1e4];
+    /// Moments of inertia: within [1e-9, 1e6] kg m^2.
+    pub const INERTIA_KGM2: [f64; 2] = [1e-9, 1e6];
+    /// Velocities and rates: within +-1e3 m/s or rad/s.
+    pub const MAX_SPEED: f64 = 1e3;
+    /// Euler angles: within +-100 rad.
+    pub const MAX_ANGLE_RAD: f64 = 100.0;
+    /// Forces (wind, pushes, gusts, input bounds and `u_des`): within +-1e5 N (N m).
+    pub const MAX_FORCE_N: f64 = 1e5;
+    /// `mpc.dt`: within [1e-3, 10] s.
+    pub const DT_S: [f64; 2] = [1e-3, 10.0];
+    /// `simulation.step`: within [1e-6, 1] s.
+    pub const STEP_S: [f64; 2] = [1e-6, 1.0];
+    /// `simulation.t_final` and push times: at most 1e5 s.
+    pub const MAX_TIME_S: f64 = 1e5;
+    /// Gravity: within (0, 100] m/s^2.
+    pub const MAX_GRAVITY: f64 = 100.0;
+    /// Sensor noise standard deviations: at most 100 (m, rad, m/s, rad/s).
+    pub const MAX_NOISE: f64 = 100.0;
 }
 
 type Invalid = (String, String);
+
+/// The unit of lengths in messages.
+const M: &str = " m";
 
 fn positive(field: &str, v: f64) -> Result<(), Invalid> {
     if v.is_finite() && v > 0.0 {
@@ -38,8 +77,50 @@ fn finite(field: &str, v: &[f64]) -> Result<(), Invalid> {
     }
 }
 
+/// A number in `[lo, hi]`, in `unit`.
+fn within(field: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<(), Invalid> {
+    if v.is_finite() && (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err((
+            field.into(),
+            format!(
+                "must be a number in [{}, {}]{unit}, got {v}",
+                show(lo),
+                show(hi)
+            ),
+        ))
+    }
+}
+
+/// A bound as people write it: `10`, `0.5`, `1e-3`, `1e4`.
+fn show(x: f64) -> String {
+    if x == 0.0 || (1e-2..=1e3).contains(&x.abs()) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}
+
+/// A value as given, short: `1e200` rather than its 201 digits.
+fn show_got(x: f64) -> String {
+    if !x.is_finite() || x == 0.0 || (1e-4..1e6).contains(&x.abs()) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}
+
+/// Every entry in `[lo, hi]`, each named by its index.
+fn each(field: &str, v: &[f64], lo: f64, hi: f64, unit: &str) -> Result<(), Invalid> {
+    for (i, x) in v.iter().enumerate() {
+        within(&format!("{field}[{i}]"), *x, lo, hi, unit)?;
+    }
+    Ok(())
+}
+
 fn range(field: &str, r: [f64; 2]) -> Result<(), Invalid> {
-    finite(field, &r)?;
+    each(field, &r, -limits::MAX_FORCE_N, limits::MAX_FORCE_N, "")?;
     if r[1] > r[0] {
         Ok(())
     } else {
@@ -65,19 +146,32 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
             "must be a plain file name: letters, digits, '-', '_' and '.', not starting with '.' (it names the output folder)".into(),
         ));
     }
+    use limits::*;
+    let (kg, kgm2) = (" kg", " kg m^2");
     let v = &w.vehicle;
-    positive("vehicle.mass_quadrotor", v.mass_quadrotor)?;
-    positive("vehicle.mass_load", v.mass_load)?;
-    for (i, x) in v.inertia.iter().enumerate() {
-        positive(&format!("vehicle.inertia[{i}]"), *x)?;
-    }
-    positive("vehicle.pulley_inertia", v.pulley_inertia)?;
-    positive("vehicle.pulley_radius", v.pulley_radius)?;
+    let [m0, m1] = MASS_KG;
+    within("vehicle.mass_quadrotor", v.mass_quadrotor, m0, m1, kg)?;
+    within("vehicle.mass_load", v.mass_load, m0, m1, kg)?;
+    let [i0, i1] = INERTIA_KGM2;
+    each("vehicle.inertia", &v.inertia, i0, i1, kgm2)?;
+    within("vehicle.pulley_inertia", v.pulley_inertia, i0, i1, kgm2)?;
+    within(
+        "vehicle.pulley_radius",
+        v.pulley_radius,
+        MIN_SIZE_M,
+        MAX_SIZE_M,
+        M,
+    )?;
     positive("vehicle.gravity", v.gravity)?;
-    for (i, x) in v.body_size.iter().enumerate() {
-        positive(&format!("vehicle.body_size[{i}]"), *x)?;
-    }
-    positive("vehicle.load_radius", v.load_radius)?;
+    within("vehicle.gravity", v.gravity, 0.0, MAX_GRAVITY, " m/s^2")?;
+    each("vehicle.body_size", &v.body_size, MIN_SIZE_M, MAX_SIZE_M, M)?;
+    within(
+        "vehicle.load_radius",
+        v.load_radius,
+        MIN_SIZE_M,
+        MAX_SIZE_M,
+        M,
+    )?;
 
     let c = &w.cable;
     finite("cable.length_min", &[c.length_min])?;
@@ -88,6 +182,7 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
         ));
     }
     positive("cable.length_max", c.length_max)?;
+    within("cable.length_max", c.length_max, 0.0, MAX_SIZE_M, M)?;
     if c.length_max <= c.length_min {
         return Err((
             "cable.length_max".into(),
@@ -112,9 +207,9 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
             ),
         ));
     }
-    positive("mpc.dt", m.dt)?;
+    within("mpc.dt", m.dt, DT_S[0], DT_S[1], " s")?;
     if let UDesSpec::Values(u) = &m.u_des {
-        finite("mpc.u_des", u)?;
+        each("mpc.u_des", u, -MAX_FORCE_N, MAX_FORCE_N, "")?;
     }
     if m.stage_weights.len() != NX + NU {
         return Err((
@@ -161,7 +256,7 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
             ),
         ));
     }
-    finite("mpc.alpha", &[m.alpha])?;
+    within("mpc.alpha", m.alpha, 2.0, 100.0, "")?;
     if m.alpha < 2.0 {
         return Err((
             "mpc.alpha".into(),
@@ -169,6 +264,7 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
         ));
     }
     positive("mpc.beta", m.beta)?;
+    within("mpc.beta", m.beta, 0.0, MAX_SIZE_M, "")?;
     finite("mpc.safety_margin", &[m.safety_margin])?;
     if m.safety_margin < 0.0 || m.safety_margin > 1.0 {
         return Err((
@@ -186,6 +282,13 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
         ));
     }
     positive("mpc.activation_distance", m.activation_distance)?;
+    within(
+        "mpc.activation_distance",
+        m.activation_distance,
+        0.0,
+        MAX_SIZE_M,
+        " m",
+    )?;
     positive("mpc.constraint_penalty", m.constraint_penalty)?;
     if let Some(t) = m.bounds.tilt_rad
         && !(t > 0.0 && t < std::f64::consts::FRAC_PI_2)
@@ -197,6 +300,7 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
     }
     if let Some(r) = m.bounds.body_rate_radps {
         positive("mpc.bounds.body_rate_radps", r)?;
+        within("mpc.bounds.body_rate_radps", r, 0.0, MAX_SPEED, " rad/s")?;
     }
     positive("mpc.gamma", m.gamma)?;
     let b = &m.bounds;
@@ -217,11 +321,46 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
             "must be at least 1".into(),
         ));
     }
+    if m.converged.max_iterations > MAX_SQP_ITERATIONS {
+        return Err((
+            "mpc.converged.max_iterations".into(),
+            format!(
+                "{} SQP iterations per control step is beyond what this tool runs (at most {MAX_SQP_ITERATIONS}; the default is 50)",
+                m.converged.max_iterations
+            ),
+        ));
+    }
     positive("mpc.converged.tolerance", m.converged.tolerance)?;
 
     for (name, s) in [("initial", &w.initial), ("goal", &w.goal)] {
-        let x = s.state();
-        finite(name, &x)?;
+        let f = |k: &str| format!("{name}.{k}");
+        let (p, sp, a) = (MAX_POSITION_M, MAX_SPEED, MAX_ANGLE_RAD);
+        each(&f("load_position"), &s.load_position, -p, p, M)?;
+        each(&f("cable_direction"), &s.cable_direction, -1.0, 1.0, "")?;
+        each(&f("attitude"), &s.attitude, -a, a, " rad")?;
+        each(&f("load_velocity"), &s.load_velocity, -sp, sp, " m/s")?;
+        each(
+            &f("cable_angular_velocity"),
+            &s.cable_angular_velocity,
+            -sp,
+            sp,
+            " rad/s",
+        )?;
+        each(&f("body_rates"), &s.body_rates, -sp, sp, " rad/s")?;
+        within(
+            &f("cable_length"),
+            s.cable_length,
+            -MAX_SIZE_M,
+            MAX_SIZE_M,
+            M,
+        )?;
+        within(
+            &f("cable_length_rate"),
+            s.cable_length_rate,
+            -sp,
+            sp,
+            " m/s",
+        )?;
         let pn = (s.cable_direction.iter().map(|v| v * v).sum::<f64>()).sqrt();
         if (pn - 1.0).abs() > 1e-6 {
             return Err((
@@ -272,7 +411,8 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
 
     let s = &w.simulation;
     positive("simulation.t_final", s.t_final)?;
-    positive("simulation.step", s.step)?;
+    within("simulation.t_final", s.t_final, 0.0, MAX_TIME_S, " s")?;
+    within("simulation.step", s.step, STEP_S[0], STEP_S[1], " s")?;
     if s.t_final < m.dt * (1.0 - 1e-9) {
         return Err((
             "simulation.t_final".into(),
@@ -288,7 +428,7 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
         return Err((
             "simulation.t_final".into(),
             format!(
-                "{} s is {control_steps:.0} control steps of {} s, more than this tool runs (at most {})",
+                "{} s is {control_steps:.0} control steps of mpc.dt = {} s, more than this tool runs (at most {})",
                 s.t_final,
                 m.dt,
                 limits::MAX_CONTROL_STEPS
@@ -299,7 +439,7 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
         return Err((
             "simulation.t_final".into(),
             format!(
-                "{} s is {physics_steps:.0} physics steps of {} s, more than this tool runs (at most {})",
+                "{} s is {physics_steps:.0} physics steps of simulation.step = {} s, more than this tool runs (at most {})",
                 s.t_final,
                 s.step,
                 limits::MAX_PHYSICS_STEPS
@@ -311,7 +451,7 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
         return Err((
             "mpc.horizon".into(),
             format!(
-                "{control_steps:.0} control steps x {} intervals x {} cable points is more work than this tool takes on for one run (shorten simulation.t_final or the horizon)",
+                "{control_steps:.0} control steps (simulation.t_final / mpc.dt) x {} intervals x {} cable points (mpc.cable_points) is more work than this tool takes on for one run (shorten simulation.t_final or the horizon)",
                 m.horizon, m.cable_points
             ),
         ));
@@ -334,53 +474,107 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
     }
 
     let g = &w.gate;
-    finite("gate.min_clearance_m", &[g.min_clearance_m])?;
+    within(
+        "gate.min_clearance_m",
+        g.min_clearance_m,
+        -MAX_SIZE_M,
+        MAX_SIZE_M,
+        M,
+    )?;
     positive("gate.goal_tolerance_m", g.goal_tolerance_m)?;
+    within(
+        "gate.goal_tolerance_m",
+        g.goal_tolerance_m,
+        0.0,
+        MAX_POSITION_M,
+        M,
+    )?;
     if let Some(ms) = g.max_step_ms {
         positive("gate.max_step_ms", ms)?;
     }
-    finite("cable.radius", &[c.radius])?;
-    if c.radius < 0.0 {
-        return Err(("cable.radius".into(), "must be >= 0".into()));
-    }
+    within("cable.radius", c.radius, 0.0, MAX_SIZE_M, M)?;
 
     let pv = &w.plant_vehicle;
-    for (f, v) in [
-        ("plant_vehicle.mass_quadrotor", pv.mass_quadrotor),
-        ("plant_vehicle.mass_load", pv.mass_load),
-        ("plant_vehicle.pulley_inertia", pv.pulley_inertia),
-        ("plant_vehicle.pulley_radius", pv.pulley_radius),
+    for (f, v, [lo, hi], unit) in [
+        (
+            "plant_vehicle.mass_quadrotor",
+            pv.mass_quadrotor,
+            MASS_KG,
+            kg,
+        ),
+        ("plant_vehicle.mass_load", pv.mass_load, MASS_KG, kg),
+        (
+            "plant_vehicle.pulley_inertia",
+            pv.pulley_inertia,
+            INERTIA_KGM2,
+            kgm2,
+        ),
+        (
+            "plant_vehicle.pulley_radius",
+            pv.pulley_radius,
+            [MIN_SIZE_M, MAX_SIZE_M],
+            M,
+        ),
     ] {
         if let Some(v) = v {
-            positive(f, v)?;
+            within(f, v, lo, hi, unit)?;
         }
     }
     if let Some(i) = pv.inertia {
-        for (k, v) in i.iter().enumerate() {
-            positive(&format!("plant_vehicle.inertia[{k}]"), *v)?;
-        }
+        each("plant_vehicle.inertia", &i, i0, i1, kgm2)?;
     }
-    finite("plant_vehicle.attachment_offset", &pv.attachment_offset)?;
+    each(
+        "plant_vehicle.attachment_offset",
+        &pv.attachment_offset,
+        -MAX_SIZE_M,
+        MAX_SIZE_M,
+        M,
+    )?;
     if s.plant == PlantKind::Model && pv.attachment_offset != [0.0; 3] {
         return Err(("plant_vehicle.attachment_offset".into(), "needs simulation.plant = \"rapier\" (the analytic model attaches the cable at the centre of mass)".into()));
     }
 
     let d = &w.disturbances;
-    finite("disturbances.wind_force_n", &d.wind_force_n)?;
-    finite("disturbances.gust_std_n", &[d.gust_std_n])?;
-    if d.gust_std_n < 0.0 {
-        return Err(("disturbances.gust_std_n".into(), "must be >= 0".into()));
+    let n = " N";
+    each(
+        "disturbances.wind_force_n",
+        &d.wind_force_n,
+        -MAX_FORCE_N,
+        MAX_FORCE_N,
+        n,
+    )?;
+    within("disturbances.gust_std_n", d.gust_std_n, 0.0, MAX_FORCE_N, n)?;
+    within(
+        "disturbances.gust_time_constant_s",
+        d.gust_time_constant_s,
+        0.0,
+        MAX_TIME_S,
+        " s",
+    )?;
+    if d.gust_std_n > 0.0 && d.gust_time_constant_s <= 0.0 {
+        return Err((
+            "disturbances.gust_time_constant_s".into(),
+            format!(
+                "must be positive when disturbances.gust_std_n > 0, got {}",
+                d.gust_time_constant_s
+            ),
+        ));
     }
-    if d.gust_std_n > 0.0 {
-        positive("disturbances.gust_time_constant_s", d.gust_time_constant_s)?;
+    if d.pushes.len() > MAX_PUSHES {
+        return Err((
+            "disturbances.pushes".into(),
+            format!(
+                "{} pushes is more than this tool takes (at most {MAX_PUSHES})",
+                d.pushes.len()
+            ),
+        ));
     }
     for (i, p) in d.pushes.iter().enumerate() {
-        finite(&format!("disturbances.pushes[{i}].t_s"), &[p.t_s])?;
-        positive(
-            &format!("disturbances.pushes[{i}].duration_s"),
-            p.duration_s,
-        )?;
-        finite(&format!("disturbances.pushes[{i}].force_n"), &p.force_n)?;
+        let f = |k: &str| format!("disturbances.pushes[{i}].{k}");
+        within(&f("t_s"), p.t_s, -MAX_TIME_S, MAX_TIME_S, " s")?;
+        positive(&f("duration_s"), p.duration_s)?;
+        within(&f("duration_s"), p.duration_s, 0.0, MAX_TIME_S, " s")?;
+        each(&f("force_n"), &p.force_n, -MAX_FORCE_N, MAX_FORCE_N, n)?;
     }
     if s.plant == PlantKind::Model && d.any() {
         return Err(("disturbances".into(), "external forces need simulation.plant = \"rapier\" (the analytic model has no force inputs)".into()));
@@ -404,10 +598,7 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
         ("sensor.length_std_m", se.length_std_m),
         ("sensor.length_rate_std_mps", se.length_rate_std_mps),
     ] {
-        finite(f, &[v])?;
-        if v < 0.0 {
-            return Err((f.into(), format!("must be >= 0, got {v}")));
-        }
+        within(f, v, 0.0, MAX_NOISE, "")?;
     }
     if s.plant == PlantKind::Rapier {
         let st = &w.initial;
@@ -431,6 +622,17 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
 }
 
 pub(super) fn resolve_plates(w: &WorldFile) -> Result<Vec<Plate>, Invalid> {
+    use limits::*;
+    if w.obstacles.plates.len() > MAX_PLATES {
+        return Err((
+            "obstacles.plates".into(),
+            format!(
+                "{} plates is more than this tool checks (at most {MAX_PLATES})",
+                w.obstacles.plates.len()
+            ),
+        ));
+    }
+    let t_final = w.simulation.t_final;
     let mut names = std::collections::HashSet::new();
     w.obstacles
         .plates
@@ -444,9 +646,10 @@ pub(super) fn resolve_plates(w: &WorldFile) -> Result<Vec<Plate>, Invalid> {
             if !names.insert(p.name.clone()) {
                 return Err((f("name"), format!("`{}` names another plate too", p.name)));
             }
-            finite(&f("at"), &[p.at])?;
-            finite(&f("velocity"), &p.velocity)?;
-            positive(&f("thickness"), p.thickness)?;
+            let (pos, m) = (MAX_POSITION_M, " m");
+            within(&f("at"), p.at, -pos, pos, m)?;
+            each(&f("velocity"), &p.velocity, -MAX_SPEED, MAX_SPEED, " m/s")?;
+            within(&f("thickness"), p.thickness, MIN_SIZE_M, MAX_SIZE_M, m)?;
             let given = [p.x, p.y, p.z];
             let axis = ["x", "y", "z"];
             let n = p.normal.index();
@@ -471,8 +674,31 @@ pub(super) fn resolve_plates(w: &WorldFile) -> Result<Vec<Plate>, Invalid> {
                         ),
                     )
                 })?;
-                range(&f(axis[ax]), r)?;
+                each(&f(axis[ax]), &r, -pos, pos, m)?;
+                if r[1] - r[0] < MIN_SIZE_M {
+                    return Err((
+                        f(axis[ax]),
+                        format!(
+                            "must be [lo, hi] with hi at least {MIN_SIZE_M} m above lo, got {r:?}"
+                        ),
+                    ));
+                }
                 span[j] = r;
+            }
+            // where the plate's motion takes it by the end of the run
+            for (k, ax) in axis.iter().enumerate() {
+                let lo_hi = if k == n { [p.at; 2] } else { given[k].unwrap_or([0.0; 2]) };
+                for e in lo_hi {
+                    let there = e + p.velocity[k] * t_final;
+                    if there.abs() > pos {
+                        return Err((
+                            f("velocity"),
+                            format!(
+                                "moves the plate to {ax} = {there:.4e} m by t_final = {t_final} s, beyond +-{pos:e} m"
+                            ),
+                        ));
+                    }
+                }
             }
             Ok(Plate {
                 name: p.name.clone(),

@@ -214,7 +214,7 @@ fn bad_set_values_are_said_in_the_users_words() {
         ("vehicle.body_size=[1.0]", "an array of 3 values"),
         (
             "vehicle.inertia=[1.0, 2.0, 3.0, 4.0]",
-            "an array of 3 values",
+            "more than this array takes",
         ),
         ("mpc.horizon=\"a\"", "a whole number >= 0"),
         ("mpc.horizon=-1", "a whole number >= 0"),
@@ -408,7 +408,7 @@ fn reasons_name_the_field_that_is_wrong() {
             "t_final",
         ),
     ] {
-        let e = set(&w, &[s]).unwrap_err();
+        let e = set(&w, &["simulation.t_final=100.0", s]).unwrap_err();
         assert_eq!(e.field, field, "{s}: {e}");
         assert!(e.message.contains(words), "{s}: {e}");
     }

@@ -131,6 +131,11 @@ pub fn user_message_at(field: &str, m: &str) -> String {
         format!("must be {exp}, got {}", got_words(got))
     } else if let Some(rest) = m.strip_prefix("invalid length ")
         && let Some((n, exp)) = rest.split_once(", expected ")
+        && exp.contains("fewer elements")
+    {
+        format!("has {n} values, more than this array takes")
+    } else if let Some(rest) = m.strip_prefix("invalid length ")
+        && let Some((n, exp)) = rest.split_once(", expected ")
     {
         let want = exp.strip_prefix("an array of length ").map_or_else(
             || expected_words(exp, &enum_words),

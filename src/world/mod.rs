@@ -150,6 +150,13 @@ impl World {
                 };
                 bad(&field, format!("{inner}{m}"))
             })?;
+            // the text's parser takes what the value's may not (an array too long)
+            value
+                .clone()
+                .try_into::<WorldFile>()
+                .map_err(|e: toml::de::Error| {
+                    bad(&field, error::user_message_at(path, e.message()))
+                })?;
         }
         let spec: WorldFile = value
             .try_into()

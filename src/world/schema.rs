@@ -1,4 +1,12 @@
 //! The world-file schema: every table and field with its default (the paper's values).
+//!
+//! Ranges (checked by validation, constants in [`super::limits`]): positions within +-1e4 m
+//! (plates also where their velocity takes them by `t_final`); sizes (body box, load ball,
+//! plate thickness and extents, pulley radius) within [1e-3, 1e3] m; cable radius and length at
+//! most 1e3 m; masses within [1e-3, 1e4] kg; inertias within [1e-9, 1e6] kg m^2; velocities and
+//! rates within +-1e3 m/s or rad/s; angles within +-100 rad; forces within +-1e5 N; `mpc.dt`
+//! within [1e-3, 10] s; `simulation.step` within [1e-6, 1] s; times at most 1e5 s; at most
+//! 1,000 SQP iterations, 256 plates and 256 pushes.
 
 use super::*;
 use crate::model::{Input, NU, NX, Params, State, idx};

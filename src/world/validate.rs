@@ -85,9 +85,10 @@ fn within(field: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<(), Inval
         Err((
             field.into(),
             format!(
-                "must be a number in [{}, {}]{unit}, got {v}",
+                "must be a number in [{}, {}]{unit}, got {}",
                 show(lo),
-                show(hi)
+                show(hi),
+                show_got(v)
             ),
         ))
     }

@@ -153,8 +153,7 @@ impl Problem {
 
 pub fn load(path: &Path, sets: &[String]) -> Result<Problem, SweepError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| err(&file, "", "<file>", format!("cannot read: {e}")))?;
+    let text = crate::world::read_input(path)?;
     load_str(&text, &file, path.parent().unwrap_or(Path::new(".")), sets)
 }
 

@@ -980,6 +980,24 @@ fn cmd_merge(dirs: Vec<PathBuf>, out: PathBuf, summary: Option<PathBuf>) -> Resu
 
 fn cmd_check(world: PathBuf, resolved: bool, sets: &[String]) -> Result<(), CliError> {
     let text = quadpulley::world::read_input(&world).map_err(CliError::World)?;
+    // a falsification spec is a sweep file with a `[falsify]` table: checked as the search
+    // reads it (bounds, budget), not planned as a sweep
+    let is_falsify = toml::from_str::<toml::Table>(&text).is_ok_and(|t| t.contains_key("falsify"));
+    if is_falsify {
+        let p = quadpulley::sweep::falsify::load(&world, sets).map_err(CliError::World)?;
+        if resolved {
+            emit(&p.base.resolved_toml())?;
+        } else {
+            outln!(
+                "{}: ok (falsification `{}`, {} parameters, budget {})",
+                world.display(),
+                p.name,
+                p.dims.len(),
+                p.spec.budget
+            );
+        }
+        return Ok(());
+    }
     if quadpulley::sweep::is_sweep(&text) {
         if !sets.is_empty() {
             return Err(CliError::Input(

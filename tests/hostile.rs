@@ -135,3 +135,23 @@ fn the_model_s_input_is_read_in_bounded_lines_and_judged_in_words() {
         stderr(&o)
     );
 }
+
+#[test]
+fn check_reads_a_falsification_spec_as_the_search_does() {
+    // planned as a sweep, its `uniform` bounds drew fractions for an integer field and failed
+    for spec in [
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/falsify/paper-fig2.toml"),
+        fixture("falsify-delay.toml"),
+    ] {
+        let o = bin().arg("check").arg(&spec).output().unwrap();
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{}: {}",
+            spec.display(),
+            stderr(&o)
+        );
+        assert!(out.contains("ok (falsification"), "{out}");
+    }
+}

@@ -397,3 +397,121 @@ fn shard_json_errors_name_the_field_in_the_users_words() {
     }
     std::fs::remove_dir_all(&r).unwrap();
 }
+
+/// Every file under `d` (relative path, contents), for comparing a tree before and after.
+fn tree(d: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    fn walk(base: &Path, d: &Path, v: &mut Vec<(PathBuf, Vec<u8>)>) {
+        for e in std::fs::read_dir(d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(base, &p, v);
+            } else {
+                v.push((
+                    p.strip_prefix(base).unwrap().to_path_buf(),
+                    std::fs::read(&p).unwrap_or_default(),
+                ));
+            }
+        }
+    }
+    let mut v = Vec::new();
+    walk(d, d, &mut v);
+    v.sort();
+    v
+}
+
+/// Shard files mutated at random, as a corrupted or hostile CI artifact would be.
+mod fuzzed_shards {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// A mutation of one of a shard's own files: a byte changed, a cut, text spliced in.
+    #[derive(Clone, Debug)]
+    enum Mutation {
+        Byte(usize, u8),
+        Cut(usize),
+        Splice(usize, String),
+    }
+
+    fn mutation() -> impl Strategy<Value = Mutation> {
+        let hostile = prop_oneof![
+            Just("../".to_string()),
+            Just("/etc/passwd".to_string()),
+            Just("\"pass\"".to_string()),
+            Just("\"fail\"".to_string()),
+            Just("18446744073709551615".to_string()),
+            Just("-1".to_string()),
+            Just("1e400".to_string()),
+            Just("null".to_string()),
+            Just("[]".to_string()),
+            Just("{}".to_string()),
+            Just("\u{0}".to_string()),
+            Just("\n".to_string()),
+            "[a-z0-9./\"{}:,\\[\\]]{1,12}",
+        ];
+        prop_oneof![
+            (any::<usize>(), any::<u8>()).prop_map(|(i, b)| Mutation::Byte(i, b)),
+            any::<usize>().prop_map(Mutation::Cut),
+            (any::<usize>(), hostile).prop_map(|(i, s)| Mutation::Splice(i, s)),
+        ]
+    }
+
+    fn apply(path: &Path, m: &Mutation) {
+        let mut b = std::fs::read(path).unwrap();
+        if b.is_empty() {
+            return;
+        }
+        match m {
+            Mutation::Byte(i, v) => {
+                let n = b.len();
+                b[i % n] = *v;
+            }
+            Mutation::Cut(i) => b.truncate(i % b.len()),
+            Mutation::Splice(i, s) => {
+                let at = i % b.len();
+                b.splice(at..at, s.bytes());
+            }
+        }
+        std::fs::write(path, b).unwrap();
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 40, failure_persistence: None, ..ProptestConfig::default() })]
+        #[test]
+        fn merge_of_a_corrupted_shard_refuses_or_merges_and_touches_nothing_else(
+            edits in proptest::collection::vec((0usize..3, mutation()), 1..4)
+        ) {
+            let r = root("fuzz-shard");
+            let pristine = r.join("pristine");
+            failing_shard(&pristine);
+            // a user's file beside the shard and the output, which nothing may touch
+            let user = r.join("docs");
+            std::fs::create_dir_all(&user).unwrap();
+            std::fs::write(user.join("thesis.txt"), "mine").unwrap();
+            let shard = r.join("s");
+            std::fs::rename(&pristine, &shard).unwrap();
+            let files = ["shard.json", "runs.jsonl", ".quadpulley-output.json"];
+            for (f, m) in &edits {
+                apply(&shard.join(files[*f]), m);
+            }
+            let before_user = tree(&user);
+            let before_shard = tree(&shard);
+            let out = r.join("merged");
+            let o = merge(&[&shard], &out, &[]);
+            let e = stderr(&o);
+            prop_assert!(matches!(o.status.code(), Some(1) | Some(2)), "exit {:?}: {e}", o.status.code());
+            prop_assert!(!e.contains("panicked") && !e.contains("internal error"), "{e}");
+            // the gate of a failing sweep never becomes a pass, whatever was edited
+            prop_assert!(!String::from_utf8_lossy(&o.stdout).contains("PASS"), "{:?}", edits);
+            if o.status.code() == Some(2) {
+                prop_assert!(!out.exists(), "a refused merge wrote {}", out.display());
+            }
+            prop_assert_eq!(tree(&user), before_user);
+            prop_assert_eq!(tree(&shard), before_shard);
+            // nothing else appeared beside them
+            let names: Vec<String> = std::fs::read_dir(&r).unwrap().flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned()).collect();
+            prop_assert!(names.iter().all(|n| ["docs", "s", "merged"].contains(&n.as_str())), "{names:?}");
+            std::fs::remove_dir_all(&r).unwrap();
+        }
+    }
+}

@@ -167,6 +167,35 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
             ),
         });
     }
+    // the planner's numerics: a step whose model could not be evaluated along the plan flew
+    // the shifted old plan, and many such steps are a planner that stopped working
+    let singular: Vec<f64> = r
+        .samples
+        .iter()
+        .filter(|s| s.info.status == crate::solver::StepStatus::ModelSingular)
+        .map(|s| s.t)
+        .collect();
+    let qp_failed = r
+        .samples
+        .iter()
+        .filter(|s| s.info.status == crate::solver::StepStatus::QpFailed)
+        .count();
+    out.push(Check {
+        name: "numerics",
+        passed: singular.is_empty(),
+        value: Some(singular.len() as f64),
+        threshold: Some(0.0),
+        message: match singular.first() {
+            None => format!(
+                "the model was regular at every step of the plan ({qp_failed} steps with a failed QP)"
+            ),
+            Some(t0) => format!(
+                "the planner broke down at t = {t0:.2} s: model singular in {} of {} steps, the QP failed in {qp_failed}",
+                singular.len(),
+                r.samples.len()
+            ),
+        },
+    });
     let fails: usize = r.samples.iter().map(|s| s.info.qp_failures).sum();
     out.push(Check {
         name: "qp_failures",
@@ -327,7 +356,7 @@ pub fn margins(world: &World, r: &RunResult, checks: &[Check]) -> Vec<Margin> {
             continue;
         };
         match c.name {
-            "constraint_violations" | "qp_failures" | "deadline_misses" => {
+            "constraint_violations" | "qp_failures" | "deadline_misses" | "numerics" => {
                 push(c.name, (t + 0.5 - v) / (t + 1.0), Some(c.passed));
             }
             "step_time" => push(c.name, (t - v) / t.max(1e-9), Some(c.passed)),

@@ -418,18 +418,35 @@ pub fn headline(world: &World, r: &RunResult, rep: &Report) -> String {
             s
         }
         None => {
+            // a planner that broke down first, else the first failed check
             let c = rep
                 .checks
                 .iter()
-                .find(|c| !c.passed)
+                .find(|c| !c.passed && c.name == "numerics")
+                .or_else(|| rep.checks.iter().find(|c| !c.passed))
                 .expect("a failed check");
             format!("FAIL: {}", c.message)
         }
     };
+    // a planner that broke down says so first: its collisions follow from it
+    let broke = rep
+        .checks
+        .iter()
+        .find(|c| c.name == "numerics" && !c.passed);
+    if let (Some(b), Some(_)) = (broke, deepest) {
+        out = format!("FAIL: {}; then {}", b.message, &out["FAIL: ".len()..]);
+    }
+    // the other failed checks, but the ones the sentence already told
+    let told: &[&str] = match deepest {
+        Some(c) if c.obstacle == crate::sim::audit::SELF_OBSTACLE => &["self_collision"],
+        Some(_) => &["clearance", "collisions"],
+        None => &[],
+    };
     let others: Vec<&str> = rep
         .checks
         .iter()
-        .filter(|c| !c.passed && !matches!(c.name, "clearance" | "collisions" | "self_collision"))
+        .filter(|c| !c.passed && !told.contains(&c.name))
+        .filter(|c| !(broke.is_some() && c.name == "numerics"))
         .map(|c| c.name)
         .collect();
     if deepest.is_some() && !others.is_empty() {
@@ -438,7 +455,6 @@ pub fn headline(world: &World, r: &RunResult, rep: &Report) -> String {
     out
 }
 
-/// One-paragraph summary for the terminal: the headline first.
 /// Which planner flew, in words: its obstacle method, QP backend and solver mode
 /// ("ours (constraints on the true shapes), riccati QP, rti").
 pub fn planner_label(world: &World) -> String {
@@ -460,6 +476,7 @@ pub fn planner_label(world: &World) -> String {
     format!("{method}, {qp} QP, {mode}")
 }
 
+/// One-paragraph summary for the terminal: the headline first.
 pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
     let s = &rep.json["solver"]["step_ms"];
     let mut out = headline(world, r, rep) + "\n";

@@ -428,28 +428,6 @@ impl Mpc {
             info.qp_failures += 1;
         } else if self.ws.qp.ng > 0 {
             info.max_slack = self.ws.sol.max_slack();
-            if std::env::var_os("QP_DEBUG").is_some() {
-                let (i, v) = self
-                    .ws
-                    .sol
-                    .slack_g
-                    .iter()
-                    .enumerate()
-                    .fold((0, 0.0), |a, (i, &v)| if v > a.1 { (i, v) } else { a });
-                let ng = self.ws.qp.ng;
-                let k = i / ng;
-                let x = &self.ws.x[k];
-                eprintln!(
-                    "slack {v:.4} node {k} row {} d {:.4} mu {:.3} node xL {:.3} {:.3} L {:.3} pz {:.3}",
-                    i % ng,
-                    self.ws.qp.gd[i],
-                    self.ws.sol.mu_g[i],
-                    x[0],
-                    x[2],
-                    x[18],
-                    x[5]
-                );
-            }
         }
         q
     }

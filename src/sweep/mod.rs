@@ -559,16 +559,58 @@ fn sample(p: &ParamSpec, rng: &mut ChaCha8Rng) -> f64 {
         return lo + (hi - lo) * rng.random::<f64>();
     }
     let n = p.normal.as_ref().expect("a random parameter");
-    for _ in 0..1000 {
-        let u1: f64 = 1.0 - rng.random::<f64>();
-        let u2: f64 = rng.random::<f64>();
-        let z = (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos();
-        let v = n.mean + n.std * z;
-        if (n.min..=n.max).contains(&v) {
-            return v;
+    truncated_normal(n, rng.random::<f64>())
+}
+
+/// The draw of N(mean, std) truncated to [min, max] at probability `u` in [0, 1), by inverting
+/// its distribution function: exact whatever the mass inside the bounds, where a rejection
+/// sampler gives up far in a tail. Worked on the side of the mean where the bounds lie, so that
+/// a tail's probabilities do not round to 1.
+fn truncated_normal(n: &NormalSpec, u: f64) -> f64 {
+    if n.std == 0.0 {
+        return n.mean.clamp(n.min, n.max);
+    }
+    let z = |x: f64| (x - n.mean) / (n.std * std::f64::consts::SQRT_2);
+    let upper = n.min > n.mean;
+    // increasing in x below the mean (the distribution function), decreasing above it (the
+    // survival function); both are exact in their tails
+    let f = |x: f64| {
+        if upper {
+            0.5 * libm::erfc(z(x))
+        } else {
+            0.5 * libm::erfc(-z(x))
+        }
+    };
+    // an infinite bound: 40 deviations hold every double's worth of the mass
+    let lo = n.min.max(n.mean - 40.0 * n.std);
+    let hi = n.max.min(n.mean + 40.0 * n.std);
+    if lo >= hi {
+        return if (n.min - n.mean).abs() <= (n.max - n.mean).abs() {
+            n.min
+        } else {
+            n.max
+        };
+    }
+    let (flo, fhi) = (f(lo), f(hi));
+    if flo == fhi {
+        // beyond what doubles resolve: the mass sits at the bound nearest the mean
+        return if upper { lo } else { hi };
+    }
+    let target = flo + u * (fhi - flo);
+    let (mut a, mut b) = (lo, hi);
+    for _ in 0..200 {
+        let m = 0.5 * (a + b);
+        if m <= a || m >= b {
+            break;
+        }
+        // f is monotone: keep the side whose end brackets the target
+        if (f(m) - target) * (fhi - flo) < 0.0 {
+            a = m;
+        } else {
+            b = m;
         }
     }
-    n.mean.clamp(n.min, n.max)
+    0.5 * (a + b)
 }
 
 impl Plan {
@@ -583,6 +625,55 @@ mod tests {
     use super::*;
 
     const SWEEP: &str = "name = \"t\"\nbase = \"builtin\"\nseed = 3\nrandom_draws = 2\n[[parameters]]\nname = \"gap\"\npath = \"obstacles.plates[1].at\"\nvalues = [1.7, 1.8]\n[[parameters]]\npath = \"plant_vehicle.mass_load\"\nuniform = [0.08, 0.12]\n";
+
+    #[test]
+    fn truncated_normal_draws_have_the_closed_form_mean_even_far_in_a_tail() {
+        // E[X | a <= X <= b] = mean + std (phi(alpha) - phi(beta)) / (Phi(beta) - Phi(alpha))
+        let closed = |n: &NormalSpec| {
+            let phi = |x: f64| (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt();
+            let cdf = |x: f64| 0.5 * libm::erfc(-x / std::f64::consts::SQRT_2);
+            let sf = |x: f64| 0.5 * libm::erfc(x / std::f64::consts::SQRT_2);
+            let (a, b) = ((n.min - n.mean) / n.std, (n.max - n.mean) / n.std);
+            let mass = if a > 0.0 {
+                sf(a) - sf(b)
+            } else {
+                cdf(b) - cdf(a)
+            };
+            n.mean + n.std * (phi(a) - phi(b)) / mass
+        };
+        for (mean, std, min, max) in [
+            (0.0, 1.0, -1.0, 2.0),
+            (0.0, 1.0, 1.0, 3.0),
+            (5.0, 0.1, 3.0, 4.9),
+            // 10 deviations out: a rejection sampler of 1,000 tries returned the clamped mean
+            (0.0, 1.0, 10.0, 11.0),
+        ] {
+            let n = NormalSpec {
+                mean,
+                std,
+                min,
+                max,
+            };
+            let k = 20_000;
+            let draws: Vec<f64> = (0..k)
+                .map(|i| truncated_normal(&n, (i as f64 + 0.5) / k as f64))
+                .collect();
+            assert!(draws.iter().all(|x| (min..=max).contains(x)), "{n:?}");
+            let m = draws.iter().sum::<f64>() / k as f64;
+            assert!(
+                (m - closed(&n)).abs() < 1e-3 * std,
+                "{n:?}: {m} vs {}",
+                closed(&n)
+            );
+        }
+        let n = NormalSpec {
+            mean: 1.0,
+            std: 0.0,
+            min: 0.0,
+            max: 0.5,
+        };
+        assert_eq!(truncated_normal(&n, 0.3), 0.5);
+    }
 
     #[test]
     fn plan_is_deterministic_and_ids_are_stable() {

@@ -333,3 +333,81 @@ fn the_planner_that_flew_is_named_on_the_terminal_the_page_and_in_report_json() 
     assert_ne!(seen[0], seen[1], "two planners, one title");
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn a_planner_that_broke_down_says_so_in_the_verdict_and_every_sweep_output() {
+    // the paper's planner with a 1.2 s horizon: the plan diverges and the model is singular
+    // along it from about 0.2 s on (README, Benchmark)
+    let root = tmp("broke-down");
+    std::fs::create_dir_all(&root).unwrap();
+    let sweep = root.join("broken.toml");
+    std::fs::write(
+        &sweep,
+        "name = \"broken\"\nbase = \"builtin\"\n\n[[parameters]]\npath = \"mpc.horizon\"\nvalues = [30, 60]\n\n[[parameters]]\npath = \"simulation.t_final\"\nvalues = [2.0]\n",
+    )
+    .unwrap();
+    let out = root.join("out");
+    let o = bin()
+        .arg("sweep")
+        .arg(&sweep)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(out.join("runs.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let broken: Vec<&serde_json::Value> = lines
+        .iter()
+        .filter(|l| l["params"].to_string().contains("30"))
+        .collect();
+    assert_eq!(broken.len(), 1, "{lines:?}");
+    let b = broken[0];
+    assert!(
+        b["failed_checks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|c| c == "numerics"),
+        "{b}"
+    );
+    assert!(
+        b["headline"]
+            .as_str()
+            .unwrap()
+            .starts_with("FAIL: the planner broke down at t = "),
+        "{b}"
+    );
+    // the healthy horizon is not blamed
+    let healthy = lines
+        .iter()
+        .find(|l| !l["params"].to_string().contains("30"))
+        .unwrap();
+    assert!(
+        !healthy["failed_checks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|c| c == "numerics"),
+        "{healthy}"
+    );
+    for f in ["summary.csv", "junit.xml", "report.html"] {
+        let t = std::fs::read_to_string(out.join(f)).unwrap();
+        assert!(t.contains("numerics"), "{f} does not name the check");
+    }
+    let id = b["id"].as_str().unwrap();
+    let page = std::fs::read_to_string(out.join("runs").join(id).join("report.html")).unwrap();
+    assert!(
+        page.contains("the planner broke down"),
+        "the run page's banner"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}

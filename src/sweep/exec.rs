@@ -347,7 +347,17 @@ fn junit(info: &ShardInfo, summaries: &[RunSummary]) -> std::io::Result<String> 
                 } else {
                     NonSuccessKind::Failure
                 });
-                st.set_message(s.reasons.first().cloned().unwrap_or_default());
+                // the verdict's sentence, which says why (a planner that broke down first),
+                // and the failed checks by name
+                let message = if s.headline.is_empty() {
+                    s.reasons.first().cloned().unwrap_or_default()
+                } else {
+                    s.headline.clone()
+                };
+                st.set_message(message);
+                if !s.failed_checks.is_empty() {
+                    st.set_type(s.failed_checks.join(","));
+                }
                 st.set_description(s.reasons.join("\n"));
                 st
             }

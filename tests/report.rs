@@ -409,5 +409,27 @@ fn a_planner_that_broke_down_says_so_in_the_verdict_and_every_sweep_output() {
         page.contains("the planner broke down"),
         "the run page's banner"
     );
+    // its collisions grouped by body and plate, the events folded beneath
+    let table = page
+        .split("<h2>Collisions</h2>")
+        .nth(1)
+        .unwrap()
+        .split("<details>")
+        .next()
+        .unwrap();
+    let rep: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("runs").join(id).join("report.json")).unwrap(),
+    )
+    .unwrap();
+    let events = rep["collisions"].as_array().unwrap();
+    let mut pairs: Vec<(String, String)> = events
+        .iter()
+        .map(|c| (c["body"].to_string(), c["obstacle"].to_string()))
+        .collect();
+    pairs.sort();
+    pairs.dedup();
+    assert!(!events.is_empty());
+    assert_eq!(table.matches("<tr>").count(), 1 + pairs.len(), "{table}");
+    assert!(page.contains(&format!("every collision event ({})", events.len())));
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -208,7 +208,42 @@ pub fn run_page(
     if r.collisions.is_empty() {
         b += "<p>None.</p>\n";
     } else {
-        b += "<table><tr><th class=l>body</th><th class=l>obstacle</th><th>start (s)</th><th>duration (s)</th><th>deepest (mm)</th><th class=l>where (x, y, z m)</th></tr>\n";
+        // one row per body and plate (first contact, last end, events, deepest), the events
+        // themselves folded beneath: a run that breaks down has a hundred of them
+        let mut groups: Vec<(&str, &str, Vec<&crate::sim::audit::Collision>)> = Vec::new();
+        for c in &r.collisions {
+            match groups
+                .iter_mut()
+                .find(|(b, o, _)| *b == c.body.as_str() && *o == c.obstacle.as_str())
+            {
+                Some(g) => g.2.push(c),
+                None => groups.push((c.body.as_str(), c.obstacle.as_str(), vec![c])),
+            }
+        }
+        b += "<table><tr><th class=l>body</th><th class=l>obstacle</th><th>events</th><th>first (s)</th><th>last end (s)</th><th>in contact (s)</th><th>deepest (mm)</th><th class=l>deepest where (x, y, z m)</th></tr>\n";
+        for (body, obstacle, cs) in &groups {
+            let deepest = cs
+                .iter()
+                .max_by(|a, b| a.max_penetration_m.total_cmp(&b.max_penetration_m))
+                .expect("a group has an event");
+            b += &format!(
+                "<tr><td class=l>{body}</td><td class=l>{}</td><td>{}</td><td>{:.3}</td><td>{:.3}</td><td>{:.3}</td><td class=fail>{:.1}</td><td class=l>{}</td></tr>\n",
+                esc(obstacle),
+                cs.len(),
+                cs.iter().map(|c| c.start_s).fold(f64::INFINITY, f64::min),
+                cs.iter()
+                    .map(|c| c.start_s + c.duration_s)
+                    .fold(0.0, f64::max),
+                cs.iter().map(|c| c.duration_s).sum::<f64>(),
+                1000.0 * deepest.max_penetration_m,
+                point(deepest.at)
+            );
+        }
+        b += "</table>\n";
+        b += &format!(
+            "<details><summary>every collision event ({})</summary><table><tr><th class=l>body</th><th class=l>obstacle</th><th>start (s)</th><th>duration (s)</th><th>deepest (mm)</th><th class=l>where (x, y, z m)</th></tr>\n",
+            r.collisions.len()
+        );
         for c in &r.collisions {
             b += &format!(
                 "<tr><td class=l>{}</td><td class=l>{}</td><td>{:.3}</td><td>{:.3}</td><td class=fail>{:.1}</td><td class=l>{}</td></tr>\n",
@@ -220,7 +255,7 @@ pub fn run_page(
                 point(c.at)
             );
         }
-        b += "</table>\n";
+        b += "</table></details>\n";
     }
     let fig = |name: &str| -> String {
         match figs {

@@ -1,0 +1,219 @@
+//! `quadpulley sweep`: a sweep, or one shard of it (`--shard K/N`, `--shard-from-env`).
+
+use super::out::{errln, outln};
+use crate::CliError;
+use quadpulley::report;
+use std::path::PathBuf;
+
+/// Arguments of `sweep`.
+#[derive(clap::Args)]
+pub struct SweepArgs {
+    /// Sweep file (TOML).
+    sweep: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Parallel runs (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Run shard K of N (1-based), e.g. 2/4.
+    #[arg(long, conflicts_with = "shard_from_env")]
+    shard: Option<String>,
+    /// Take the shard from Slurm (SLURM_ARRAY_TASK_ID, _MIN, _COUNT), a Kubernetes indexed
+    /// job (JOB_COMPLETION_INDEX with QUADPULLEY_SHARDS) or GitLab (CI_NODE_INDEX, CI_NODE_TOTAL).
+    #[arg(long)]
+    shard_from_env: bool,
+    /// Also append a Markdown summary to this file (for CI pages).
+    #[arg(long)]
+    summary: Option<PathBuf>,
+    /// Discard the runs of an interrupted sweep in `<out>.partial` instead of resuming them.
+    #[arg(long)]
+    restart: bool,
+}
+
+pub fn run(a: SweepArgs) -> Result<bool, CliError> {
+    use quadpulley::sweep::exec;
+    let plan = quadpulley::sweep::plan_file(&a.sweep).map_err(CliError::World)?;
+    let (k, n) = match (&a.shard, a.shard_from_env) {
+        (Some(s), _) => parse_shard(s)?,
+        (None, true) => shard_from_env()?,
+        (None, false) => (1, 1),
+    };
+    if k > n || k == 0 {
+        return Err(CliError::Input(format!("shard {k}/{n} does not exist")));
+    }
+    let runs = exec::shard_runs(&plan, k, n);
+    if runs.is_empty() {
+        return Err(CliError::Input(format!(
+            "shard {k}/{n} of a {}-run plan has no runs",
+            plan.runs.len()
+        )));
+    }
+    if let Some(p) = &a.summary {
+        // not an input (the sweep, a base world), nor inside the outputs or the unfinished folder
+        let mut inputs = vec![a.sweep.as_path()];
+        inputs.extend(runs.iter().map(|r| std::path::Path::new(&r.world.source)));
+        let partial = exec::partial_dir(&a.out).map_err(CliError::Io)?;
+        report::output::check_file_target_for(
+            p,
+            "--summary",
+            &inputs,
+            &[a.out.as_path(), partial.as_path()],
+        )
+        .map_err(CliError::Io)?;
+    }
+    report::output::check_target(&a.out, "sweep", &[a.sweep.as_path()]).map_err(CliError::Io)?;
+    let key = format!("plan {} shard {k}/{n}", plan.hash);
+    let partial = exec::open_partial(&a.out, &key, &runs, a.restart).map_err(CliError::Io)?;
+    let kept: std::collections::HashSet<&str> =
+        partial.done.iter().map(|s| s.id.as_str()).collect();
+    let todo: Vec<&quadpulley::sweep::PlannedRun> = runs
+        .iter()
+        .copied()
+        .filter(|r| !kept.contains(r.id.as_str()))
+        .collect();
+    if !partial.done.is_empty() {
+        errln!(
+            "resuming {}: {} of {} runs already done",
+            partial.stage.path().display(),
+            partial.done.len(),
+            runs.len()
+        );
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let jobs = match a.jobs {
+        Some(0) => return Err(CliError::Input("--jobs must be at least 1".into())),
+        Some(j) => j.min(cores),
+        None => cores,
+    }
+    .min(todo.len().max(1));
+    let start = std::time::Instant::now();
+    let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
+        let b = indicatif::ProgressBar::new(runs.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta} {msg}",
+            )
+            .expect("a valid template"),
+        );
+        b.set_position(partial.done.len() as u64);
+        b
+    });
+    let progress = |done: usize, total: usize, s: &exec::RunSummary| match &bar {
+        Some(b) => {
+            b.set_position(done as u64);
+            b.set_message(format!("last: {} {}", s.id, s.verdict));
+        }
+        None => errln!("[{done}/{total}] {} {}", exec::run_label(s), s.verdict),
+    };
+    let fresh = exec::run_all(
+        &plan,
+        &todo,
+        partial.stage.path(),
+        jobs,
+        partial.done.len(),
+        &progress,
+    )
+    .map_err(|e| {
+        CliError::Io(format!(
+            "{e}; the runs done are kept in {}, and the same command resumes them",
+            partial.stage.path().display()
+        ))
+    })?;
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let mut summaries = partial.done.clone();
+    summaries.extend(fresh);
+    summaries.sort_by_key(|s| s.index);
+    let info = exec::ShardInfo {
+        sweep: plan.spec.name.clone(),
+        plan_hash: plan.hash.clone(),
+        shard: [k, n],
+        plan_ids: plan.runs.iter().map(|r| r.id.clone()).collect(),
+        run_ids: runs.iter().map(|r| r.id.clone()).collect(),
+        seed: plan.spec.seed,
+        gate: plan.spec.gate.clone(),
+        labels: plan.labels.clone(),
+    };
+    let ok = exec::write_outputs(partial.stage.path(), &info, &summaries).map_err(|e| {
+        CliError::Io(format!(
+            "{}: cannot write the outputs: {e}",
+            a.out.display()
+        ))
+    })?;
+    let exec::Partial { stage, .. } = partial;
+    stage
+        .commit(&[exec::PARTIAL, exec::LOCK])
+        .map_err(CliError::Io)?;
+    if let Some(p) = &a.summary {
+        exec::write_markdown(p, &info, &summaries)
+            .map_err(|e| CliError::Io(format!("--summary {}: cannot write: {e}", p.display())))?;
+    }
+    let (_, rate) = exec::gate(&summaries, &info.gate);
+    let wall = start.elapsed().as_secs_f64();
+    outln!(
+        "sweep {} shard {k}/{n}: {} runs in {:.1} s ({:.2} runs/s, {jobs} jobs), pass rate {:.1} %, gate {}; outputs in {}",
+        plan.spec.name,
+        summaries.len(),
+        wall,
+        summaries.len() as f64 / wall,
+        100.0 * rate,
+        if ok { "PASS" } else { "FAIL" },
+        a.out.display()
+    );
+    // the failures by check, the gate's threshold and where to look
+    let by_check = report::summary::failures_by_check(&summaries);
+    let g = &info.gate;
+    outln!(
+        "  gate: {}",
+        match g.mode {
+            quadpulley::sweep::GateMode::Every => "every run must pass".to_string(),
+            quadpulley::sweep::GateMode::PassRate =>
+                format!("a pass rate of at least {:.1} %", 100.0 * g.min_pass_rate),
+        }
+    );
+    for (check, count) in &by_check {
+        if *check == "error" {
+            outln!("  broke (error): {count} run(s)");
+        } else {
+            outln!("  failed {check}: {count} run(s)");
+        }
+    }
+    outln!("  report: {}", a.out.join("report.html").display());
+    Ok(ok)
+}
+
+/// Parses `K/N` (1-based).
+fn parse_shard(s: &str) -> Result<(usize, usize), CliError> {
+    let bad = || CliError::Input(format!("--shard `{s}`: expected K/N with 1 <= K <= N"));
+    let (k, n) = s.split_once('/').ok_or_else(bad)?;
+    let (k, n): (usize, usize) = (
+        k.trim().parse().map_err(|_| bad())?,
+        n.trim().parse().map_err(|_| bad())?,
+    );
+    if k == 0 || n == 0 || k > n {
+        return Err(bad());
+    }
+    Ok((k, n))
+}
+
+/// The shard from a cluster's environment.
+fn shard_from_env() -> Result<(usize, usize), CliError> {
+    let var = |k: &str| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.trim().parse::<usize>().ok())
+    };
+    if let (Some(id), Some(count)) = (var("SLURM_ARRAY_TASK_ID"), var("SLURM_ARRAY_TASK_COUNT")) {
+        let min = var("SLURM_ARRAY_TASK_MIN").unwrap_or(0);
+        return Ok((id - min + 1, count));
+    }
+    if let (Some(idx), Some(n)) = (var("JOB_COMPLETION_INDEX"), var("QUADPULLEY_SHARDS")) {
+        return Ok((idx + 1, n));
+    }
+    if let (Some(idx), Some(n)) = (var("CI_NODE_INDEX"), var("CI_NODE_TOTAL")) {
+        return Ok((idx, n));
+    }
+    Err(CliError::Input("--shard-from-env: found none of SLURM_ARRAY_TASK_ID + SLURM_ARRAY_TASK_COUNT, JOB_COMPLETION_INDEX + QUADPULLEY_SHARDS, CI_NODE_INDEX + CI_NODE_TOTAL".into()))
+}

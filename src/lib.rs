@@ -2,10 +2,13 @@
 //! after Oh, Byun and Lee, "Real-Time Trajectory Generation of a Quadrotor UAV with Load Suspended
 //! from a Pulley", with an independent audit of the clearance it achieves.
 //!
-//! The data flows through one module per stage:
-//! [`world`] (scenario files) -> [`model`] (eqs. 1-6, RK4) -> [`ocp`] (multiple-shooting cost and
+//! The data flows through one module per stage, each using only the ones before it (checked by
+//! `tests/layout.rs`): [`model`] (eqs. 1-6, RK4: the math, which knows no files) -> [`world`]
+//! (scenario files, which build the model's parameters) -> [`ocp`] (multiple-shooting cost and
 //! constraints) -> [`solver`] (Gauss-Newton SQP, QP backends) -> [`sim`] (plant, closed loop,
-//! clearance) -> [`report`] (report.json, CSV, plots).
+//! clearance) -> [`report`] (report.json, CSV, plots, output folders) -> [`sweep`] (sweeps,
+//! shards, margins, falsification) -> [`bench`]; [`provenance`] (versions, stable hashes) below
+//! them all.
 
 pub mod bench;
 pub mod model;

@@ -283,7 +283,7 @@ pub fn hidden_name(target: &Path, what: &str) -> String {
         ".qp-{what}-{}-{}-{}",
         std::process::id(),
         N.fetch_add(1, Ordering::Relaxed),
-        &crate::sweep::fnv_hex(name)[..8]
+        &crate::provenance::fnv_hex(name)[..8]
     )
 }
 

@@ -151,15 +151,7 @@ pub struct Plan {
     pub labels: Vec<String>,
 }
 
-/// FNV-1a, 64 bit, as 16 hex digits: stable across versions and platforms.
-pub fn fnv_hex(bytes: &[u8]) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
-        h ^= *b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    format!("{h:016x}")
-}
+pub use crate::provenance::fnv_hex;
 
 /// Most runs in one plan.
 pub const MAX_RUNS: usize = 100_000;

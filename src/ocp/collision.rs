@@ -209,17 +209,14 @@ impl Collision {
             self.body.half_extents.y,
             self.body.half_extents.z,
         ];
-        // the route's pose where each body is along the line: the load's, the cable's middle,
+        // the route's pose where each body is along the route: the load's, the cable's middle,
         // the quadrotor's
-        let route_at = |y: &[f64; 3]| {
-            let mut probe = *x;
-            probe[0] = y[0];
-            probe[1] = y[1];
-            let (zr, lr) = route.at(route.progress(&probe));
-            ([y[0], y[1], zr], [y[0], y[1], zr + lr])
-        };
         let mid: [f64; 3] = std::array::from_fn(|i| 0.5 * (ps.load[i] + ps.q[i]));
-        let poses = [route_at(&ps.load), route_at(&mid), route_at(&ps.q)];
+        let poses = [
+            route.pose_for(&ps.load, 0.0),
+            route.pose_for(&mid, 0.5),
+            route.pose_for(&ps.q, 1.0),
+        ];
         // the plan's own supports along each face's normal (the box rotated)
         let own = |body: usize, a: usize, sg: f64| match body {
             0 => sg * ps.load[a] - self.load.radius,

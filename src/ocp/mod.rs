@@ -60,6 +60,9 @@ pub struct Ocp {
     pub constraint_penalty: f64,
     /// The route through the free space that the constrained planner starts from.
     pub route: Option<Route>,
+    /// What the route's planning found (`None` where it did not run: no plates, or the
+    /// paper's method).
+    pub route_report: Option<route::RouteReport>,
 }
 
 impl Ocp {
@@ -67,11 +70,23 @@ impl Ocp {
     pub fn from_world(w: &World) -> Self {
         let m = &w.spec.mpc;
         let (input_lo, input_hi) = m.bounds.arrays();
+        let (route, route_report) = if m.obstacle_method.constraints() {
+            Route::plan_with_report(w)
+        } else {
+            (None, None)
+        };
+        // no way through the plates: a safe hover at the start instead of flying into them
+        let hold = route_report.as_ref().is_some_and(|r| !r.found);
         Ocp {
             params: w.params(),
             horizon: m.horizon,
             dt: m.dt,
-            x_des: w.spec.goal.state(),
+            x_des: if hold {
+                let s = &w.spec.initial;
+                crate::model::hanging_state(s.load_position, s.cable_length)
+            } else {
+                w.spec.goal.state()
+            },
             u_des: w.u_des(),
             stage_weights: std::array::from_fn(|i| m.stage_weights[i]),
             terminal_weights: std::array::from_fn(|i| m.terminal_weights[i]),
@@ -93,11 +108,8 @@ impl Ocp {
             input_hi,
             collision: Collision::from_world(w),
             constraint_penalty: m.constraint_penalty,
-            route: if m.obstacle_method.constraints() {
-                Route::plan(w)
-            } else {
-                None
-            },
+            route,
+            route_report,
         }
     }
 

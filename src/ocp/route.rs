@@ -3,23 +3,36 @@
 //! From the hover guess the first plans of a local method cut through the plates before any
 //! constraint sees them, and the signed distance of a cable across a thin plate then points
 //! the wrong way (out of the tunnel rather than along it). So the constrained planner starts
-//! from, and extends its horizon along, a route found before the flight: the load moves on the
-//! straight line from its start to its goal in `x, y`, with its height `z_L` and the cable
-//! length `L` chosen by dynamic programming over a grid (2.5 cm in `z_L`, 5 cm in `L`, a
-//! sample every 2 cm along the line), the system held in its vertical, level pose: the load's
-//! ball, a vertical cable and the level box above it, each at least the margin plus half a
-//! sample spacing from every plate, and the load below the box. The cost is the vertical
-//! travel of the load and of the quadrotor and the areas between their paths and their straight
-//! lines. "Which cable length fits where": through
-//! a tunnel the DP shortens the cable and lifts the load; where no gap fits the system it goes
-//! over. No route (the grid has none): the planner starts from hover as the paper's does.
+//! from, and extends its horizon along, a route found before the flight, a sequence of the
+//! system's vertical, level poses (load position `x, y, z`, cable length `L`, the level box
+//! above the load), each with the load's ball, the vertical cable and the box at least the
+//! margin plus half a sample spacing from every plate:
 //!
-//! The route only shapes the plan's initial guess and the new last node after each shift
-//! (its `z_L`, `L` are set to the route's at the node's progress along the line); the cost,
-//! the dynamics and the constraints decide the plan.
+//! 1. **The line** (tried first): the load on the straight line from its start to its goal in
+//!    `x, y`, with its height `z_L` and the cable length `L` chosen by dynamic programming over
+//!    a grid (2.5 cm in `z_L`, 5 cm in `L`, a sample every 2 cm along the line). The cost is the
+//!    vertical travel of the load and of the quadrotor and the areas between their paths and
+//!    their straight lines: through a tunnel the DP shortens the cable and lifts the load; where
+//!    no gap fits the system it goes over.
+//! 2. **The search**, where the line has no way: A* over a lattice of poses (10 cm in `x, y, z`
+//!    around the start and goal, 10 cm in `L`; 26 neighbours in space, one step in `L`), each
+//!    pose clear by the margin plus half the lattice spacing, then shortcut (string pulling,
+//!    each straight piece checked every centimetre) and resampled every 2 cm or less. A graph
+//!    search rather than a sampling planner: it is complete on its lattice, so "no route" is a
+//!    statement about the lattice, not about luck, and it is deterministic.
+//!
+//! Moving plates are taken where they are when the flight gets there at a nominal speed
+//! (2 m/s along the route), by both. No route: the planner holds a hover at the start
+//! ([`crate::ocp::Ocp`]).
+//!
+//! The route only shapes the plan's initial guess, the new last node after each shift and the
+//! faces of the constraint rows; the cost, the dynamics and the constraints decide the plan.
 
 use crate::model::{State, idx};
 use crate::world::{Plate, World};
+use serde::Serialize;
+use std::collections::{BinaryHeap, HashMap};
+use std::time::Instant;
 
 /// Grid steps and limits.
 const DZ: f64 = 0.025;
@@ -29,17 +42,71 @@ const MAX_SAMPLES: usize = 2_000;
 /// The speed at which the route expects the flight along the line, for moving plates (m/s):
 /// the MPC's flights of the shipped worlds cross their 6 m in about 3 s.
 const NOMINAL_SPEED: f64 = 2.0;
+/// The search's lattice spacing in `x, y, z` and in `L` (m).
+const LATTICE: f64 = 0.1;
+const LATTICE_L: f64 = 0.1;
+/// How far the lattice reaches beyond the start and goal: sideways, below, above (m).
+const REACH_XY: f64 = 2.0;
+const REACH_DOWN: f64 = 1.0;
+const REACH_UP: f64 = 1.5;
+/// Bounds of the search: lattice cells and node expansions.
+const MAX_CELLS: usize = 4_000_000;
+const MAX_EXPANSIONS: usize = 600_000;
+/// Spacing of the clearance checks along a shortcut (m).
+const CHECK_STEP: f64 = 0.01;
 
-/// A route: load positions and cable lengths at samples along the line.
+/// How the route was found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RouteMethod {
+    /// The dynamic programme on the start-goal line.
+    Line,
+    /// The lattice search in 3-D.
+    Search,
+    /// Neither found one.
+    None,
+}
+
+/// What the planning before the flight found (`report.json` `planner.route`).
+#[derive(Clone, Debug, Serialize)]
+pub struct RouteReport {
+    /// Whether a route was found.
+    pub found: bool,
+    /// Which method found it.
+    pub method: RouteMethod,
+    /// Wall time of the planning, both methods (ms).
+    pub planning_ms: f64,
+    /// Length of the load's path (m; 0 without a route).
+    pub length_m: f64,
+    /// Number of poses (samples) of the route.
+    pub poses: usize,
+    /// Why there is none, in the user's words.
+    pub reason: Option<String>,
+    /// Lattice cells and node expansions of the search (0 where it did not run).
+    pub search_cells: usize,
+    /// Node expansions of the search.
+    pub search_expansions: usize,
+}
+
+/// A pose of the route: load position and cable length.
+pub type Pose = [f64; 4];
+
+/// A route: the system's poses at samples along it.
 #[derive(Clone, Debug)]
 pub struct Route {
-    start: [f64; 2],
-    dir: [f64; 2],
+    /// The line's start and direction in `x, y` (line routes: progress is along them).
+    line: Option<([f64; 2], [f64; 2])>,
+    /// The shortcut polyline's corners (search routes) and their arc lengths.
+    corners: Vec<Pose>,
+    corner_s: Vec<f64>,
+    /// Arc length (m): along the line in `x, y`, or of the polyline in `(x, y, z, L)`.
     length: f64,
-    /// `(z_L, L)` at each sample, `i * length / (n - 1)` along the line.
-    pub points: Vec<(f64, f64)>,
+    /// Poses at samples evenly spaced in arc length, `i * length / (n - 1)`.
+    pub points: Vec<Pose>,
     /// Time scale of the initial guess: the route's duration (s).
     pub duration: f64,
+    /// How it was found.
+    pub method: RouteMethod,
 }
 
 /// Distance between two axis-aligned boxes (centre, half extents); negative when they overlap
@@ -73,7 +140,11 @@ struct Shapes<'a> {
 impl Shapes<'_> {
     /// Whether the vertical, level pose with the load at `(x, y, z)` and cable `l` is clear.
     fn clear(&self, x: f64, y: f64, z: f64, l: f64, t: f64) -> bool {
-        let need = self.clearance;
+        self.clear_by(x, y, z, l, t, self.clearance)
+    }
+
+    /// The same, by `need`.
+    fn clear_by(&self, x: f64, y: f64, z: f64, l: f64, t: f64, need: f64) -> bool {
         for p in self.plates {
             let c = p.center(t);
             let h = p.half_extents();
@@ -89,12 +160,438 @@ impl Shapes<'_> {
     }
 }
 
-impl Route {
-    /// The route of a world, if it has plates, a start and a goal apart, and the grid a way.
-    pub fn plan(w: &World) -> Option<Route> {
-        if w.plates.is_empty() {
+fn dist4(a: &Pose, b: &Pose) -> f64 {
+    (0..4).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt()
+}
+
+fn lerp4(a: &Pose, b: &Pose, w: f64) -> Pose {
+    std::array::from_fn(|i| a[i] + w * (b[i] - a[i]))
+}
+
+/// The lattice of the search: its origin (the start's load position), steps and extent.
+struct Lattice {
+    o: [f64; 3],
+    lo: [i64; 3],
+    n: [usize; 3],
+    l_max: f64,
+    nl: usize,
+}
+
+impl Lattice {
+    fn cells(&self) -> usize {
+        self.n.iter().product::<usize>() * self.nl
+    }
+    fn index(&self, c: [i64; 4]) -> Option<usize> {
+        let mut id = 0usize;
+        for a in 0..3 {
+            let i = c[a] - self.lo[a];
+            if i < 0 || i >= self.n[a] as i64 {
+                return None;
+            }
+            id = id * self.n[a] + i as usize;
+        }
+        if c[3] < 0 || c[3] >= self.nl as i64 {
             return None;
         }
+        Some(id * self.nl + c[3] as usize)
+    }
+    fn coords(&self, mut id: usize) -> [i64; 4] {
+        let jl = (id % self.nl) as i64;
+        id /= self.nl;
+        let mut c = [0i64; 4];
+        c[3] = jl;
+        for a in (0..3).rev() {
+            c[a] = (id % self.n[a]) as i64 + self.lo[a];
+            id /= self.n[a];
+        }
+        c
+    }
+    fn pose(&self, c: [i64; 4]) -> Pose {
+        [
+            self.o[0] + c[0] as f64 * LATTICE,
+            self.o[1] + c[1] as f64 * LATTICE,
+            self.o[2] + c[2] as f64 * LATTICE,
+            self.l_max - c[3] as f64 * LATTICE_L,
+        ]
+    }
+    fn nearest(&self, p: &Pose) -> [i64; 4] {
+        let mut c = [0i64; 4];
+        for a in 0..3 {
+            c[a] = ((p[a] - self.o[a]) / LATTICE).round() as i64;
+        }
+        c[3] = (((self.l_max - p[3]) / LATTICE_L).round() as i64).clamp(0, self.nl as i64 - 1);
+        c
+    }
+}
+
+/// Distance that the farthest body moves between two poses (the load, or the box above it).
+fn body_move(a: &Pose, b: &Pose) -> f64 {
+    let dl = (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt();
+    let dq = (0..3)
+        .map(|i| {
+            let e = if i == 2 { a[3] - b[3] } else { 0.0 };
+            (a[i] - b[i] + e).powi(2)
+        })
+        .sum::<f64>()
+        .sqrt();
+    dl.max(dq)
+}
+
+/// The search's cost of a move: the mean of the load's and the quadrotor's travel.
+fn travel(a: &Pose, b: &Pose) -> f64 {
+    let dl = (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt();
+    let dq = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] + a[3] - b[2] - b[3]).powi(2))
+        .sqrt();
+    0.5 * (dl + dq)
+}
+
+impl Shapes<'_> {
+    /// The smallest clearance of the pose's three bodies to every plate at `t` (m).
+    fn distance(&self, p: &Pose, t: f64) -> f64 {
+        let (x, y, z, l) = (p[0], p[1], p[2], p[3]);
+        let mut d = f64::INFINITY;
+        for pl in self.plates {
+            let c = pl.center(t);
+            let h = pl.half_extents();
+            let ball = aabb_distance(&[x, y, z], &[0.0; 3], &c, &h) - self.load_radius;
+            let cable = aabb_distance(&[x, y, z + 0.5 * l], &[0.0, 0.0, 0.5 * l], &c, &h)
+                - self.cable_radius;
+            let bx = aabb_distance(&[x, y, z + l], &self.body_half, &c, &h);
+            d = d.min(ball).min(cable).min(bx);
+        }
+        d
+    }
+
+    /// Whether the straight piece from `a` to `b` is clear by `need`, checked every
+    /// [`CHECK_STEP`] of the bodies' travel (by `need` plus half a step), from time `t0`.
+    fn segment_clear(&self, a: &Pose, b: &Pose, t0: f64, need: f64) -> bool {
+        let e = body_move(a, b);
+        let n = (e / CHECK_STEP).ceil().max(1.0) as usize;
+        (0..=n).all(|i| {
+            let w = i as f64 / n as f64;
+            let t = t0 + w * e / NOMINAL_SPEED;
+            self.distance(&lerp4(a, b, w), t) >= need + 0.5 * e / n as f64
+        })
+    }
+}
+
+/// Outcome of the search.
+struct Searched {
+    path: Option<Vec<Pose>>,
+    cells: usize,
+    expansions: usize,
+    why: Option<String>,
+}
+
+/// A* over the lattice from `start` to `goal` (exact poses at the ends).
+fn search(sh: &Shapes, start: &Pose, goal: &Pose, l_lo: f64, margin: f64) -> Searched {
+    let moving = sh
+        .plates
+        .iter()
+        .any(|p| p.velocity.iter().any(|v| *v != 0.0));
+    let mut lo = [0i64; 3];
+    let mut n = [0usize; 3];
+    for a in 0..3 {
+        let (down, up) = if a == 2 {
+            (REACH_DOWN, REACH_UP)
+        } else {
+            (REACH_XY, REACH_XY)
+        };
+        let min = start[a].min(goal[a]) - down - start[a];
+        let max = start[a].max(goal[a]) + up - start[a];
+        lo[a] = (min / LATTICE).floor() as i64;
+        n[a] = ((max / LATTICE).ceil() as i64 - lo[a] + 1) as usize;
+    }
+    let l_max = start[3].max(goal[3]);
+    let nl = ((l_max - l_lo) / LATTICE_L).floor().max(0.0) as usize + 1;
+    let lat = Lattice {
+        o: [start[0], start[1], start[2]],
+        lo,
+        n,
+        l_max,
+        nl,
+    };
+    let cells = lat.cells();
+    let fail = |expansions, why: String| Searched {
+        path: None,
+        cells,
+        expansions,
+        why: Some(why),
+    };
+    if cells > MAX_CELLS {
+        return fail(
+            0,
+            format!(
+                "the search lattice would have {cells} poses (at most {MAX_CELLS}): start and goal too far apart"
+            ),
+        );
+    }
+    let need_node = sh.clearance;
+    let need_cont = margin + 0.005;
+    // clearance per cell, computed once where the plates stand still (NaN: not yet)
+    let mut cache: HashMap<usize, f64> = HashMap::new();
+    let mut clearance = |id: usize, p: &Pose, t: f64| -> f64 {
+        if moving {
+            sh.distance(p, t)
+        } else {
+            *cache.entry(id).or_insert_with(|| sh.distance(p, t))
+        }
+    };
+    let (s0, g0) = (lat.nearest(start), lat.nearest(goal));
+    let (Some(si), Some(gi)) = (lat.index(s0), lat.index(goal_clamp(&lat, g0))) else {
+        return fail(0, "the goal is outside the search lattice".into());
+    };
+    let (sp, gp) = (lat.pose(s0), lat.pose(lat.coords(gi)));
+    // the exact ends join the lattice by straight pieces clear by the margin
+    if !sh.segment_clear(start, &sp, 0.0, need_cont) {
+        return fail(
+            0,
+            "the start pose has no clear lattice pose beside it".into(),
+        );
+    }
+    if !sh.segment_clear(&gp, goal, 0.0, need_cont) && !moving {
+        return fail(
+            0,
+            "the goal pose has no clear lattice pose beside it".into(),
+        );
+    }
+    let heur = |p: &Pose| travel(p, &gp);
+    let key = |f: f64| std::cmp::Reverse(f.to_bits());
+    let mut best: HashMap<usize, (f64, usize)> = HashMap::new();
+    let mut heap = BinaryHeap::new();
+    best.insert(si, (0.0, usize::MAX));
+    heap.push((key(heur(&sp)), si));
+    let mut closed = std::collections::HashSet::new();
+    let mut expansions = 0;
+    let mut moves: Vec<[i64; 4]> = Vec::with_capacity(28);
+    for dx in -1..=1 {
+        for dy in -1..=1 {
+            for dz in -1..=1 {
+                if (dx, dy, dz) != (0, 0, 0) {
+                    moves.push([dx, dy, dz, 0]);
+                }
+            }
+        }
+    }
+    moves.push([0, 0, 0, 1]);
+    moves.push([0, 0, 0, -1]);
+    while let Some((_, id)) = heap.pop() {
+        if !closed.insert(id) {
+            continue;
+        }
+        if id == gi {
+            let mut path = vec![*goal];
+            let mut k = id;
+            while k != usize::MAX {
+                path.push(lat.pose(lat.coords(k)));
+                k = best[&k].1;
+            }
+            path.push(*start);
+            path.reverse();
+            return Searched {
+                path: Some(path),
+                cells,
+                expansions,
+                why: None,
+            };
+        }
+        expansions += 1;
+        if expansions > MAX_EXPANSIONS {
+            return fail(
+                expansions,
+                format!("the search stopped after {MAX_EXPANSIONS} expansions"),
+            );
+        }
+        let g = best[&id].0;
+        let c = lat.coords(id);
+        let p = lat.pose(c);
+        let t = g / NOMINAL_SPEED;
+        let cp = if id == si {
+            f64::INFINITY
+        } else {
+            clearance(id, &p, t)
+        };
+        for m in &moves {
+            let c2 = [c[0] + m[0], c[1] + m[1], c[2] + m[2], c[3] + m[3]];
+            let Some(id2) = lat.index(c2) else { continue };
+            if closed.contains(&id2) {
+                continue;
+            }
+            let p2 = lat.pose(c2);
+            let e = body_move(&p, &p2);
+            let t2 = t + e / NOMINAL_SPEED;
+            let c2v = clearance(id2, &p2, t2);
+            if c2v < need_node && id2 != gi {
+                continue;
+            }
+            // every point of the move is within e/2 of an end, or e/4 of the middle
+            let ends = cp.min(c2v);
+            if ends - 0.5 * e < need_cont {
+                let mid = lerp4(&p, &p2, 0.5);
+                if ends.min(sh.distance(&mid, 0.5 * (t + t2))) - 0.25 * e < need_cont {
+                    continue;
+                }
+            }
+            let g2 = g + travel(&p, &p2);
+            if best.get(&id2).is_none_or(|b| g2 < b.0) {
+                best.insert(id2, (g2, id));
+                heap.push((key(g2 + heur(&p2)), id2));
+            }
+        }
+    }
+    fail(
+        expansions,
+        format!(
+            "every pose reachable from the start ({expansions} on a {} cm lattice) is blocked short of the goal",
+            LATTICE * 100.0
+        ),
+    )
+}
+
+/// The goal's lattice coordinates, with its cable length on the lattice.
+fn goal_clamp(lat: &Lattice, c: [i64; 4]) -> [i64; 4] {
+    [c[0], c[1], c[2], c[3].clamp(0, lat.nl as i64 - 1)]
+}
+
+/// String pulling: from each corner, the farthest later pose reached by a clear straight piece.
+fn shortcut(sh: &Shapes, path: &[Pose], need: f64) -> Vec<Pose> {
+    let mut out = vec![path[0]];
+    let mut i = 0;
+    let mut s = 0.0;
+    while i + 1 < path.len() {
+        let t0 = s / NOMINAL_SPEED;
+        let mut j = i + 1;
+        while j + 1 < path.len() && sh.segment_clear(&path[i], &path[j + 1], t0, need) {
+            j += 1;
+        }
+        s += dist4(&path[i], &path[j]);
+        out.push(path[j]);
+        i = j;
+    }
+    out
+}
+
+impl Route {
+    /// The route of a world, if it has plates, a start and a goal, and a way.
+    pub fn plan(w: &World) -> Option<Route> {
+        Self::plan_with_report(w).0
+    }
+
+    /// The route, and what the planning found (`None` without plates: nothing to plan round).
+    pub fn plan_with_report(w: &World) -> (Option<Route>, Option<RouteReport>) {
+        if w.plates.is_empty() {
+            return (None, None);
+        }
+        let t0 = Instant::now();
+        let vs = &w.spec.vehicle;
+        let margin = w.spec.mpc.safety_margin;
+        let shapes = |clearance| Shapes {
+            plates: &w.plates,
+            body_half: vs.body_size.map(|x| 0.5 * x),
+            load_radius: vs.load_radius,
+            cable_radius: w.spec.cable.radius,
+            clearance,
+        };
+        let mut report = RouteReport {
+            found: false,
+            method: RouteMethod::None,
+            planning_ms: 0.0,
+            length_m: 0.0,
+            poses: 0,
+            reason: None,
+            search_cells: 0,
+            search_expansions: 0,
+        };
+        let l_lo = Self::shortest_cable(w);
+        let mut route = if l_lo > w.spec.cable.length_max {
+            report.reason = Some(format!(
+                "the cable cannot be longer than {:.3} m, the system needs at least {l_lo:.3} m to keep the load below the box",
+                w.spec.cable.length_max
+            ));
+            None
+        } else {
+            Self::plan_line(w, &shapes(margin + 0.5 * SPACING + 0.005))
+        };
+        if route.is_none() && report.reason.is_none() {
+            let (s, g) = (&w.spec.initial, &w.spec.goal);
+            let a = s.load_position;
+            let b = g.load_position;
+            let start = [a[0], a[1], a[2], s.cable_length];
+            let goal = [b[0], b[1], b[2], g.cable_length];
+            let sh = shapes(margin + 0.5 * LATTICE + 0.005);
+            let found = search(&sh, &start, &goal, l_lo, margin);
+            report.search_cells = found.cells;
+            report.search_expansions = found.expansions;
+            match found.path {
+                Some(path) => {
+                    let corners = shortcut(&sh, &path, margin + 0.005);
+                    route = Some(Self::polyline(corners));
+                }
+                None => report.reason = found.why,
+            }
+        }
+        if let Some(r) = &route {
+            report.found = true;
+            report.method = r.method;
+            report.length_m = r.load_path_length();
+            report.poses = r.points.len();
+        }
+        report.planning_ms = t0.elapsed().as_secs_f64() * 1e3;
+        (route, Some(report))
+    }
+
+    /// The shortest cable that keeps the load's ball below the box by the margin (m).
+    fn shortest_cable(w: &World) -> f64 {
+        let vs = &w.spec.vehicle;
+        let l_self = vs.load_radius + 0.5 * vs.body_size[2] + w.spec.mpc.safety_margin + 0.01;
+        w.spec.cable.length_min.max(l_self)
+    }
+
+    /// A search route from its corners: arc lengths in `(x, y, z, L)`, samples every 2 cm or
+    /// less.
+    fn polyline(corners: Vec<Pose>) -> Route {
+        let mut corner_s = vec![0.0];
+        for k in 1..corners.len() {
+            corner_s.push(corner_s[k - 1] + dist4(&corners[k - 1], &corners[k]));
+        }
+        let length = *corner_s.last().expect("two corners at least");
+        let mut r = Route {
+            line: None,
+            corners,
+            corner_s,
+            length,
+            points: Vec::new(),
+            duration: Self::duration_for(length),
+            method: RouteMethod::Search,
+        };
+        let n = ((length / SPACING).ceil() as usize).max(1) + 1;
+        r.points = (0..n)
+            .map(|i| r.at(length * i as f64 / (n - 1) as f64))
+            .collect();
+        r
+    }
+
+    /// Length of the load's path (m).
+    pub fn load_path_length(&self) -> f64 {
+        self.points
+            .windows(2)
+            .map(|p| {
+                (0..3)
+                    .map(|i| (p[1][i] - p[0][i]).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            })
+            .sum()
+    }
+
+    /// Arc length of the route (m): along the line in `x, y` (line routes), of the polyline
+    /// in `(x, y, z, L)` (search routes).
+    pub fn length(&self) -> f64 {
+        self.length
+    }
+
+    /// The line's dynamic programme (module docs); `None` where its grid has no way.
+    fn plan_line(w: &World, shapes: &Shapes) -> Option<Route> {
         let (s, g) = (&w.spec.initial, &w.spec.goal);
         let (a, b) = (s.load_position, g.load_position);
         let d = [b[0] - a[0], b[1] - a[1]];
@@ -104,18 +601,8 @@ impl Route {
         }
         let dir = [d[0] / length, d[1] / length];
         let n = ((length / SPACING).ceil() as usize + 1).min(MAX_SAMPLES);
-        let vs = &w.spec.vehicle;
-        let m = &w.spec.mpc;
-        let shapes = Shapes {
-            plates: &w.plates,
-            body_half: vs.body_size.map(|x| 0.5 * x),
-            load_radius: vs.load_radius,
-            cable_radius: w.spec.cable.radius,
-            clearance: m.safety_margin + 0.5 * SPACING + 0.005,
-        };
         let c = &w.spec.cable;
-        let l_self = vs.load_radius + 0.5 * vs.body_size[2] + m.safety_margin + 0.01;
-        let l_lo = c.length_min.max(l_self);
+        let l_lo = Self::shortest_cable(w);
         if l_lo > c.length_max {
             return None;
         }
@@ -190,23 +677,26 @@ impl Route {
         if !cost[goal].is_finite() {
             return None;
         }
-        let mut points = vec![(0.0, 0.0); n];
+        let mut points = vec![[0.0; 4]; n];
         let mut si = goal;
         for i in (0..n).rev() {
-            points[i] = (zs(si / nl), ls(si % nl));
+            let (x, y, _) = pos(i);
+            points[i] = [x, y, zs(si / nl), ls(si % nl)];
             if i > 0 {
                 si = prev[i * states + si] as usize;
             }
         }
         // the exact start and goal at the ends
-        points[0] = (a[2], s.cable_length);
-        points[n - 1] = (b[2], g.cable_length);
+        points[0] = [a[0], a[1], a[2], s.cable_length];
+        points[n - 1] = [b[0], b[1], b[2], g.cable_length];
         Some(Route {
-            start: [a[0], a[1]],
-            dir,
+            line: Some(([a[0], a[1]], dir)),
+            corners: Vec::new(),
+            corner_s: Vec::new(),
             length,
             points,
             duration,
+            method: RouteMethod::Line,
         })
     }
 
@@ -215,19 +705,74 @@ impl Route {
         1.875 * length / 1.5
     }
 
-    /// `(z_L, L)` at `s` metres along the line (clamped to the ends).
-    pub fn at(&self, s: f64) -> (f64, f64) {
-        let n = self.points.len();
-        let f = (s / self.length).clamp(0.0, 1.0) * (n - 1) as f64;
-        let i = (f.floor() as usize).min(n - 2);
-        let w = f - i as f64;
-        let (p, q) = (self.points[i], self.points[i + 1]);
-        (p.0 + w * (q.0 - p.0), p.1 + w * (q.1 - p.1))
+    /// The pose (load `x, y, z`, `L`) at arc length `s` (clamped to the ends).
+    pub fn at(&self, s: f64) -> Pose {
+        if let Some((a, dir)) = self.line {
+            let n = self.points.len();
+            let f = (s / self.length).clamp(0.0, 1.0) * (n - 1) as f64;
+            let i = (f.floor() as usize).min(n - 2);
+            let w = f - i as f64;
+            let (p, q) = (self.points[i], self.points[i + 1]);
+            return [
+                a[0] + s * dir[0],
+                a[1] + s * dir[1],
+                p[2] + w * (q[2] - p[2]),
+                p[3] + w * (q[3] - p[3]),
+            ];
+        }
+        let s = s.clamp(0.0, self.length);
+        let k = self
+            .corner_s
+            .partition_point(|&c| c <= s)
+            .clamp(1, self.corners.len() - 1);
+        let (s0, s1) = (self.corner_s[k - 1], self.corner_s[k]);
+        let w = if s1 > s0 { (s - s0) / (s1 - s0) } else { 0.0 };
+        lerp4(&self.corners[k - 1], &self.corners[k], w)
     }
 
-    /// Progress along the line (m) of the load position `x`.
-    pub fn progress(&self, x: &State) -> f64 {
-        (x[0] - self.start[0]) * self.dir[0] + (x[1] - self.start[1]) * self.dir[1]
+    /// Progress (arc length, m) of the load at `p`: along the line in `x, y`, or at the
+    /// nearest point of the polyline.
+    pub fn progress(&self, p: &[f64; 3]) -> f64 {
+        self.progress_of(p, 0.0)
+    }
+
+    /// Progress of a point `frac` of the cable up from the load (0 the load, 1 the quadrotor):
+    /// the nearest point of that point's polyline.
+    fn progress_of(&self, p: &[f64; 3], frac: f64) -> f64 {
+        if let Some((a, dir)) = self.line {
+            return (p[0] - a[0]) * dir[0] + (p[1] - a[1]) * dir[1];
+        }
+        let up = |c: &Pose| [c[0], c[1], c[2] + frac * c[3]];
+        let (mut best, mut at) = (f64::INFINITY, 0.0);
+        for k in 1..self.corners.len() {
+            let (u, v) = (up(&self.corners[k - 1]), up(&self.corners[k]));
+            let d: [f64; 3] = std::array::from_fn(|i| v[i] - u[i]);
+            let dd: f64 = d.iter().map(|x| x * x).sum();
+            let w = if dd > 0.0 {
+                ((0..3).map(|i| (p[i] - u[i]) * d[i]).sum::<f64>() / dd).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let e: f64 = (0..3).map(|i| (u[i] + w * d[i] - p[i]).powi(2)).sum();
+            if e < best {
+                best = e;
+                at = self.corner_s[k - 1] + w * (self.corner_s[k] - self.corner_s[k - 1]);
+            }
+        }
+        at
+    }
+
+    /// The route's pose for a body at `y`, `frac` of the cable up from the load: the load's and
+    /// the quadrotor's positions. Line routes keep the body's own `x, y` (the line's pose moved
+    /// sideways onto it); search routes give the polyline's pose at the body's progress.
+    pub fn pose_for(&self, y: &[f64; 3], frac: f64) -> ([f64; 3], [f64; 3]) {
+        let p = self.at(self.progress_of(y, frac));
+        let (x, yy) = if self.line.is_some() {
+            (y[0], y[1])
+        } else {
+            (p[0], p[1])
+        };
+        ([x, yy, p[2]], [x, yy, p[2] + p[3]])
     }
 
     /// The guess at time `t`: the vertical, level pose on the route, moving by a
@@ -241,30 +786,37 @@ impl Route {
         } else {
             0.0
         };
-        let (z, l) = self.at(s);
+        let p = self.at(s);
         let h = 0.01;
-        let (z2, l2) = self.at(s + h);
-        let mut x = crate::model::hanging_state(
-            [
-                self.start[0] + s * self.dir[0],
-                self.start[1] + s * self.dir[1],
-                z,
-            ],
-            l,
-        );
-        x[idx::V_L] = sd * self.dir[0];
-        x[idx::V_L + 1] = sd * self.dir[1];
-        x[idx::V_L + 2] = sd * (z2 - z) / h;
-        x[idx::L_DOT] = sd * (l2 - l) / h;
+        let p2 = self.at(s + h);
+        let mut x = crate::model::hanging_state([p[0], p[1], p[2]], p[3]);
+        match self.line {
+            // the line's direction exactly (as before the search existed)
+            Some((_, dir)) => {
+                x[idx::V_L] = sd * dir[0];
+                x[idx::V_L + 1] = sd * dir[1];
+            }
+            None => {
+                x[idx::V_L] = sd * (p2[0] - p[0]) / h;
+                x[idx::V_L + 1] = sd * (p2[1] - p[1]) / h;
+            }
+        }
+        x[idx::V_L + 2] = sd * (p2[2] - p[2]) / h;
+        x[idx::L_DOT] = sd * (p2[3] - p[3]) / h;
         x
     }
 
-    /// Moves a state's load height and cable length onto the route at its progress, keeping
-    /// the rest (the new last node after a shift).
+    /// Moves a state onto the route at its progress, keeping the rest (the new last node after
+    /// a shift): its load height and cable length (line routes), and its load's `x, y` too
+    /// (search routes).
     pub fn pull(&self, x: &mut State) {
-        let (z, l) = self.at(self.progress(x));
-        x[2] = z;
-        x[idx::L] = l;
+        let p = self.at(self.progress(&[x[0], x[1], x[2]]));
+        if self.line.is_none() {
+            x[0] = p[0];
+            x[1] = p[1];
+        }
+        x[2] = p[2];
+        x[idx::L] = p[3];
     }
 }
 
@@ -287,7 +839,7 @@ mod tests {
         for ceiling in [1.8, 1.6] {
             let w = world(ceiling);
             let r = Route::plan(&w).expect("a route");
-            let (z, l) = r.at(3.0);
+            let [_, _, z, l] = r.at(3.0);
             if ceiling == 1.8 {
                 // through: the load above the floor, the box below the ceiling
                 assert!(z - 0.05 >= 1.205 + 0.02, "{ceiling}: z {z}");
@@ -304,22 +856,22 @@ mod tests {
                 cable_radius: w.spec.cable.radius,
                 clearance: 0.02,
             };
-            for (i, &(z, l)) in r.points.iter().enumerate() {
+            for (i, &[_, _, z, l]) in r.points.iter().enumerate() {
                 let x = 6.0 * i as f64 / (r.points.len() - 1) as f64;
                 assert!(
                     sh.clear(x, 0.0, z, l, 0.0),
                     "{ceiling}: sample {i} at x = {x}"
                 );
             }
-            assert_eq!(r.at(0.0), (1.0, 1.0));
-            assert_eq!(r.at(6.0), (1.0, 1.0));
+            assert_eq!(r.at(0.0), [0.0, 0.0, 1.0, 1.0]);
+            assert_eq!(r.at(6.0), [6.0, 0.0, 1.0, 1.0]);
         }
     }
 
     #[test]
     fn a_gap_too_low_for_the_system_is_flown_over() {
         let r = Route::plan(&world(1.4)).expect("a route over");
-        let (z, _) = r.at(3.0);
+        let [_, _, z, _] = r.at(3.0);
         assert!(
             z - 0.05 > 1.405 + 0.02,
             "the load passes over the ceiling: {z}"
@@ -333,5 +885,88 @@ mod tests {
         assert!((aabb_distance(&[0.2, 0.0, 0.0], &[0.0; 3], &[0.0; 3], &h) + 0.3).abs() < 1e-12);
         let d = aabb_distance(&[2.0, 2.0, 0.0], &[0.5; 3], &[0.0; 3], &h);
         assert!((d - 2f64.sqrt()).abs() < 1e-12);
+    }
+
+    /// A closed wall across the line at x = 3 (40 m x 40 m), with a 0.8 m x 0.8 m window at
+    /// `y` in `[wy, wy + 0.8]`, `z` in [1.1, 1.9], or none.
+    fn wall(window: Option<f64>) -> World {
+        let plate = |name: &str, y: [f64; 2], z: [f64; 2]| {
+            format!(
+                "[[obstacles.plates]]\nname = \"{name}\"\nnormal = \"x\"\nat = 3.0\ny = [{:?}, {:?}]\nz = [{:?}, {:?}]\nthickness = 0.05\n",
+                y[0], y[1], z[0], z[1]
+            )
+        };
+        let mut text = String::from("name = \"t\"\n[mpc]\nobstacle_method = \"constraints\"\n");
+        match window {
+            Some(wy) => {
+                text += &plate("below", [-20.0, 20.0], [-20.0, 1.1]);
+                text += &plate("above", [-20.0, 20.0], [1.9, 20.0]);
+                text += &plate("left", [-20.0, wy], [1.1, 1.9]);
+                text += &plate("right", [wy + 0.8, 20.0], [1.1, 1.9]);
+            }
+            None => text += &plate("closed", [-20.0, 20.0], [-20.0, 20.0]),
+        }
+        World::from_str(&text, "t").unwrap()
+    }
+
+    #[test]
+    fn the_search_finds_the_window_to_the_side_and_its_route_is_clear() {
+        let w = wall(Some(1.1));
+        let (r, rep) = Route::plan_with_report(&w);
+        let (r, rep) = (r.expect("a route"), rep.unwrap());
+        assert_eq!(r.method, RouteMethod::Search);
+        assert!(rep.found && rep.search_expansions > 0 && rep.poses == r.points.len());
+        assert!(rep.search_expansions <= MAX_EXPANSIONS && rep.search_cells <= MAX_CELLS);
+        // the ends are the start's and the goal's poses
+        assert_eq!(r.at(0.0), [0.0, 0.0, 1.0, 1.0]);
+        assert_eq!(r.at(r.length()), [6.0, 0.0, 1.0, 1.0]);
+        // samples at most 2 cm apart (of the poses), clear by the margin, and through the window
+        let sh = Shapes {
+            plates: &w.plates,
+            body_half: [0.2, 0.2, 0.05],
+            load_radius: 0.05,
+            cable_radius: w.spec.cable.radius,
+            clearance: 0.02,
+        };
+        let mut crossed = false;
+        for (i, p) in r.points.iter().enumerate() {
+            assert!(sh.clear(p[0], p[1], p[2], p[3], 0.0), "sample {i}: {p:?}");
+            if i > 0 {
+                assert!(dist4(p, &r.points[i - 1]) <= SPACING + 1e-9);
+                let q = r.points[i - 1];
+                if (q[0] - 3.0) * (p[0] - 3.0) <= 0.0 {
+                    // the whole system within the window's free square
+                    assert!(p[1] > 1.1 + 0.2 && p[1] < 1.9 - 0.2, "{p:?}");
+                    assert!(p[2] > 1.1 + 0.05 && p[2] + p[3] < 1.9 - 0.05, "{p:?}");
+                    crossed = true;
+                }
+            }
+        }
+        assert!(crossed);
+        // progress: the pose at a sample projects back onto it
+        let p = r.points[r.points.len() / 3];
+        let s = r.progress(&[p[0], p[1], p[2]]);
+        assert!(dist4(&r.at(s), &p) < 1e-6, "{:?} vs {p:?}", r.at(s));
+    }
+
+    #[test]
+    fn a_closed_wall_has_no_route_and_says_why() {
+        let (r, rep) = Route::plan_with_report(&wall(None));
+        let rep = rep.unwrap();
+        assert!(r.is_none() && !rep.found && rep.method == RouteMethod::None);
+        assert!(rep.reason.unwrap().contains("blocked short of the goal"));
+        // the search ran out of poses, not of its budget
+        assert!(rep.search_expansions > 1000 && rep.search_expansions < MAX_EXPANSIONS);
+    }
+
+    #[test]
+    fn a_world_without_plates_plans_no_route_and_reports_none() {
+        let w = World::from_str(
+            "name = \"t\"\n[mpc]\nobstacle_method = \"constraints\"\n",
+            "t",
+        )
+        .unwrap();
+        let (r, rep) = Route::plan_with_report(&w);
+        assert!(r.is_none() && rep.is_none());
     }
 }

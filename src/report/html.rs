@@ -280,6 +280,13 @@ pub fn run_page(
         r.plant_step,
         j["timing"]["real_time_factor"].as_f64().unwrap_or(0.0)
     );
+    if let Some(rt) = &r.route {
+        b += &format!(
+            "<p>Route planned before the flight in {:.1} ms: {}.</p>\n",
+            rt.planning_ms,
+            esc(&super::route_line(rt, r.fallback_steps))
+        );
+    }
     b += "<h2>Model mismatch</h2>\n<table><tr><th class=l>group</th><th>one step rms</th><th>one step max</th><th>0.4 s rms</th><th>1 s rms</th><th>horizon rms</th></tr>\n";
     let mm = &r.mismatch;
     for (g, _, _) in crate::sim::mismatch::GROUPS {

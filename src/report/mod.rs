@@ -154,6 +154,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "max_moment_nm": r.samples.iter().map(|s| s.u[1].abs().max(s.u[2].abs())).fold(0.0, f64::max),
             "max_body_rate_radps": r.samples.iter().map(|s| (0..3).map(|i| s.x[idx::BODY_RATES + i].abs()).fold(0.0, f64::max)).fold(0.0, f64::max),
         },
+        "planner": { "route": r.route },
         "collisions": r.collisions,
         "model_mismatch": r.mismatch,
         "cable": r.cable,
@@ -161,6 +162,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "mode": world.spec.mpc.mode,
             "qp_backend": r.qp_backend,
             "qp_failures": qp_failures,
+            "fallback_steps": r.fallback_steps,
             "obstacle_method": world.spec.mpc.obstacle_method,
             "planner": planner_label(world),
             "constraint_violations": {
@@ -451,6 +453,31 @@ pub fn planner_label(world: &World) -> String {
     format!("{method}, {qp} QP, {mode}")
 }
 
+/// The route's outcome in a sentence (terminal and run page).
+pub fn route_line(rt: &crate::ocp::route::RouteReport, fallback_steps: usize) -> String {
+    let mut s = if rt.found {
+        format!(
+            "{} route, {:.2} m, {} poses",
+            if rt.method == crate::ocp::route::RouteMethod::Line {
+                "start-goal line"
+            } else {
+                "searched"
+            },
+            rt.length_m,
+            rt.poses
+        )
+    } else {
+        format!(
+            "no route through the plates: {}; holding a hover at the start",
+            rt.reason.as_deref().unwrap_or("none found")
+        )
+    };
+    if fallback_steps > 0 {
+        s += &format!("; {fallback_steps} steps on the fallback input");
+    }
+    s
+}
+
 pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
     let s = &rep.json["solver"]["step_ms"];
     let mut out = headline(world, r, rep) + "\n";
@@ -522,6 +549,13 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
         s["max"].as_f64().unwrap_or(0.0),
         rep.json["solver"]["qp_failures"]
     );
+    if let Some(rt) = &r.route {
+        out += &format!(
+            "  route planned before the flight in {:.1} ms: {}\n",
+            rt.planning_ms,
+            route_line(rt, r.fallback_steps)
+        );
+    }
     if let RunOutcome::PlantFailed { t_s, error } = &r.outcome {
         out += &format!("  plant failed at t = {t_s:.3} s: {error}\n");
     }

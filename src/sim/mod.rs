@@ -17,7 +17,7 @@ pub mod rapier;
 
 use crate::model::{self, Input, ModelError, Params, State, idx};
 use crate::ocp::Ocp;
-use crate::solver::{self, Mpc, StepInfo};
+use crate::solver::{self, Mpc, StepInfo, StepStatus};
 use crate::world::{PlantKind, World};
 use audit::{Audit, BodyMin, Collision};
 use clearance::{ClearanceMin, PointClearance};
@@ -281,6 +281,11 @@ pub struct RunResult {
     pub qp_backend: String,
     /// Wall time of the planner (s).
     pub planner_wall_s: f64,
+    /// What the route's planning before the flight found (constrained planner with plates).
+    pub route: Option<crate::ocp::route::RouteReport>,
+    /// Steps whose QP or model broke down, flown on the fallback: the last feasible plan's
+    /// next input, then the hover input.
+    pub fallback_steps: usize,
     /// Wall time of the plant (s).
     pub plant_wall_s: f64,
     /// Wall time of the clearance audit (s).
@@ -349,6 +354,8 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
     let mut samples = Vec::with_capacity(steps);
     let mut outcome = RunOutcome::Completed;
     let (mut planner_wall, mut plant_wall) = (0.0, 0.0);
+    let (mut fallback_steps, mut broken_run) = (0usize, 0usize);
+    let hover = mpc.ocp.params.hover_input();
     let x0 = plant.measure();
     sensor.record(&x0);
     audit.observe(0.0, &plant.bodies(), h);
@@ -367,6 +374,19 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         let t0 = Instant::now();
         let (u, info) = mpc.step(t, &x_hat);
         planner_wall += t0.elapsed().as_secs_f64();
+        // where the QP or the model breaks down: the last feasible plan's next input (what
+        // the step returns then, from the shifted plan) once, then the hover input
+        let u = if matches!(
+            info.status,
+            StepStatus::QpFailed | StepStatus::ModelSingular
+        ) {
+            fallback_steps += 1;
+            broken_run += 1;
+            if broken_run == 1 { u } else { hover }
+        } else {
+            broken_run = 0;
+            u
+        };
         let (mm, hm) = mismatch.control_step(i, &x_true, &u);
         mismatch.plan(i, mpc.plan().0);
         let plan = PlanPath::of(mpc.plan().0);
@@ -449,6 +469,8 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         plant_step: h,
         qp_backend: mpc.backend_name().into(),
         planner_wall_s: planner_wall,
+        route: mpc.ocp.route_report.clone(),
+        fallback_steps,
         plant_wall_s: plant_wall,
         audit_wall_s: audit.wall_s,
         total_wall_s: t_start.elapsed().as_secs_f64(),

@@ -14,8 +14,8 @@
 //!    vertical travel of the load and of the quadrotor and the areas between their paths and
 //!    their straight lines: through a tunnel the DP shortens the cable and lifts the load; where
 //!    no gap fits the system it goes over.
-//! 2. **The search**, where the line has no way: A* over a lattice of poses (10 cm in `x, y, z`
-//!    around the start and goal, 10 cm in `L`; 26 neighbours in space, one step in `L`), each
+//! 2. **The search**, where the line has no way: weighted A* over a lattice of poses (10 cm in `x, y, z`
+//!    around the start and goal, 20 cm in `L`; 26 neighbours in space, one step in `L`), each
 //!    pose clear by the margin plus half the lattice spacing, then shortcut (string pulling,
 //!    each straight piece checked every centimetre) and resampled every 2 cm or less. A graph
 //!    search rather than a sampling planner: it is complete on its lattice, so "no route" is a
@@ -31,7 +31,7 @@
 use crate::model::{State, idx};
 use crate::world::{Plate, World};
 use serde::Serialize;
-use std::collections::{BinaryHeap, HashMap};
+use std::collections::BinaryHeap;
 use std::time::Instant;
 
 /// Grid steps and limits.
@@ -44,13 +44,16 @@ const MAX_SAMPLES: usize = 2_000;
 const NOMINAL_SPEED: f64 = 2.0;
 /// The search's lattice spacing in `x, y, z` and in `L` (m).
 const LATTICE: f64 = 0.1;
-const LATTICE_L: f64 = 0.1;
+const LATTICE_L: f64 = 0.2;
+/// Weight of the heuristic (weighted A*: a route at most this factor longer than the
+/// lattice's shortest, found in far fewer expansions; string pulling shortens it again).
+const GREED: f64 = 1.5;
 /// How far the lattice reaches beyond the start and goal: sideways, below, above (m).
 const REACH_XY: f64 = 2.0;
 const REACH_DOWN: f64 = 1.0;
 const REACH_UP: f64 = 1.5;
 /// Bounds of the search: lattice cells and node expansions.
-const MAX_CELLS: usize = 4_000_000;
+const MAX_CELLS: usize = 2_000_000;
 const MAX_EXPANSIONS: usize = 600_000;
 /// Spacing of the clearance checks along a shortcut (m).
 const CHECK_STEP: f64 = 0.01;
@@ -329,13 +332,15 @@ fn search(sh: &Shapes, start: &Pose, goal: &Pose, l_lo: f64, margin: f64) -> Sea
     let need_node = sh.clearance;
     let need_cont = margin + 0.005;
     // clearance per cell, computed once where the plates stand still (NaN: not yet)
-    let mut cache: HashMap<usize, f64> = HashMap::new();
+    let mut cache = vec![f32::NAN; if moving { 0 } else { cells }];
     let mut clearance = |id: usize, p: &Pose, t: f64| -> f64 {
         if moving {
-            sh.distance(p, t)
-        } else {
-            *cache.entry(id).or_insert_with(|| sh.distance(p, t))
+            return sh.distance(p, t);
         }
+        if cache[id].is_nan() {
+            cache[id] = sh.distance(p, t) as f32;
+        }
+        cache[id] as f64
     };
     let (s0, g0) = (lat.nearest(start), lat.nearest(goal));
     let (Some(si), Some(gi)) = (lat.index(s0), lat.index(goal_clamp(&lat, g0))) else {
@@ -355,13 +360,15 @@ fn search(sh: &Shapes, start: &Pose, goal: &Pose, l_lo: f64, margin: f64) -> Sea
             "the goal pose has no clear lattice pose beside it".into(),
         );
     }
-    let heur = |p: &Pose| travel(p, &gp);
+    let heur = |p: &Pose| GREED * travel(p, &gp);
     let key = |f: f64| std::cmp::Reverse(f.to_bits());
-    let mut best: HashMap<usize, (f64, usize)> = HashMap::new();
+    // cost so far and parent per cell (u32::MAX: none), closed cells
+    let mut cost = vec![f64::INFINITY; cells];
+    let mut parent = vec![u32::MAX; cells];
+    let mut closed = vec![false; cells];
     let mut heap = BinaryHeap::new();
-    best.insert(si, (0.0, usize::MAX));
+    cost[si] = 0.0;
     heap.push((key(heur(&sp)), si));
-    let mut closed = std::collections::HashSet::new();
     let mut expansions = 0;
     let mut moves: Vec<[i64; 4]> = Vec::with_capacity(28);
     for dx in -1..=1 {
@@ -376,15 +383,16 @@ fn search(sh: &Shapes, start: &Pose, goal: &Pose, l_lo: f64, margin: f64) -> Sea
     moves.push([0, 0, 0, 1]);
     moves.push([0, 0, 0, -1]);
     while let Some((_, id)) = heap.pop() {
-        if !closed.insert(id) {
+        if closed[id] {
             continue;
         }
+        closed[id] = true;
         if id == gi {
             let mut path = vec![*goal];
-            let mut k = id;
-            while k != usize::MAX {
-                path.push(lat.pose(lat.coords(k)));
-                k = best[&k].1;
+            let mut k = id as u32;
+            while k != u32::MAX {
+                path.push(lat.pose(lat.coords(k as usize)));
+                k = parent[k as usize];
             }
             path.push(*start);
             path.reverse();
@@ -402,7 +410,7 @@ fn search(sh: &Shapes, start: &Pose, goal: &Pose, l_lo: f64, margin: f64) -> Sea
                 format!("the search stopped after {MAX_EXPANSIONS} expansions"),
             );
         }
-        let g = best[&id].0;
+        let g = cost[id];
         let c = lat.coords(id);
         let p = lat.pose(c);
         let t = g / NOMINAL_SPEED;
@@ -414,7 +422,7 @@ fn search(sh: &Shapes, start: &Pose, goal: &Pose, l_lo: f64, margin: f64) -> Sea
         for m in &moves {
             let c2 = [c[0] + m[0], c[1] + m[1], c[2] + m[2], c[3] + m[3]];
             let Some(id2) = lat.index(c2) else { continue };
-            if closed.contains(&id2) {
+            if closed[id2] {
                 continue;
             }
             let p2 = lat.pose(c2);
@@ -433,8 +441,9 @@ fn search(sh: &Shapes, start: &Pose, goal: &Pose, l_lo: f64, margin: f64) -> Sea
                 }
             }
             let g2 = g + travel(&p, &p2);
-            if best.get(&id2).is_none_or(|b| g2 < b.0) {
-                best.insert(id2, (g2, id));
+            if g2 < cost[id2] {
+                cost[id2] = g2;
+                parent[id2] = id as u32;
                 heap.push((key(g2 + heur(&p2)), id2));
             }
         }

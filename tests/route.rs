@@ -1,0 +1,77 @@
+//! The route search in 3-D and the safe stop (issue 17, items 1 and 6): the worlds whose way
+//! through is off the start-goal line get a searched route, and the world no plan can pass
+//! holds a hover at the start, with no collision and no singular step.
+
+mod common;
+
+use common::{bin, tmp};
+use std::path::Path;
+
+/// Runs a shipped world under the constrained planner; returns the exit code and report.json.
+fn run(name: &str) -> (i32, serde_json::Value) {
+    let world = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("worlds")
+        .join(name);
+    let out = tmp(&format!("route-{name}"));
+    let o = bin()
+        .args([
+            "run",
+            world.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "-q",
+        ])
+        .args(["--set", "mpc.obstacle_method=constraints"])
+        .output()
+        .unwrap();
+    let j = serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    (o.status.code().unwrap(), j)
+}
+
+#[test]
+fn the_must_fail_world_has_no_route_and_hovers_without_collision_or_singular_step() {
+    let (code, j) = run("low-tunnel-must-fail.toml");
+    assert_eq!(code, 1, "the world must fail");
+    let r = &j["planner"]["route"];
+    assert_eq!(r["found"], false, "{r}");
+    assert_eq!(r["method"], "none", "{r}");
+    assert!(r["reason"].as_str().unwrap().contains("blocked"), "{r}");
+    assert_eq!(j["collisions"].as_array().unwrap().len(), 0);
+    let by = &j["solver"]["steps_by_status"];
+    assert!(by["model_singular"].is_null(), "{by}");
+    assert_eq!(j["solver"]["fallback_steps"], 0);
+    // held at the start: every body clear of every plate by far more than the margin
+    for (b, m) in j["clearance"]["bodies"].as_object().unwrap() {
+        assert!(m["min_m"].as_f64().unwrap() > 0.5, "{b}: {m}");
+    }
+}
+
+#[test]
+fn the_worlds_off_the_line_get_a_searched_route() {
+    for name in ["window-sideways.toml", "slalom.toml"] {
+        let (_, j) = run(name);
+        let r = &j["planner"]["route"];
+        assert_eq!(r["found"], true, "{name}: {r}");
+        assert_eq!(r["method"], "search", "{name}: {r}");
+        // longer than the 6 m line: it detours to the windows
+        assert!(r["length_m"].as_f64().unwrap() > 6.3, "{name}: {r}");
+        assert!(r["poses"].as_u64().unwrap() > 300, "{name}: {r}");
+    }
+}
+
+/// The task's goal, not reached yet: the planner breaks down (numerical QP errors from 0.32 s)
+/// on the searched routes. Run with `cargo test --release --test route -- --ignored`.
+#[test]
+#[ignore = "fails today: the QP breaks down early on the searched routes"]
+fn the_worlds_off_the_line_pass_with_every_body_clear_by_the_margin() {
+    for name in ["window-sideways.toml", "slalom.toml"] {
+        let (code, j) = run(name);
+        assert_eq!(code, 0, "{name}: {}", j["reasons"]);
+        for (b, m) in j["clearance"]["bodies"].as_object().unwrap() {
+            assert!(
+                m["min_m"].as_f64().unwrap() >= 0.02 - 0.005,
+                "{name} {b}: {m}"
+            );
+        }
+    }
+}

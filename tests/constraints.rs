@@ -184,10 +184,12 @@ fn a_world_that_no_plan_can_pass_fails_under_both_planners() {
             .filter(|c| c["passed"] == false)
             .map(|c| c["name"].as_str().unwrap())
             .collect();
-        assert!(failed.contains(&"collisions"), "{method}: {failed:?}");
         if method == "constraints" {
-            // to get through it reels the load into the box: the audit catches that too
-            assert!(failed.contains(&"self_collision"), "{failed:?}");
+            // no route through the plates: it holds a hover at the start and misses the goal
+            assert_eq!(failed, ["goal"], "{failed:?}");
+            assert_eq!(rep["planner"]["route"]["method"], "none");
+        } else {
+            assert!(failed.contains(&"collisions"), "{method}: {failed:?}");
         }
     }
 }

@@ -7,7 +7,15 @@
 use std::path::Path;
 
 const STAGES: [&str; 9] = [
-    "provenance", "model", "world", "ocp", "solver", "sim", "report", "sweep", "bench",
+    "provenance",
+    "model",
+    "world",
+    "ocp",
+    "solver",
+    "sim",
+    "report",
+    "sweep",
+    "bench",
 ];
 
 fn files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {

@@ -26,7 +26,7 @@
 //! Optional soft rows bound the tilt (`cos roll cos pitch >= cos tilt_max`) and the body rates.
 
 use crate::model::{NU, NX, State, idx, rotation};
-use crate::world::{Plate, World};
+use crate::world::{Body, Plate, World};
 use nalgebra::{SMatrix, SVector};
 use parry3d_f64::math::{Pose, Vector};
 use parry3d_f64::query;
@@ -213,21 +213,21 @@ impl Collision {
         // the quadrotor's
         let mid: [f64; 3] = std::array::from_fn(|i| 0.5 * (ps.load[i] + ps.q[i]));
         let poses = [
-            route.pose_for(&ps.load, 0.0),
-            route.pose_for(&mid, 0.5),
             route.pose_for(&ps.q, 1.0),
+            route.pose_for(&mid, 0.5),
+            route.pose_for(&ps.load, 0.0),
         ];
         // the plan's own supports along each face's normal (the box rotated)
-        let own = |body: usize, a: usize, sg: f64| match body {
-            0 => sg * ps.load[a] - self.load.radius,
-            1 => (sg * ps.load[a]).min(sg * ps.q[a]) - self.cable_radius,
-            _ => sg * ps.q[a] - (0..3).map(|j| ps.r[a][j].abs() * bh[j]).sum::<f64>(),
+        let own = |body: Body, a: usize, sg: f64| match body {
+            Body::Load => sg * ps.load[a] - self.load.radius,
+            Body::Cable => (sg * ps.load[a]).min(sg * ps.q[a]) - self.cable_radius,
+            Body::Quadrotor => sg * ps.q[a] - (0..3).map(|j| ps.r[a][j].abs() * bh[j]).sum::<f64>(),
         };
         // the face that both the plan's pose and the route's are farthest beyond, among those
         // the plan is beyond by the margin; if there is none, the face the route is farthest
         // beyond
-        let face = |body: usize| {
-            let (rh, rq) = poses[body];
+        let face = |body: Body| {
+            let (rh, rq) = poses[body.index()];
             let mut best: Option<([f64; 3], f64, f64, f64)> = None;
             for a in 0..3 {
                 for sg in [-1.0, 1.0] {
@@ -236,9 +236,9 @@ impl Collision {
                     let off = sg * c[a] + h[a];
                     // the route pose is vertical and level: supports in closed form
                     let route_sup = match body {
-                        0 => sg * rh[a] - self.load.radius,
-                        1 => (sg * rh[a]).min(sg * rq[a]) - self.cable_radius,
-                        _ => sg * rq[a] - bh[a],
+                        Body::Load => sg * rh[a] - self.load.radius,
+                        Body::Cable => (sg * rh[a]).min(sg * rq[a]) - self.cable_radius,
+                        Body::Quadrotor => sg * rq[a] - bh[a],
                     } - off;
                     let plan_sup = own(body, a, sg) - off;
                     // a face the plan is beyond by the margin counts with the route's; near an
@@ -256,7 +256,7 @@ impl Collision {
             best.filter(|b| b.3 <= self.activation + self.margin)
                 .map(|(n, off, ..)| (n, off))
         };
-        let (ball, cable, boxp) = (face(0), face(1), face(2));
+        let (ball, cable, boxp) = (face(Body::Load), face(Body::Cable), face(Body::Quadrotor));
         // f(x) = n' y(x) - c - m >= 0 as the row g = -df/dx, bound f
         let point_row = |n: &[f64; 3], c: f64, y: &[f64; 3], at_quad: bool, extra: f64| {
             let mut g = SVector::<f64, NX>::zeros();
@@ -320,9 +320,9 @@ impl Collision {
             + if self.rate.is_some() { 6 } else { 0 }
     }
 
-    /// Linearized signed distance of body `b` (0 box, 1 cable, 2 load) to plate `pi` at `t`,
-    /// or `None` when the pair is beyond the activation distance.
-    fn body_plate(&self, x: &State, ps: &Pose3, b: usize, pi: usize, t: f64) -> Option<Lin> {
+    /// Linearized signed distance of body `b` to plate `pi` at `t`, or `None` when the pair is
+    /// beyond the activation distance.
+    fn body_plate(&self, x: &State, ps: &Pose3, b: Body, pi: usize, t: f64) -> Option<Lin> {
         self.body_plate_within(x, ps, b, pi, t, self.activation)
     }
 
@@ -331,7 +331,7 @@ impl Collision {
         &self,
         x: &State,
         ps: &Pose3,
-        b: usize,
+        b: Body,
         pi: usize,
         t: f64,
         reach: f64,
@@ -341,12 +341,12 @@ impl Collision {
         let l = x[idx::L];
         // bounding spheres first: no query for a pair that is far apart
         let (center, radius) = match b {
-            0 => (ps.q, self.body_radius),
-            1 => (
+            Body::Quadrotor => (ps.q, self.body_radius),
+            Body::Cable => (
                 std::array::from_fn(|i| 0.5 * (ps.q[i] + ps.load[i])),
                 0.5 * l.abs() + self.cable_radius,
             ),
-            _ => (ps.load, self.load.radius),
+            Body::Load => (ps.load, self.load.radius),
         };
         let dc = [center[0] - c[0], center[1] - c[1], center[2] - c[2]];
         if dot(&dc, &dc).sqrt() - radius - self.plate_radius[pi] > reach + self.margin {
@@ -355,12 +355,12 @@ impl Collision {
         let pp = Pose::from_translation(v(c));
         let shape = &self.plate_shapes[pi];
         let contact = match b {
-            0 => query::contact(&ps.quad, &self.body, &pp, shape, f64::MAX),
-            1 => {
+            Body::Quadrotor => query::contact(&ps.quad, &self.body, &pp, shape, f64::MAX),
+            Body::Cable => {
                 let cap = Capsule::new(v(ps.q), v(ps.load), self.cable_radius);
                 query::contact(&Pose::IDENTITY, &cap, &pp, shape, f64::MAX)
             }
-            _ => query::contact(
+            Body::Load => query::contact(
                 &Pose::from_translation(v(ps.load)),
                 &self.load,
                 &pp,
@@ -377,8 +377,8 @@ impl Collision {
         let mut g = SVector::<f64, NX>::zeros();
         // the witness's motion: dw/dx_L = I always; the quadrotor end carries -(1 - s)(L dp + p dL)
         let s_from_quad = match b {
-            0 => 0.0,
-            1 => {
+            Body::Quadrotor => 0.0,
+            Body::Cable => {
                 let ab = [
                     ps.load[0] - ps.q[0],
                     ps.load[1] - ps.q[1],
@@ -392,7 +392,7 @@ impl Collision {
                     1.0
                 }
             }
-            _ => 1.0,
+            Body::Load => 1.0,
         };
         let p = [x[3], x[4], x[5]];
         for i in 0..3 {
@@ -400,7 +400,7 @@ impl Collision {
             g[idx::P + i] = -(1.0 - s_from_quad) * l * n[i];
         }
         g[idx::L] = -(1.0 - s_from_quad) * dot(&p, &n);
-        if b == 0 {
+        if b == Body::Quadrotor {
             let bl = ps.body_frame(&w);
             let dr = rotation_derivatives(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
             for (a, m) in dr.iter().enumerate() {
@@ -532,9 +532,9 @@ impl Collision {
                 None => {
                     // TrajOpt's linearization at the plan itself
                     for pi in 0..self.plates.len() {
-                        for body in 0..3 {
+                        for body in Body::ALL {
                             if let Some(lin) = self.body_plate(&xs, &ps, body, pi, t) {
-                                put(base + ROWS_PER_PLATE * pi + body, lin);
+                                put(base + ROWS_PER_PLATE * pi + body.index(), lin);
                             }
                         }
                     }
@@ -577,7 +577,7 @@ impl Collision {
         let ps = Pose3::of(x);
         let mut out = [f64::INFINITY; 4];
         for pi in 0..self.plates.len() {
-            for (b, o) in out.iter_mut().enumerate().take(3) {
+            for (b, o) in Body::ALL.into_iter().zip(out.iter_mut()) {
                 if let Some(l) = self.body_plate_within(x, &ps, b, pi, t, f64::INFINITY) {
                     *o = o.min(l.d);
                 }
@@ -645,7 +645,7 @@ mod tests {
         let ps = Pose3::of(&x);
         let mut checked = 0;
         for pi in 0..2 {
-            for b in 0..3 {
+            for b in Body::ALL {
                 let lin = c.body_plate(&x, &ps, b, pi, 0.0).unwrap();
                 for j in [
                     0,
@@ -667,7 +667,7 @@ mod tests {
                     let fd = (dp - dm) / 2e-6;
                     assert!(
                         (fd + lin.g[j]).abs() < 1e-5,
-                        "plate {pi} body {b} state {j}: fd {fd} vs {}",
+                        "plate {pi} body {b:?} state {j}: fd {fd} vs {}",
                         lin.g[j]
                     );
                     checked += 1;

@@ -171,6 +171,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
                 "tolerance": gate::SLACK_TOLERANCE,
             },
             "steps_by_status": by_status,
+            "shift_held_steps": r.samples.iter().filter(|s| s.info.shift_held).count(),
             "qp_iterations": Stats::of(&qp_it),
             "sqp_iterations": Stats::of(&sqp_it),
             "step_ms": Stats::of(&step_ms),

@@ -21,7 +21,7 @@ use parry3d_f64::shape::{Ball, Capsule, Cuboid};
 use serde::Serialize;
 
 /// The audited bodies.
-pub const BODY_NAMES: [&str; 3] = ["quadrotor", "cable", "load"];
+pub const BODY_NAMES: [&str; 3] = crate::world::Body::NAMES;
 
 /// The obstacle name of a load-quadrotor contact.
 pub const SELF_OBSTACLE: &str = "quadrotor (self)";

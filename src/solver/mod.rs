@@ -107,6 +107,9 @@ pub struct StepInfo {
     /// Largest slack of the soft stage rows in the last QP's solution (the violation of the
     /// linearized constraints that the plan accepts; 0 without rows).
     pub max_slack: f64,
+    /// The shift could not simulate the plan's new last node (the model was singular there),
+    /// so it holds the previous one: counted in `report.json` (`solver.shift_held_steps`).
+    pub shift_held: bool,
 }
 
 /// All buffers of the SQP, allocated once.
@@ -213,6 +216,7 @@ impl Mpc {
             cost: f64::NAN,
             max_gap: f64::NAN,
             max_slack: 0.0,
+            shift_held: false,
         };
         match self.settings.mode {
             SolverMode::Rti if self.settings.converge_first_step && !self.started => {
@@ -224,7 +228,7 @@ impl Mpc {
         self.started = true;
         let u0 = self.clamped_first_input();
         let t_shift = Instant::now();
-        self.shift();
+        info.shift_held = !self.shift();
         self.backend.shift();
         info.preparation_ms += t_shift.elapsed().as_secs_f64() * 1e3;
         info.time_ms = start.elapsed().as_secs_f64() * 1e3;
@@ -515,7 +519,9 @@ impl Mpc {
     }
 
     /// Shifts the plan by one interval; the new last node is simulated with the last input.
-    fn shift(&mut self) {
+    /// `false` when the model could not simulate the new last node, which then holds the
+    /// previous one.
+    fn shift(&mut self) -> bool {
         let ws = &mut self.ws;
         let n = ws.u.len();
         ws.x.rotate_left(1);
@@ -524,12 +530,15 @@ impl Mpc {
             ws.u[n - 1] = ws.u[n - 2];
         }
         let prev = ws.x[n - 1];
-        ws.x[n] = model::rk4(&self.ocp.params, &prev, &ws.u[n - 1], self.ocp.dt).unwrap_or(prev);
+        let next = model::rk4(&self.ocp.params, &prev, &ws.u[n - 1], self.ocp.dt);
+        let simulated = next.is_ok();
+        ws.x[n] = next.unwrap_or(prev);
         if let Some(r) = &self.ocp.route {
             // the new last node's height and cable length from the route at its progress
             r.pull(&mut ws.x[n]);
         }
         model::project(&mut ws.x[n]);
+        simulated
     }
 }
 

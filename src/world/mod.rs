@@ -22,7 +22,7 @@ pub use schema::*;
 pub use validate::limits;
 use validate::{check_start_clear, resolve_plates, validate};
 
-pub use obstacle::{Axis, Plate, pose_of, quat_of};
+pub use obstacle::{Axis, Body, Plate, pose_of, quat_of};
 
 use crate::model::{Input, Params};
 use std::path::Path;

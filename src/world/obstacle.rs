@@ -190,3 +190,33 @@ mod tests {
         assert_eq!(wall.half_extents(), [0.05, 1.0, 1.0]);
     }
 }
+
+/// The system's three bodies that the plates must clear, in one order everywhere (the audit's
+/// per-body arrays, the constraint rows, the reports): the quadrotor's box, the cable's
+/// capsule, the load's ball.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Body {
+    /// The quadrotor's box (`vehicle.body_size`) at its attitude.
+    Quadrotor,
+    /// The cable: a capsule from the quadrotor's centre to the load's.
+    Cable,
+    /// The load's ball (`vehicle.load_radius`).
+    Load,
+}
+
+impl Body {
+    /// Every body, in their order.
+    pub const ALL: [Body; 3] = [Body::Quadrotor, Body::Cable, Body::Load];
+    /// Their names, in their order.
+    pub const NAMES: [&'static str; 3] = ["quadrotor", "cable", "load"];
+
+    /// Its index into per-body arrays.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// Its name in reports.
+    pub fn name(self) -> &'static str {
+        Self::NAMES[self.index()]
+    }
+}

@@ -146,20 +146,23 @@ impl Shapes<'_> {
         self.clear_by(x, y, z, l, t, self.clearance)
     }
 
-    /// The same, by `need`.
+    /// The same, by `need` (stops at the first plate closer than that).
     fn clear_by(&self, x: f64, y: f64, z: f64, l: f64, t: f64, need: f64) -> bool {
-        for p in self.plates {
-            let c = p.center(t);
-            let h = p.half_extents();
-            let ball = aabb_distance(&[x, y, z], &[0.0; 3], &c, &h) - self.load_radius;
-            let cable = aabb_distance(&[x, y, z + 0.5 * l], &[0.0, 0.0, 0.5 * l], &c, &h)
-                - self.cable_radius;
-            let bx = aabb_distance(&[x, y, z + l], &self.body_half, &c, &h);
-            if ball < need || cable < need || bx < need {
-                return false;
-            }
-        }
-        true
+        self.plates
+            .iter()
+            .all(|p| self.plate_clearance(p, x, y, z, l, t) >= need)
+    }
+
+    /// The smallest clearance of the vertical, level pose's three bodies (the load's ball, the
+    /// cable's capsule, the quadrotor's box above it) to plate `p` at `t` (m).
+    fn plate_clearance(&self, p: &Plate, x: f64, y: f64, z: f64, l: f64, t: f64) -> f64 {
+        let c = p.center(t);
+        let h = p.half_extents();
+        let ball = aabb_distance(&[x, y, z], &[0.0; 3], &c, &h) - self.load_radius;
+        let cable = aabb_distance(&[x, y, z + 0.5 * l], &[0.0, 0.0, 0.5 * l], &c, &h)
+            - self.cable_radius;
+        let bx = aabb_distance(&[x, y, z + l], &self.body_half, &c, &h);
+        ball.min(cable).min(bx)
     }
 }
 
@@ -251,18 +254,10 @@ fn travel(a: &Pose, b: &Pose) -> f64 {
 impl Shapes<'_> {
     /// The smallest clearance of the pose's three bodies to every plate at `t` (m).
     fn distance(&self, p: &Pose, t: f64) -> f64 {
-        let (x, y, z, l) = (p[0], p[1], p[2], p[3]);
-        let mut d = f64::INFINITY;
-        for pl in self.plates {
-            let c = pl.center(t);
-            let h = pl.half_extents();
-            let ball = aabb_distance(&[x, y, z], &[0.0; 3], &c, &h) - self.load_radius;
-            let cable = aabb_distance(&[x, y, z + 0.5 * l], &[0.0, 0.0, 0.5 * l], &c, &h)
-                - self.cable_radius;
-            let bx = aabb_distance(&[x, y, z + l], &self.body_half, &c, &h);
-            d = d.min(ball).min(cable).min(bx);
-        }
-        d
+        self.plates
+            .iter()
+            .map(|pl| self.plate_clearance(pl, p[0], p[1], p[2], p[3], t))
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// Whether the straight piece from `a` to `b` is clear by `need`, checked every

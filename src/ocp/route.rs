@@ -159,8 +159,8 @@ impl Shapes<'_> {
         let c = p.center(t);
         let h = p.half_extents();
         let ball = aabb_distance(&[x, y, z], &[0.0; 3], &c, &h) - self.load_radius;
-        let cable = aabb_distance(&[x, y, z + 0.5 * l], &[0.0, 0.0, 0.5 * l], &c, &h)
-            - self.cable_radius;
+        let cable =
+            aabb_distance(&[x, y, z + 0.5 * l], &[0.0, 0.0, 0.5 * l], &c, &h) - self.cable_radius;
         let bx = aabb_distance(&[x, y, z + l], &self.body_half, &c, &h);
         ball.min(cable).min(bx)
     }

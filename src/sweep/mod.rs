@@ -153,6 +153,25 @@ pub struct Plan {
 
 pub use crate::provenance::fnv_hex;
 
+/// Refuses a dotted `path` that names no field of a world: `value` set there in the resolved
+/// world `base` must not meet the schema's "unknown field" (other errors of the value are the
+/// runs' to report, with their own values).
+pub(crate) fn check_world_field(
+    base: &toml::Value,
+    path: &str,
+    value: toml::Value,
+) -> Result<(), String> {
+    let mut probe = base.clone();
+    set_path(&mut probe, path, value)?;
+    match probe.try_into::<WorldFile>() {
+        Err(e) if e.message().contains("unknown field") => Err(format!(
+            "`{path}` is not a world field: {}",
+            crate::world::user_message(e.message())
+        )),
+        _ => Ok(()),
+    }
+}
+
 /// Most runs in one plan.
 pub const MAX_RUNS: usize = 100_000;
 
@@ -289,24 +308,8 @@ pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> 
         // every path must exist in the resolved base world
         let pf = f(if p.path.is_some() { "path" } else { "paths" });
         for path in &paths {
-            let mut probe = base_value.clone();
-            let current = get_path(&base_value, path);
-            let probe_value = current.unwrap_or(toml::Value::Float(1.0));
-            set_path(&mut probe, path, probe_value).map_err(|m| err(file, text, &pf, m))?;
-            // the schema rejects fields that do not exist (deny_unknown_fields)
-            if let Err(e) = probe.try_into::<WorldFile>() {
-                if e.message().contains("unknown field") {
-                    return Err(err(
-                        file,
-                        text,
-                        &pf,
-                        format!(
-                            "`{path}` is not a world field: {}",
-                            crate::world::user_message(e.message())
-                        ),
-                    ));
-                }
-            }
+            let value = get_path(&base_value, path).unwrap_or(toml::Value::Float(1.0));
+            check_world_field(&base_value, path, value).map_err(|m| err(file, text, &pf, m))?;
         }
         let kinds = [
             p.values.is_some(),

@@ -263,22 +263,8 @@ pub fn load_str(
         let pf = f(if p.path.is_some() { "path" } else { "paths" });
         let current = get_path(&base_value, &paths[0]);
         for path in &paths {
-            let mut probe = base_value.clone();
-            set_path(&mut probe, path, toml::Value::Float(lo))
+            super::super::check_world_field(&base_value, path, toml::Value::Float(lo))
                 .map_err(|m| err(file, text, &pf, m))?;
-            if let Err(e) = probe.try_into::<WorldFile>()
-                && e.message().contains("unknown field")
-            {
-                return Err(err(
-                    file,
-                    text,
-                    &pf,
-                    format!(
-                        "`{path}` is not a world field: {}",
-                        crate::world::user_message(e.message())
-                    ),
-                ));
-            }
         }
         let integer = matches!(current, Some(toml::Value::Integer(_)));
         let nominal = match current {

@@ -1,0 +1,444 @@
+//! The Riccati factorization of the Newton matrix (with the rows' curvature) and the
+//! Newton solve: its right-hand side, backward and forward recursions, slack and multiplier
+//! steps.
+
+use super::super::OcpQp;
+use super::super::kernels::{gemm_acc, gemm_nt_acc, gemv_acc};
+use super::workspace::{RowNewton, SparseColumn, Work};
+use super::{Vu, Vx};
+use crate::model::{NU, NX};
+use crate::ocp::NZ;
+use nalgebra::SMatrix;
+
+/// A row whose barrier curvature `S` is below this adds nothing to the Newton matrix.
+const ROW_CURVATURE_FLOOR: f64 = 1e-10;
+
+/// In-place Cholesky of a small SPD matrix (lower factor); `false` if not positive definite.
+fn cholesky<const D: usize>(a: &mut SMatrix<f64, D, D>) -> bool {
+    for j in 0..D {
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= a[(j, k)] * a[(j, k)];
+        }
+        if d <= 0.0 || !d.is_finite() {
+            return false;
+        }
+        let d = d.sqrt();
+        a[(j, j)] = d;
+        for i in j + 1..D {
+            let mut s = a[(i, j)];
+            for k in 0..j {
+                s -= a[(i, k)] * a[(j, k)];
+            }
+            a[(i, j)] = s / d;
+        }
+        for i in 0..j {
+            a[(i, j)] = 0.0;
+        }
+    }
+    true
+}
+
+/// Solves `L L' x = b` in place.
+fn chol_solve<const D: usize, const C: usize>(l: &SMatrix<f64, D, D>, b: &mut SMatrix<f64, D, C>) {
+    for c in 0..C {
+        for i in 0..D {
+            let mut s = b[(i, c)];
+            for k in 0..i {
+                s -= l[(i, k)] * b[(k, c)];
+            }
+            b[(i, c)] = s / l[(i, i)];
+        }
+        for i in (0..D).rev() {
+            let mut s = b[(i, c)];
+            for k in i + 1..D {
+                s -= l[(k, i)] * b[(k, c)];
+            }
+            b[(i, c)] = s / l[(i, i)];
+        }
+    }
+}
+
+impl Work {
+    /// Riccati factorization with the barrier diagonals; `false` on a non-SPD `Q_uu`.
+    ///
+    /// Per stage, with `P = P_{k+1}`: `M = P [A B]`, `Q_xx = H~_xx + A'M_A`,
+    /// `[Q_xu; Q_uu] = H~_:u + [A B]'M_B` (by columns), `Q_uu = L L'`, `Z' = Q_xu L^-T`,
+    /// `K' = -Z' L^-1` and `P_k = Q_xx - Z'Z` (its lower triangle mirrored). The transposes
+    /// come from [`Work::transpose_dynamics`].
+    pub(super) fn factorize(&mut self, qp: &OcpQp) -> bool {
+        let n = self.n;
+        for k in 0..=n {
+            self.sig_x[k] = nalgebra::zero();
+            if k >= 1 {
+                for &i in &qp.x_bounded {
+                    self.sig_x[k][i] = self.xb.l_lo[k][i] / self.xb.s_lo[k][i]
+                        + self.xb.l_hi[k][i] / self.xb.s_hi[k][i];
+                }
+            }
+            if k < n {
+                self.sig_u[k] = nalgebra::zero();
+                for &j in &qp.u_bounded {
+                    self.sig_u[k][j] = self.ub.l_lo[k][j] / self.ub.s_lo[k][j]
+                        + self.ub.l_hi[k][j] / self.ub.s_hi[k][j];
+                }
+            }
+        }
+        let rows = self.ng > 0;
+        if rows {
+            self.add_row_curvature(qp);
+            self.p[n] = self.hn_eff;
+        } else {
+            self.p[n] = qp.h_n;
+        }
+        for i in 0..NX {
+            self.p[n][(i, i)] += self.sig_x[n][i];
+        }
+        for k in (0..n).rev() {
+            let (a, b) = (&qp.a[k].data.0, &qp.b[k].data.0);
+            let abt = &self.abt[k];
+            let pn = &self.p[k + 1].data.0;
+            // M = P [A B], by columns (a sparse column of A takes a few columns of P)
+            let sparse = &self.sparse[k];
+            let mut ma = [[0.0; NX]; NX];
+            let mut mb = [[0.0; NX]; NU];
+            for ((mj, aj), sc) in ma.iter_mut().zip(a).zip(sparse) {
+                if sc.sparse {
+                    for t in 0..sc.len {
+                        let (r, v) = (sc.rows[t], sc.vals[t]);
+                        for i in 0..NX {
+                            mj[i] += pn[r][i] * v;
+                        }
+                    }
+                } else {
+                    gemv_acc(mj, pn, aj);
+                }
+            }
+            gemm_acc(&mut mb, pn, b);
+            // Q_xx = H_xx + A' M_A (Q_ux is not needed: Z' comes from Q_xu)
+            let h = if rows {
+                &self.h_eff[k].data.0
+            } else {
+                &qp.h[k].data.0
+            };
+            let at = &self.at[k];
+            let mut qxx = [[0.0; NX]; NX];
+            for (j, qj) in qxx.iter_mut().enumerate() {
+                qj.copy_from_slice(&h[j][..NX]);
+                let sc = &sparse[j];
+                if sc.sparse {
+                    // by symmetry, Q e_j = M' A e_j: a few rows of M
+                    for t in 0..sc.len {
+                        let (r, v) = (sc.rows[t], sc.vals[t]);
+                        for i in 0..NX {
+                            qj[i] += ma[i][r] * v;
+                        }
+                    }
+                } else {
+                    gemv_acc(qj, at, &ma[j]);
+                }
+            }
+            // [Q_xu; Q_uu] = H_:u + [A B]' M_B
+            let mut qu: [[f64; NZ]; NU] = h[NX..].try_into().expect("NU columns");
+            gemm_acc(&mut qu, abt, &mb);
+            let mut quu = SMatrix::<f64, NU, NU>::zeros();
+            for j in 0..NU {
+                for i in 0..NU {
+                    quu[(i, j)] = 0.5 * (qu[j][NX + i] + qu[i][NX + j]);
+                }
+                quu[(j, j)] += self.sig_u[k][j];
+            }
+            let mut qxu = [[0.0; NX]; NU];
+            for (d, src) in qxu.iter_mut().zip(qu.iter()) {
+                d.copy_from_slice(&src[..NX]);
+            }
+            if !cholesky(&mut quu) {
+                return false;
+            }
+            // Z' = Q_xu L^-T, column by column
+            let mut zt = [[0.0; NX]; NU];
+            for c in 0..NU {
+                let mut acc = qxu[c];
+                for m in 0..c {
+                    let l = quu[(c, m)];
+                    for i in 0..NX {
+                        acc[i] -= zt[m][i] * l;
+                    }
+                }
+                let inv = 1.0 / quu[(c, c)];
+                for v in &mut acc {
+                    *v *= inv;
+                }
+                zt[c] = acc;
+            }
+            // K' L = -Z', from the last column back
+            let kt = &mut self.k[k].data.0;
+            let mut ktc = [[0.0; NX]; NU];
+            for c in (0..NU).rev() {
+                let mut acc = zt[c];
+                for v in &mut acc {
+                    *v = -*v;
+                }
+                for m in c + 1..NU {
+                    let l = quu[(m, c)];
+                    for i in 0..NX {
+                        acc[i] -= ktc[m][i] * l;
+                    }
+                }
+                let inv = 1.0 / quu[(c, c)];
+                for v in &mut acc {
+                    *v *= inv;
+                }
+                ktc[c] = acc;
+            }
+            for (j, kj) in kt.iter_mut().enumerate() {
+                for (c, kc) in ktc.iter().enumerate() {
+                    kj[c] = kc[j];
+                }
+            }
+            // P_k = Q_xx - Z'Z
+            let mut zn = zt;
+            for col in &mut zn {
+                for v in col {
+                    *v = -*v;
+                }
+            }
+            gemm_nt_acc(&mut qxx, &zt, &zn);
+            // symmetric by construction (the lower triangle mirrored)
+            let pk = &mut self.p[k].data.0;
+            for j in 0..NX {
+                for i in j..NX {
+                    let v = qxx[j][i];
+                    pk[j][i] = v;
+                    pk[i][j] = v;
+                }
+                pk[j][j] += self.sig_x[k][j];
+            }
+            self.quu_l[k] = quu;
+        }
+        true
+    }
+
+    /// `h_eff = H + G' S G` per stage and `hn_eff` at node N (only the x part of its rows).
+    pub(super) fn add_row_curvature(&mut self, qp: &OcpQp) {
+        let n = self.n;
+        for k in 0..=n {
+            // the rows that matter, scaled by sqrt(S): H += W'W on the lower triangle, mirrored
+            let mut m = 0;
+            for r in 0..self.ng {
+                let i = k * self.ng + r;
+                if !qp.gd[i].is_finite() {
+                    continue;
+                }
+                let sv = self.row_newton(i, 0.0, false).curvature;
+                // a row far from active adds nothing the iteration can see (its residuals stay
+                // exact: only the Newton direction is approximate)
+                if !(sv > ROW_CURVATURE_FLOOR) {
+                    continue;
+                }
+                let q = sv.sqrt();
+                let row = &qp.gc[i];
+                let dst = &mut self.g_w[m];
+                for c in 0..NZ {
+                    dst[c] = q * row[c];
+                }
+                m += 1;
+            }
+            let dim = if k < n { NZ } else { NX };
+            let h: &mut [[f64; NZ]] = if k < n {
+                self.h_eff[k] = qp.h[k];
+                &mut self.h_eff[k].data.0
+            } else {
+                self.hn_eff = qp.h_n;
+                // the terminal Hessian is NX x NX: view its columns through the first NX entries
+                self.hn_tmp = [[0.0; NZ]; NX];
+                for (d, s) in self.hn_tmp.iter_mut().zip(self.hn_eff.data.0.iter()) {
+                    d[..NX].copy_from_slice(s);
+                }
+                &mut self.hn_tmp
+            };
+            for c in 0..dim {
+                for rr in c..dim {
+                    let mut acc = 0.0;
+                    for w in &self.g_w[..m] {
+                        acc += w[c] * w[rr];
+                    }
+                    h[c][rr] += acc;
+                    if rr != c {
+                        h[rr][c] += acc;
+                    }
+                }
+            }
+            if k == n {
+                for (d, s) in self.hn_eff.data.0.iter_mut().zip(self.hn_tmp.iter()) {
+                    d.copy_from_slice(&s[..NX]);
+                }
+            }
+        }
+    }
+
+    /// Caches `[A_k B_k]'` (its columns are the rows of `[A_k B_k]`), `A_k'` and the sparse
+    /// columns of `A_k` for one solve.
+    pub(super) fn transpose_dynamics(&mut self, qp: &OcpQp) {
+        for (((t, at), a), b) in self.abt.iter_mut().zip(&mut self.at).zip(&qp.a).zip(&qp.b) {
+            for (c, col) in a.data.0.iter().enumerate() {
+                for (r, &v) in col.iter().enumerate() {
+                    t[r][c] = v;
+                    at[r][c] = v;
+                }
+            }
+            for (c, col) in b.data.0.iter().enumerate() {
+                for (r, &v) in col.iter().enumerate() {
+                    t[r][NX + c] = v;
+                }
+            }
+        }
+        for (sp, a) in self.sparse.iter_mut().zip(&qp.a) {
+            for (sc, col) in sp.iter_mut().zip(&a.data.0) {
+                *sc = SparseColumn::of(col);
+            }
+        }
+    }
+
+    /// Builds the LQ gradient for complementarity targets `rc = target - s l [- ds_aff dl_aff]`,
+    /// solves by the factorization, and recovers slack and multiplier steps.
+    pub(super) fn newton(&mut self, qp: &OcpQp, sigma_mu: f64, corrector: bool) {
+        let n = self.n;
+        // gradient q~ = r_stat - (rc_lo - l_lo r_lo)/s_lo + (rc_hi - l_hi r_hi)/s_hi
+        macro_rules! rhs {
+            ($bx:expr, $k:expr, $i:expr) => {{
+                let bx = &$bx;
+                let mut rc_lo = sigma_mu - bx.s_lo[$k][$i] * bx.l_lo[$k][$i];
+                let mut rc_hi = sigma_mu - bx.s_hi[$k][$i] * bx.l_hi[$k][$i];
+                if corrector {
+                    rc_lo -= bx.ds_lo[$k][$i] * bx.dl_lo[$k][$i];
+                    rc_hi -= bx.ds_hi[$k][$i] * bx.dl_hi[$k][$i];
+                }
+                let add = -(rc_lo - bx.l_lo[$k][$i] * bx.r_lo[$k][$i]) / bx.s_lo[$k][$i]
+                    + (rc_hi - bx.l_hi[$k][$i] * bx.r_hi[$k][$i]) / bx.s_hi[$k][$i];
+                (add, rc_lo, rc_hi)
+            }};
+        }
+        for k in 0..=n {
+            self.q_x[k] = self.rs_x[k];
+            if k >= 1 {
+                for &i in &qp.x_bounded {
+                    self.q_x[k][i] += rhs!(self.xb, k, i).0;
+                }
+            }
+            if k < n {
+                self.q_u[k] = self.rs_u[k];
+                for &j in &qp.u_bounded {
+                    self.q_u[k][j] += rhs!(self.ub, k, j).0;
+                }
+            }
+        }
+        for k in 0..=n {
+            for r in 0..self.ng {
+                let i = k * self.ng + r;
+                if !qp.gd[i].is_finite() {
+                    continue;
+                }
+                let gamma = self.row_newton(i, sigma_mu, corrector).gamma;
+                let row = &qp.gc[i];
+                for j in 0..NX {
+                    self.q_x[k][j] += row[j] * gamma;
+                }
+                if k < n {
+                    for j in 0..NU {
+                        self.q_u[k][j] += row[NX + j] * gamma;
+                    }
+                }
+            }
+        }
+        // backward vector pass; c~ = -r_dyn
+        self.pv[n] = self.q_x[n];
+        for k in (0..n).rev() {
+            let t: Vx = self.pv[k + 1] - self.p[k + 1] * self.r_dyn[k + 1];
+            // [qx; qu] = [q_x; q_u] + [A B]' t
+            let mut q = [0.0; NZ];
+            q[..NX].copy_from_slice(self.q_x[k].as_slice());
+            q[NX..].copy_from_slice(self.q_u[k].as_slice());
+            gemv_acc(&mut q, &self.abt[k], &t.data.0[0]);
+            let qx = Vx::from_column_slice(&q[..NX]);
+            let qu = Vu::from_column_slice(&q[NX..]);
+            let mut kff = -qu;
+            chol_solve(&self.quu_l[k], &mut kff);
+            self.kff[k] = kff;
+            // p_k = q_x + Q_ux' k = q_x + K' q_u
+            let kq: Vx = self.k[k].tr_mul(&qu);
+            self.pv[k] = qx + kq;
+        }
+        // forward pass
+        self.stp_x[0] = -self.r_dyn[0];
+        for k in 0..n {
+            let du = self.k[k] * self.stp_x[k] + self.kff[k];
+            self.stp_u[k] = du;
+            self.stp_x[k + 1] = qp.a[k] * self.stp_x[k] + qp.b[k] * du - self.r_dyn[k + 1];
+        }
+        for k in 0..=n {
+            self.stp_lam[k] = -(self.p[k] * self.stp_x[k] + self.pv[k]);
+        }
+        // slack and multiplier steps
+        for k in 1..=n {
+            for &i in &qp.x_bounded {
+                let (_, rc_lo, rc_hi) = rhs!(self.xb, k, i);
+                let dv = self.stp_x[k][i];
+                let b = &mut self.xb;
+                b.ds_lo[k][i] = dv + b.r_lo[k][i];
+                b.ds_hi[k][i] = -dv + b.r_hi[k][i];
+                b.dl_lo[k][i] = (rc_lo - b.l_lo[k][i] * b.ds_lo[k][i]) / b.s_lo[k][i];
+                b.dl_hi[k][i] = (rc_hi - b.l_hi[k][i] * b.ds_hi[k][i]) / b.s_hi[k][i];
+            }
+        }
+        for k in 0..n {
+            for &j in &qp.u_bounded {
+                let (_, rc_lo, rc_hi) = rhs!(self.ub, k, j);
+                let dv = self.stp_u[k][j];
+                let b = &mut self.ub;
+                b.ds_lo[k][j] = dv + b.r_lo[k][j];
+                b.ds_hi[k][j] = -dv + b.r_hi[k][j];
+                b.dl_lo[k][j] = (rc_lo - b.l_lo[k][j] * b.ds_lo[k][j]) / b.s_lo[k][j];
+                b.dl_hi[k][j] = (rc_hi - b.l_hi[k][j] * b.ds_hi[k][j]) / b.s_hi[k][j];
+            }
+        }
+        // the rows' slack and multiplier steps from G dw
+        for k in 0..=n {
+            for r in 0..self.ng {
+                let i = k * self.ng + r;
+                if !qp.gd[i].is_finite() {
+                    continue;
+                }
+                let RowNewton {
+                    a,
+                    f,
+                    be,
+                    rc_s,
+                    rc_sig,
+                    ..
+                } = self.row_newton(i, sigma_mu, corrector);
+                let (s, l, sig, nu) = (self.g_s[i], self.g_l[i], self.g_sig[i], self.g_nu[i]);
+                // G dw, from the step alone
+                let gdw = {
+                    let row = &qp.gc[i];
+                    let mut v = 0.0;
+                    for j in 0..NX {
+                        v += row[j] * self.stp_x[k][j];
+                    }
+                    if k < n {
+                        for j in 0..NU {
+                            v += row[NX + j] * self.stp_u[k][j];
+                        }
+                    }
+                    v
+                };
+                let dsig = (a + (l / s) * gdw + f) / be;
+                let ds = -self.g_rp[i] - gdw + dsig;
+                self.g_dsig[i] = dsig;
+                self.g_ds[i] = ds;
+                self.g_dl[i] = (rc_s - l * ds) / s;
+                self.g_dnu[i] = (rc_sig - nu * dsig) / sig;
+            }
+        }
+    }
+}

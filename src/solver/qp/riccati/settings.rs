@@ -1,0 +1,48 @@
+//! The interior-point method's settings.
+
+/// Settings of the interior-point method.
+#[derive(Clone, Debug)]
+pub struct RiccatiSettings {
+    /// Iteration cap.
+    pub max_iter: u32,
+    /// Tolerance on the stationarity residual (scaled by `1 + |g|_inf`). The defaults
+    /// (1e-5 / 1e-7 / 1e-7) suit the RTI, whose QP is one Newton step of the NLP: against
+    /// 1e-7 / 1e-9 / 1e-9 they take 2.4 instead of 3.4 iterations per step, and move the applied
+    /// inputs by less than 1 % of the RTI's own distance from converged SQP (the cross-check in
+    /// `tests/backends.rs` asserts it).
+    pub tol_stat: f64,
+    /// Tolerance on the equality residual.
+    pub tol_eq: f64,
+    /// Tolerance on the mean complementarity `mu`.
+    pub tol_comp: f64,
+    /// Fraction of the step to the boundary.
+    pub step_fraction: f64,
+    /// Start from the last solution's multipliers (shifted by one stage after the controller's
+    /// shift), with slacks and bound multipliers floored at `warm_floor`.
+    pub warm_start: bool,
+    /// Floor of warm-started slacks and bound multipliers.
+    pub warm_floor: f64,
+    /// Start cold instead when a row on is violated by more than this at `dw = 0` beyond the
+    /// slack kept from the last solution (m, or the row's unit). Measured on the constrained
+    /// worlds: 0.05 keeps paper-fig2 and paper-fig4c at 20 iterations or fewer per step (78-80
+    /// with the retry) and takes fewer in all than 0.01 or 0.02.
+    pub cold_violation: f64,
+}
+
+impl Default for RiccatiSettings {
+    fn default() -> Self {
+        Self {
+            max_iter: 60,
+            tol_stat: 1e-5,
+            tol_eq: 1e-7,
+            tol_comp: 1e-7,
+            step_fraction: 0.995,
+            warm_start: WARM_START_DEFAULT,
+            warm_floor: 1e-2,
+            cold_violation: 0.05,
+        }
+    }
+}
+
+/// Whether the backend warm starts by default (see the README's benchmark for the measurement).
+const WARM_START_DEFAULT: bool = true;

@@ -1,0 +1,268 @@
+//! An iterate's residuals, the step length to the boundary, the mean complementarity after
+//! a step, the step itself, and where the iterations ended.
+
+use super::super::kernels::gemv_acc;
+use super::super::{OcpQp, QpStatus};
+use super::workspace::Work;
+use super::{Vu, Vx};
+use crate::model::{NU, NX};
+use crate::ocp::NZ;
+use nalgebra::SVector;
+
+/// Where the iterations ended.
+pub(super) struct Outcome {
+    pub(super) status: QpStatus,
+    pub(super) iterations: u32,
+    pub(super) stationarity: f64,
+    pub(super) equality: f64,
+    pub(super) mu: f64,
+}
+
+/// Largest step in (0, 1] keeping `v + a dv >= 0` (over the listed indices).
+fn max_step<const D: usize>(
+    v: &[SVector<f64, D>],
+    dv: &[SVector<f64, D>],
+    idx: &[usize],
+    a: &mut f64,
+) {
+    for (vk, dk) in v.iter().zip(dv) {
+        for &i in idx {
+            if dk[i] < 0.0 {
+                *a = a.min(-vk[i] / dk[i]);
+            }
+        }
+    }
+}
+
+impl Work {
+    /// Residuals of the current iterate; returns (stationarity, equality, mu).
+    pub(super) fn residuals(&mut self, qp: &OcpQp) -> (f64, f64, f64) {
+        let n = self.n;
+        let mut rs: f64 = 0.0;
+        let mut re: f64 = 0.0;
+        for k in 0..=n {
+            let mut rx: Vx;
+            if k < n {
+                // [rx; ru] = H [dx; du] + g - [A B]' lam_{k+1}
+                let mut r = qp.g[k].data.0[0];
+                let mut w = [0.0; NZ];
+                w[..NX].copy_from_slice(self.dx[k].as_slice());
+                w[NX..].copy_from_slice(self.du[k].as_slice());
+                gemv_acc(&mut r, &qp.h[k].data.0, &w);
+                let mut lam_n = self.lam[k + 1].data.0[0];
+                for v in &mut lam_n {
+                    *v = -*v;
+                }
+                gemv_acc(&mut r, &self.abt[k], &lam_n);
+                rx = Vx::from_column_slice(&r[..NX]);
+                let mut ru = Vu::from_column_slice(&r[NX..]);
+                for &j in &qp.u_bounded {
+                    ru[j] += self.ub.l_hi[k][j] - self.ub.l_lo[k][j];
+                    let v = self.du[k][j];
+                    self.ub.r_lo[k][j] = v - qp.u_lo[k][j] - self.ub.s_lo[k][j];
+                    self.ub.r_hi[k][j] = qp.u_hi[k][j] - v - self.ub.s_hi[k][j];
+                    re = re
+                        .max(self.ub.r_lo[k][j].abs())
+                        .max(self.ub.r_hi[k][j].abs());
+                }
+                self.rs_u[k] = ru;
+                let d = self.dx[k + 1] - qp.a[k] * self.dx[k] - qp.b[k] * self.du[k] - qp.c[k];
+                re = re.max(d.amax());
+                self.r_dyn[k + 1] = d;
+            } else {
+                rx = qp.h_n * self.dx[n] + qp.g_n;
+            }
+            rx += self.lam[k];
+            if k >= 1 {
+                for &i in &qp.x_bounded {
+                    rx[i] += self.xb.l_hi[k][i] - self.xb.l_lo[k][i];
+                    let v = self.dx[k][i];
+                    self.xb.r_lo[k][i] = v - qp.x_lo[k][i] - self.xb.s_lo[k][i];
+                    self.xb.r_hi[k][i] = qp.x_hi[k][i] - v - self.xb.s_hi[k][i];
+                    re = re
+                        .max(self.xb.r_lo[k][i].abs())
+                        .max(self.xb.r_hi[k][i].abs());
+                }
+            }
+            self.rs_x[k] = rx;
+        }
+        if self.ng > 0 {
+            re = re.max(self.row_residuals(qp));
+        }
+        for k in 0..=n {
+            rs = rs.max(self.rs_x[k].amax());
+            if k < n {
+                rs = rs.max(self.rs_u[k].amax());
+            }
+        }
+        for (k, r) in self.g_rsig.iter().enumerate() {
+            if qp.gd[k].is_finite() {
+                rs = rs.max(r.abs());
+            }
+        }
+        self.r_dyn[0] = self.dx[0] - qp.x0;
+        re = re.max(self.r_dyn[0].amax());
+        let (mut sum, mut m) = (0.0, 0usize);
+        for k in 1..=n {
+            for &i in &qp.x_bounded {
+                sum += self.xb.s_lo[k][i] * self.xb.l_lo[k][i]
+                    + self.xb.s_hi[k][i] * self.xb.l_hi[k][i];
+                m += 2;
+            }
+        }
+        for k in 0..n {
+            for &j in &qp.u_bounded {
+                sum += self.ub.s_lo[k][j] * self.ub.l_lo[k][j]
+                    + self.ub.s_hi[k][j] * self.ub.l_hi[k][j];
+                m += 2;
+            }
+        }
+        for i in 0..self.g_s.len() {
+            if qp.gd[i].is_finite() {
+                sum += self.g_s[i] * self.g_l[i] + self.g_sig[i] * self.g_nu[i];
+                m += 2;
+            }
+        }
+        (rs, re, if m > 0 { sum / m as f64 } else { 0.0 })
+    }
+
+    /// `G_k [dx; du]` of row `i` (node `k`) at the current iterate.
+    pub(super) fn row_value(&self, qp: &OcpQp, k: usize, i: usize) -> f64 {
+        let row = &qp.gc[i];
+        let mut v = 0.0;
+        for j in 0..NX {
+            v += row[j] * self.dx[k][j];
+        }
+        if k < self.n {
+            for j in 0..NU {
+                v += row[NX + j] * self.du[k][j];
+            }
+        }
+        v
+    }
+
+    /// The rows' part of the residuals: `G' l` into the stationarity residuals, `r_p` and
+    /// `r_sig`; returns the largest `|r_p|`.
+    pub(super) fn row_residuals(&mut self, qp: &OcpQp) -> f64 {
+        let mut re: f64 = 0.0;
+        for k in 0..=self.n {
+            for r in 0..self.ng {
+                let i = k * self.ng + r;
+                if !qp.gd[i].is_finite() {
+                    self.g_rp[i] = 0.0;
+                    self.g_rsig[i] = 0.0;
+                    continue;
+                }
+                let (row, l) = (&qp.gc[i], self.g_l[i]);
+                for j in 0..NX {
+                    self.rs_x[k][j] += row[j] * l;
+                }
+                if k < self.n {
+                    for j in 0..NU {
+                        self.rs_u[k][j] += row[NX + j] * l;
+                    }
+                }
+                let gw = self.row_value(qp, k, i);
+                self.g_rp[i] = gw + self.g_s[i] - self.g_sig[i] - qp.gd[i];
+                self.g_rsig[i] = qp.soft_l1 - l - self.g_nu[i];
+                re = re.max(self.g_rp[i].abs());
+            }
+        }
+        re
+    }
+
+    pub(super) fn step_length(&self, qp: &OcpQp) -> f64 {
+        let mut a: f64 = 1.0;
+        let xs = &qp.x_bounded[..];
+        let us = &qp.u_bounded[..];
+        max_step(&self.xb.s_lo[1..], &self.xb.ds_lo[1..], xs, &mut a);
+        max_step(&self.xb.s_hi[1..], &self.xb.ds_hi[1..], xs, &mut a);
+        max_step(&self.xb.l_lo[1..], &self.xb.dl_lo[1..], xs, &mut a);
+        max_step(&self.xb.l_hi[1..], &self.xb.dl_hi[1..], xs, &mut a);
+        max_step(&self.ub.s_lo, &self.ub.ds_lo, us, &mut a);
+        max_step(&self.ub.s_hi, &self.ub.ds_hi, us, &mut a);
+        max_step(&self.ub.l_lo, &self.ub.dl_lo, us, &mut a);
+        max_step(&self.ub.l_hi, &self.ub.dl_hi, us, &mut a);
+        for i in 0..self.g_s.len() {
+            if qp.gd[i].is_finite() {
+                for (v, d) in [
+                    (self.g_s[i], self.g_ds[i]),
+                    (self.g_l[i], self.g_dl[i]),
+                    (self.g_sig[i], self.g_dsig[i]),
+                    (self.g_nu[i], self.g_dnu[i]),
+                ] {
+                    if d < 0.0 {
+                        a = a.min(-v / d);
+                    }
+                }
+            }
+        }
+        a
+    }
+
+    /// Mean complementarity after a step `a`.
+    pub(super) fn mu_after(&self, qp: &OcpQp, a: f64) -> f64 {
+        let (mut sum, mut m) = (0.0, 0usize);
+        for k in 1..=self.n {
+            for &i in &qp.x_bounded {
+                let b = &self.xb;
+                sum += (b.s_lo[k][i] + a * b.ds_lo[k][i]) * (b.l_lo[k][i] + a * b.dl_lo[k][i]);
+                sum += (b.s_hi[k][i] + a * b.ds_hi[k][i]) * (b.l_hi[k][i] + a * b.dl_hi[k][i]);
+                m += 2;
+            }
+        }
+        for k in 0..self.n {
+            for &j in &qp.u_bounded {
+                let b = &self.ub;
+                sum += (b.s_lo[k][j] + a * b.ds_lo[k][j]) * (b.l_lo[k][j] + a * b.dl_lo[k][j]);
+                sum += (b.s_hi[k][j] + a * b.ds_hi[k][j]) * (b.l_hi[k][j] + a * b.dl_hi[k][j]);
+                m += 2;
+            }
+        }
+        for i in 0..self.g_s.len() {
+            if qp.gd[i].is_finite() {
+                sum += (self.g_s[i] + a * self.g_ds[i]) * (self.g_l[i] + a * self.g_dl[i]);
+                sum += (self.g_sig[i] + a * self.g_dsig[i]) * (self.g_nu[i] + a * self.g_dnu[i]);
+                m += 2;
+            }
+        }
+        if m > 0 { sum / m as f64 } else { 0.0 }
+    }
+
+    pub(super) fn take_step(&mut self, qp: &OcpQp, a: f64) {
+        let n = self.n;
+        for i in 0..self.g_s.len() {
+            if qp.gd[i].is_finite() {
+                self.g_s[i] += a * self.g_ds[i];
+                self.g_l[i] += a * self.g_dl[i];
+                self.g_sig[i] += a * self.g_dsig[i];
+                self.g_nu[i] += a * self.g_dnu[i];
+            }
+        }
+        for k in 0..=n {
+            self.dx[k] += self.stp_x[k] * a;
+            self.lam[k] += self.stp_lam[k] * a;
+            if k < n {
+                self.du[k] += self.stp_u[k] * a;
+            }
+        }
+        for k in 1..=n {
+            for &i in &qp.x_bounded {
+                let b = &mut self.xb;
+                b.s_lo[k][i] += a * b.ds_lo[k][i];
+                b.s_hi[k][i] += a * b.ds_hi[k][i];
+                b.l_lo[k][i] += a * b.dl_lo[k][i];
+                b.l_hi[k][i] += a * b.dl_hi[k][i];
+            }
+        }
+        for k in 0..n {
+            for &j in &qp.u_bounded {
+                let b = &mut self.ub;
+                b.s_lo[k][j] += a * b.ds_lo[k][j];
+                b.s_hi[k][j] += a * b.ds_hi[k][j];
+                b.l_lo[k][j] += a * b.dl_lo[k][j];
+                b.l_hi[k][j] += a * b.dl_hi[k][j];
+            }
+        }
+    }
+}

@@ -1,0 +1,269 @@
+use super::*;
+use crate::ocp::NZ;
+use crate::solver::qp::clarabel::{ClarabelQp, tests::random_qp};
+use crate::solver::qp::kkt_residual;
+
+#[test]
+fn prepare_does_not_read_x0_and_changes_nothing() {
+    let n = 12;
+    let qp = random_qp(n, 5);
+    let mut other = qp.clone();
+    other.x0 = other.x0 * 3.0 + SVector::repeat(0.7);
+    let (mut plain, mut prepared) = (RiccatiQp::new(), RiccatiQp::new());
+    let (mut a, mut b) = (QpSolution::new(n), QpSolution::new(n));
+    // twice: a cold start, then a warm start after a shift
+    for round in 0..2 {
+        let ia = plain.solve(&qp, &mut a);
+        prepared.prepare(&other);
+        let ib = prepared.solve(&qp, &mut b);
+        assert_eq!(ia.status, QpStatus::Solved, "round {round}");
+        assert_eq!(ia.iterations, ib.iterations, "round {round}");
+        for k in 0..n {
+            assert_eq!(a.du[k], b.du[k], "round {round}, du[{k}]");
+            assert_eq!(a.dx[k], b.dx[k], "round {round}, dx[{k}]");
+        }
+        plain.shift();
+        prepared.shift();
+    }
+}
+
+#[test]
+fn warm_start_reaches_the_same_solution_in_fewer_iterations() {
+    let n = 15;
+    let qp = random_qp(n, 11);
+    let mut rq = RiccatiQp::new();
+    rq.settings.tol_comp = 1e-12;
+    let (mut a, mut b) = (QpSolution::new(n), QpSolution::new(n));
+    let cold = rq.solve(&qp, &mut a);
+    // the same QP again (a converged SQP's last iterations look like this): warm
+    let mut qp2 = qp.clone();
+    // the plan moved by the step just taken: bounds and x0 are relative to it
+    for k in 1..=n {
+        qp2.x_lo[k][18] -= a.dx[k][18];
+        qp2.x_hi[k][18] -= a.dx[k][18];
+    }
+    for k in 0..n {
+        for j in [0, 4] {
+            qp2.u_lo[k][j] -= a.du[k][j];
+            qp2.u_hi[k][j] -= a.du[k][j];
+        }
+    }
+    let warm = rq.solve(&qp2, &mut b);
+    let mut cold_rq = RiccatiQp::new();
+    cold_rq.settings.tol_comp = 1e-12;
+    let mut c = QpSolution::new(n);
+    let cold2 = cold_rq.solve(&qp2, &mut c);
+    assert_eq!(
+        (cold.status, warm.status, cold2.status),
+        (QpStatus::Solved, QpStatus::Solved, QpStatus::Solved)
+    );
+    for k in 0..n {
+        assert!((b.du[k] - c.du[k]).amax() < 1e-6, "du[{k}]");
+    }
+    assert!(
+        warm.iterations <= cold2.iterations,
+        "warm {} vs cold {}",
+        warm.iterations,
+        cold2.iterations
+    );
+}
+
+/// `random_qp` with `ng` general soft rows per node: random directions, bounds that make
+/// some rows active, some violated at any price below `rho` (slack > 0), some off.
+fn random_constrained_qp(n: usize, seed: u64, ng: usize, rho: f64) -> OcpQp {
+    let base = random_qp(n, seed);
+    let mut qp =
+        OcpQp::with_constraints(n, base.x_bounded.clone(), base.u_bounded.clone(), ng, rho);
+    qp.h = base.h.clone();
+    qp.g = base.g.clone();
+    qp.h_n = base.h_n;
+    qp.g_n = base.g_n;
+    qp.a = base.a.clone();
+    qp.b = base.b.clone();
+    qp.c = base.c.clone();
+    qp.x0 = base.x0;
+    qp.x_lo = base.x_lo.clone();
+    qp.x_hi = base.x_hi.clone();
+    qp.u_lo = base.u_lo.clone();
+    qp.u_hi = base.u_hi.clone();
+    let mut st = seed.wrapping_mul(7919) + 13;
+    let mut rnd = move || {
+        st = st
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((st >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    };
+    for k in 0..=n {
+        for r in 0..ng {
+            let i = k * ng + r;
+            let mut row = SVector::<f64, NZ>::from_fn(|_, _| rnd());
+            if k == n {
+                for j in NX..NZ {
+                    row[j] = 0.0;
+                }
+            }
+            if k == 0 && r == 0 {
+                // on dx_0 alone, which is fixed: violated by exactly 1 at any price
+                for j in NX..NZ {
+                    row[j] = 0.0;
+                }
+                qp.gc[i] = row;
+                qp.gd[i] = row.fixed_rows::<NX>(0).dot(&qp.x0) - 1.0;
+                continue;
+            }
+            qp.gc[i] = row;
+            // most rows near the unconstrained step's size, a few far off or off
+            let u = rnd();
+            qp.gd[i] = if r == ng - 1 && k % 3 == 0 {
+                f64::INFINITY
+            } else if u < -0.8 {
+                -2.0 // no step of the bounded inputs meets it cheaply: slack
+            } else {
+                0.05 * u
+            };
+        }
+    }
+    qp
+}
+
+#[test]
+fn general_soft_rows_match_clarabel_and_meet_the_kkt_conditions() {
+    for seed in 1..7 {
+        let n = 12;
+        let ng = 1 + (seed as usize % 4);
+        let qp = random_constrained_qp(n, seed, ng, 5.0);
+        let (mut a, mut b) = (QpSolution::new(n), QpSolution::new(n));
+        let mut rq = RiccatiQp::new();
+        rq.settings.tol_comp = 1e-12;
+        rq.settings.tol_stat = 1e-9;
+        let ia = rq.solve(&qp, &mut a);
+        let ib = ClarabelQp::with_tolerance(1e-11).solve(&qp, &mut b);
+        assert_eq!(ia.status, QpStatus::Solved, "seed {seed}");
+        assert_eq!(ib.status, QpStatus::Solved, "seed {seed}");
+        for sol in [&a, &b] {
+            let r = kkt_residual(&qp, sol);
+            assert!(
+                r.stationarity < 1e-6 && r.equality < 1e-8 && r.bounds < 1e-8,
+                "seed {seed}: {r:?}"
+            );
+            assert!(
+                r.dual_sign < 1e-8 && r.complementarity < 1e-6,
+                "seed {seed}: {r:?}"
+            );
+        }
+        // the rows matter: some are active, some take slack
+        assert!(
+            a.mu_g.iter().any(|m| *m > 1e-3),
+            "seed {seed}: no active row"
+        );
+        assert!(
+            (a.slack_g[0] - 1.0).abs() < 1e-8,
+            "seed {seed}: {}",
+            a.slack_g[0]
+        );
+        for k in 0..n {
+            assert!((a.du[k] - b.du[k]).amax() < 1e-6, "seed {seed} du[{k}]");
+            assert!((a.dx[k] - b.dx[k]).amax() < 1e-6, "seed {seed} dx[{k}]");
+        }
+        for i in 0..a.mu_g.len() {
+            assert!(
+                (a.mu_g[i] - b.mu_g[i]).abs() < 1e-5,
+                "seed {seed} mu_g[{i}]"
+            );
+            assert!(
+                (a.slack_g[i] - b.slack_g[i]).abs() < 1e-6,
+                "seed {seed} slack[{i}]"
+            );
+        }
+        // warm: the same QP again after a shift still solves to the same point
+        let mut c = QpSolution::new(n);
+        rq.solve(&qp, &mut c);
+        let ic = rq.solve(&qp, &mut c);
+        assert_eq!(ic.status, QpStatus::Solved);
+        for k in 0..n {
+            assert!(
+                (a.du[k] - c.du[k]).amax() < 1e-6,
+                "seed {seed} warm du[{k}]"
+            );
+        }
+    }
+}
+
+#[test]
+fn rows_far_violated_at_the_warm_start_start_cold_at_once() {
+    let n = 12;
+    let qp = random_constrained_qp(n, 3, 3, 5.0);
+    let mut rq = RiccatiQp::new();
+    let mut a = QpSolution::new(n);
+    assert_eq!(rq.solve(&qp, &mut a).status, QpStatus::Solved);
+    // the same QP with every row on moved 0.3 away: far violated at dw = 0
+    let mut far = qp.clone();
+    for d in far.gd.iter_mut().filter(|d| d.is_finite()) {
+        *d -= 0.3;
+    }
+    let i = rq.solve(&far, &mut a);
+    let cold = RiccatiQp::new().solve(&far, &mut QpSolution::new(n));
+    assert_eq!(i.status, QpStatus::Solved);
+    assert!(!i.warm_started && !i.cold_restart, "{i:?}");
+    assert_eq!(i.iterations, cold.iterations);
+    // no row on violated at dw = 0: warm
+    let mut held = far.clone();
+    for d in held.gd.iter_mut().filter(|d| d.is_finite()) {
+        *d = d.max(0.0);
+    }
+    let near = rq.solve(&held, &mut a);
+    assert!(near.warm_started && !near.cold_restart, "{near:?}");
+}
+
+#[test]
+fn matches_clarabel_on_random_ocp_qps() {
+    for seed in 1..8 {
+        let n = 15;
+        let mut qp = random_qp(n, seed);
+        if seed % 2 == 0 {
+            // the sparse-column path: integrator-like columns, as the model's x_L and v_L
+            for a in &mut qp.a {
+                for j in 0..3 {
+                    a.set_column(j, &SVector::<f64, NX>::from_fn(|i, _| f64::from(i == j)));
+                    let mut c = SVector::<f64, NX>::zeros();
+                    c[9 + j] = 1.0;
+                    c[j] = 0.04;
+                    c[15] = -0.3 * j as f64;
+                    a.set_column(9 + j, &c);
+                }
+            }
+        }
+        let (mut a, mut b) = (QpSolution::new(n), QpSolution::new(n));
+        let mut rq = RiccatiQp::new();
+        rq.settings.tol_comp = 1e-13;
+        let ia = rq.solve(&qp, &mut a);
+        let ib = ClarabelQp::with_tolerance(1e-11).solve(&qp, &mut b);
+        assert_eq!(ia.status, QpStatus::Solved, "seed {seed}");
+        assert_eq!(ib.status, QpStatus::Solved);
+        let r = kkt_residual(&qp, &a);
+        assert!(
+            r.stationarity < 1e-7 && r.equality < 1e-9 && r.bounds < 1e-9,
+            "{r:?}"
+        );
+        assert!(r.dual_sign < 1e-12 && r.complementarity < 1e-8, "{r:?}");
+        let scale =
+            a.dx.iter()
+                .map(|v| v.amax())
+                .chain(a.du.iter().map(|v| v.amax()))
+                .fold(0.0, f64::max);
+        for k in 0..n {
+            assert!(
+                (a.du[k] - b.du[k]).amax() < 1e-6 * scale.max(1.0),
+                "seed {seed} du[{k}] {} vs {} kkt {:?} {:?}",
+                a.du[k],
+                b.du[k],
+                r,
+                kkt_residual(&qp, &b)
+            );
+            assert!(
+                (a.dx[k] - b.dx[k]).amax() < 1e-6 * scale.max(1.0),
+                "seed {seed} dx[{k}]"
+            );
+        }
+    }
+}

@@ -1,0 +1,380 @@
+//! The workspace: the iterate, its residuals, steps and factorization buffers, allocated
+//! once per horizon, and its starting points (cold, warm after a shift).
+
+use super::super::{OcpQp, QpSolution, StageHessian};
+use super::{Mx, Vu, Vx};
+use crate::model::{NU, NX};
+use crate::ocp::NZ;
+use nalgebra::{SMatrix, SVector};
+
+/// A soft row's Newton coefficients (module docs): its curvature `S = b e/(b + e)`, gradient
+/// term `gamma`, and what its slack and multiplier steps need.
+pub(super) struct RowNewton {
+    pub(super) curvature: f64,
+    pub(super) gamma: f64,
+    pub(super) a: f64,
+    pub(super) f: f64,
+    pub(super) be: f64,
+    pub(super) rc_s: f64,
+    pub(super) rc_sig: f64,
+}
+
+/// Floor of the warm-started general-row multipliers.
+const ROW_FLOOR: f64 = 1e-4;
+
+/// Slacks, multipliers and their steps for the bounds of one kind (states or inputs).
+#[derive(Clone, Debug)]
+pub(super) struct Boxes<const D: usize> {
+    pub(super) s_lo: Vec<SVector<f64, D>>,
+    pub(super) s_hi: Vec<SVector<f64, D>>,
+    pub(super) l_lo: Vec<SVector<f64, D>>,
+    pub(super) l_hi: Vec<SVector<f64, D>>,
+    // residuals r_lo = v - lo - s_lo, r_hi = hi - v - s_hi
+    pub(super) r_lo: Vec<SVector<f64, D>>,
+    pub(super) r_hi: Vec<SVector<f64, D>>,
+    pub(super) ds_lo: Vec<SVector<f64, D>>,
+    pub(super) ds_hi: Vec<SVector<f64, D>>,
+    pub(super) dl_lo: Vec<SVector<f64, D>>,
+    pub(super) dl_hi: Vec<SVector<f64, D>>,
+}
+
+impl<const D: usize> Boxes<D> {
+    fn new(n: usize) -> Self {
+        let z = vec![SVector::<f64, D>::zeros(); n];
+        Self {
+            s_lo: z.clone(),
+            s_hi: z.clone(),
+            l_lo: z.clone(),
+            l_hi: z.clone(),
+            r_lo: z.clone(),
+            r_hi: z.clone(),
+            ds_lo: z.clone(),
+            ds_hi: z.clone(),
+            dl_lo: z.clone(),
+            dl_hi: z,
+        }
+    }
+}
+
+/// Columns of `A_k` with at most this many nonzeros are multiplied as sparse.
+const SPARSE_MAX: usize = 3;
+
+/// A column of `A_k` and whether it is sparse. States that only integrate another one (the
+/// model's load position and velocity: `dF/dx_L = [I3; 0]`) make such columns; the
+/// factorization then takes `P A e_j` and, by symmetry, `Q e_j = M' A e_j` from a few rows
+/// instead of full products (about a fifth of its work for the paper's model).
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct SparseColumn {
+    pub(super) sparse: bool,
+    pub(super) len: usize,
+    pub(super) rows: [usize; SPARSE_MAX],
+    pub(super) vals: [f64; SPARSE_MAX],
+}
+
+impl SparseColumn {
+    pub(super) fn of(col: &[f64; NX]) -> Self {
+        // most columns are dense: count first, without branches
+        if col.iter().map(|&v| usize::from(v != 0.0)).sum::<usize>() > SPARSE_MAX {
+            return Self::default();
+        }
+        let mut c = Self {
+            sparse: true,
+            ..Self::default()
+        };
+        for (r, &v) in col.iter().enumerate() {
+            if v != 0.0 {
+                if c.len == SPARSE_MAX {
+                    return Self::default();
+                }
+                c.rows[c.len] = r;
+                c.vals[c.len] = v;
+                c.len += 1;
+            }
+        }
+        c
+    }
+}
+
+/// The workspace, sized for one horizon.
+pub(super) struct Work {
+    pub(super) n: usize,
+    // primal-dual iterate
+    pub(super) dx: Vec<Vx>,
+    pub(super) du: Vec<Vu>,
+    pub(super) lam: Vec<Vx>,
+    pub(super) xb: Boxes<NX>,
+    pub(super) ub: Boxes<NU>,
+    // residuals
+    pub(super) rs_x: Vec<Vx>,
+    pub(super) rs_u: Vec<Vu>,
+    pub(super) r_dyn: Vec<Vx>,
+    // Newton right-hand side and step
+    pub(super) q_x: Vec<Vx>,
+    pub(super) q_u: Vec<Vu>,
+    pub(super) stp_x: Vec<Vx>,
+    pub(super) stp_u: Vec<Vu>,
+    pub(super) stp_lam: Vec<Vx>,
+    // factorization
+    // `[A B]'` for the matrix-vector products and Q's u columns; `A'` (its first 20 rows) for
+    // Q_xx, whose products would otherwise also form the unused Q_ux
+    pub(super) abt: Vec<[[f64; NZ]; NX]>,
+    pub(super) at: Vec<[[f64; NX]; NX]>,
+    pub(super) sparse: Vec<[SparseColumn; NX]>,
+    pub(super) p: Vec<Mx>,
+    pub(super) k: Vec<SMatrix<f64, NU, NX>>,
+    pub(super) quu_l: Vec<SMatrix<f64, NU, NU>>,
+    pub(super) pv: Vec<Vx>,
+    pub(super) kff: Vec<Vu>,
+    // barrier diagonals
+    pub(super) sig_x: Vec<Vx>,
+    pub(super) sig_u: Vec<Vu>,
+    // general soft rows, node-major (`ng` per node): slack, multiplier, l1 slack and its
+    // multiplier; residuals r_p, r_sig; steps
+    pub(super) ng: usize,
+    pub(super) g_s: Vec<f64>,
+    pub(super) g_l: Vec<f64>,
+    pub(super) g_sig: Vec<f64>,
+    pub(super) g_nu: Vec<f64>,
+    pub(super) g_rp: Vec<f64>,
+    pub(super) g_rsig: Vec<f64>,
+    pub(super) g_ds: Vec<f64>,
+    pub(super) g_dl: Vec<f64>,
+    pub(super) g_dsig: Vec<f64>,
+    pub(super) g_dnu: Vec<f64>,
+    // Hessians with `G' S G` added (used only when there are rows), and their scratch
+    pub(super) h_eff: Vec<StageHessian>,
+    pub(super) hn_eff: Mx,
+    pub(super) hn_tmp: [[f64; NZ]; NX],
+    pub(super) g_w: Vec<[f64; NZ]>,
+    // whether the iterate holds a usable previous solution
+    pub(super) warm: bool,
+    // whether this solve started from it
+    pub(super) started_warm: bool,
+    // whether `prepare` left the starting point and its factorization for the next solve
+    pub(super) prepared: bool,
+}
+
+impl Work {
+    pub(super) fn new(n: usize, ng: usize) -> Self {
+        let m = ng * (n + 1);
+        Self {
+            n,
+            ng,
+            g_s: vec![0.0; m],
+            g_l: vec![0.0; m],
+            g_sig: vec![0.0; m],
+            g_nu: vec![0.0; m],
+            g_rp: vec![0.0; m],
+            g_rsig: vec![0.0; m],
+            g_ds: vec![0.0; m],
+            g_dl: vec![0.0; m],
+            g_dsig: vec![0.0; m],
+            g_dnu: vec![0.0; m],
+            h_eff: vec![StageHessian::zeros(); if ng > 0 { n } else { 0 }],
+            hn_eff: Mx::zeros(),
+            hn_tmp: [[0.0; NZ]; NX],
+            g_w: vec![[0.0; NZ]; ng],
+            dx: vec![Vx::zeros(); n + 1],
+            du: vec![Vu::zeros(); n],
+            lam: vec![Vx::zeros(); n + 1],
+            xb: Boxes::new(n + 1),
+            ub: Boxes::new(n),
+            rs_x: vec![Vx::zeros(); n + 1],
+            rs_u: vec![Vu::zeros(); n],
+            r_dyn: vec![Vx::zeros(); n + 1],
+            q_x: vec![Vx::zeros(); n + 1],
+            q_u: vec![Vu::zeros(); n],
+            stp_x: vec![Vx::zeros(); n + 1],
+            stp_u: vec![Vu::zeros(); n],
+            stp_lam: vec![Vx::zeros(); n + 1],
+            abt: vec![[[0.0; NZ]; NX]; n],
+            at: vec![[[0.0; NX]; NX]; n],
+            sparse: vec![[SparseColumn::default(); NX]; n],
+            p: vec![Mx::zeros(); n + 1],
+            k: vec![SMatrix::zeros(); n],
+            quu_l: vec![SMatrix::zeros(); n],
+            pv: vec![Vx::zeros(); n + 1],
+            kff: vec![Vu::zeros(); n],
+            sig_x: vec![Vx::zeros(); n + 1],
+            sig_u: vec![Vu::zeros(); n],
+            warm: false,
+            started_warm: false,
+            prepared: false,
+        }
+    }
+}
+
+impl Work {
+    /// Row `i`'s Newton coefficients for the complementarity target `sigma_mu` (and the
+    /// predictor's steps when `corrector`), see the module docs.
+    pub(super) fn row_newton(&self, i: usize, sigma_mu: f64, corrector: bool) -> RowNewton {
+        let (s, l, sig, nu) = (self.g_s[i], self.g_l[i], self.g_sig[i], self.g_nu[i]);
+        let mut rc_s = sigma_mu - s * l;
+        let mut rc_sig = sigma_mu - sig * nu;
+        if corrector {
+            rc_s -= self.g_ds[i] * self.g_dl[i];
+            rc_sig -= self.g_dsig[i] * self.g_dnu[i];
+        }
+        let (b, e) = (l / s, nu / sig);
+        let a = (rc_s + l * self.g_rp[i]) / s;
+        let f = rc_sig / sig - self.g_rsig[i];
+        let be = b + e;
+        RowNewton {
+            curvature: b * e / be,
+            gamma: (a * e - b * f) / be,
+            a,
+            f,
+            be,
+            rc_s,
+            rc_sig,
+        }
+    }
+
+    /// Rows on whose bound `d` is violated by more than `tol` beyond the slack kept from the
+    /// last solution (rows that switched on, or a plan that jumped).
+    pub(super) fn far_violated_rows(&self, qp: &OcpQp, tol: f64) -> usize {
+        qp.gd
+            .iter()
+            .zip(&self.g_sig)
+            .filter(|(d, sig)| d.is_finite() && **d + **sig < -tol)
+            .count()
+    }
+
+    /// Shifts the stored multipliers by one stage (the last stage keeps its value).
+    pub(super) fn shift(&mut self) {
+        fn rot<T: Copy>(v: &mut [T]) {
+            if v.len() > 1 {
+                v.rotate_left(1);
+                let last = v.len() - 1;
+                v[last] = v[last - 1];
+            }
+        }
+        rot(&mut self.lam);
+        rot(&mut self.xb.l_lo);
+        rot(&mut self.xb.l_hi);
+        rot(&mut self.ub.l_lo);
+        rot(&mut self.ub.l_hi);
+        // the rows, a node (ng entries) at a time
+        let ng = self.ng;
+        for v in [&mut self.g_l, &mut self.g_nu, &mut self.g_sig] {
+            if ng > 0 && v.len() > ng {
+                v.rotate_left(ng);
+                let m = v.len();
+                v.copy_within(m - 2 * ng..m - ng, m - ng);
+            }
+        }
+    }
+
+    /// Warm start: zero primal step (the plan already holds the last step), the stored equality
+    /// multipliers, slacks at the bounds' distances and stored bound multipliers, both floored.
+    pub(super) fn warm_start(&mut self, qp: &OcpQp, floor: f64) {
+        let n = self.n;
+        let rho = qp.soft_l1;
+        for i in 0..self.g_s.len() {
+            if qp.gd[i].is_finite() {
+                // multipliers kept within (0, rho); slacks at the row's distance at dw = 0.
+                // The l1 slack's multiplier is about rho where the row holds, so its slack
+                // starts at a floor scaled by 1/rho: the product sig nu starts near the floor
+                // of the others, not rho times it (2-3 fewer iterations, `quadpulley bench`)
+                let lf = ROW_FLOOR.min(0.5 * rho);
+                self.g_l[i] = self.g_l[i].clamp(lf, (rho - lf).max(0.5 * rho));
+                self.g_nu[i] = (rho - self.g_l[i]).max(lf);
+                self.g_sig[i] = self.g_sig[i].max(floor * ROW_FLOOR / rho.max(1.0));
+                self.g_s[i] = (qp.gd[i] + self.g_sig[i]).max(floor);
+            }
+        }
+        for k in 0..=n {
+            self.dx[k] = nalgebra::zero();
+            if k < n {
+                self.du[k] = nalgebra::zero();
+            }
+        }
+        for k in 1..=n {
+            for &i in &qp.x_bounded {
+                let b = &mut self.xb;
+                b.s_lo[k][i] = (-qp.x_lo[k][i]).max(floor);
+                b.s_hi[k][i] = qp.x_hi[k][i].max(floor);
+                b.l_lo[k][i] = b.l_lo[k][i].max(floor);
+                b.l_hi[k][i] = b.l_hi[k][i].max(floor);
+            }
+        }
+        for k in 0..n {
+            for &j in &qp.u_bounded {
+                let b = &mut self.ub;
+                b.s_lo[k][j] = (-qp.u_lo[k][j]).max(floor);
+                b.s_hi[k][j] = qp.u_hi[k][j].max(floor);
+                b.l_lo[k][j] = b.l_lo[k][j].max(floor);
+                b.l_hi[k][j] = b.l_hi[k][j].max(floor);
+            }
+        }
+    }
+
+    /// Cold start: zero primal and equality multipliers, unit-scale slacks and multipliers.
+    pub(super) fn cold_start(&mut self, qp: &OcpQp) {
+        let n = self.n;
+        for i in 0..self.g_s.len() {
+            if qp.gd[i].is_finite() {
+                self.g_sig[i] = 1.0;
+                self.g_s[i] = (qp.gd[i] + 1.0).max(1.0);
+                self.g_l[i] = 0.5 * qp.soft_l1;
+                self.g_nu[i] = 0.5 * qp.soft_l1;
+            }
+        }
+        for k in 0..=n {
+            self.dx[k] = nalgebra::zero();
+            self.lam[k] = nalgebra::zero();
+            if k < n {
+                self.du[k] = nalgebra::zero();
+            }
+        }
+        for k in 1..=n {
+            for &i in &qp.x_bounded {
+                let b = &mut self.xb;
+                b.s_lo[k][i] = (-qp.x_lo[k][i]).max(1.0);
+                b.s_hi[k][i] = qp.x_hi[k][i].max(1.0);
+                b.l_lo[k][i] = 1.0;
+                b.l_hi[k][i] = 1.0;
+            }
+        }
+        for k in 0..n {
+            for &j in &qp.u_bounded {
+                let b = &mut self.ub;
+                b.s_lo[k][j] = (-qp.u_lo[k][j]).max(1.0);
+                b.s_hi[k][j] = qp.u_hi[k][j].max(1.0);
+                b.l_lo[k][j] = 1.0;
+                b.l_hi[k][j] = 1.0;
+            }
+        }
+    }
+
+    pub(super) fn export(&self, qp: &OcpQp, sol: &mut QpSolution) {
+        let n = self.n;
+        sol.fit(qp);
+        for i in 0..self.g_s.len() {
+            let on = qp.gd[i].is_finite();
+            sol.mu_g[i] = if on { self.g_l[i] } else { 0.0 };
+            sol.slack_g[i] = if on { self.g_sig[i] } else { 0.0 };
+        }
+        for k in 0..=n {
+            sol.dx[k] = self.dx[k];
+            sol.lam[k] = self.lam[k];
+            sol.mu_x_lo[k] = nalgebra::zero();
+            sol.mu_x_hi[k] = nalgebra::zero();
+            if k >= 1 {
+                for &i in &qp.x_bounded {
+                    sol.mu_x_lo[k][i] = self.xb.l_lo[k][i];
+                    sol.mu_x_hi[k][i] = self.xb.l_hi[k][i];
+                }
+            }
+            if k < n {
+                sol.du[k] = self.du[k];
+                sol.mu_u_lo[k] = nalgebra::zero();
+                sol.mu_u_hi[k] = nalgebra::zero();
+                for &j in &qp.u_bounded {
+                    sol.mu_u_lo[k][j] = self.ub.l_lo[k][j];
+                    sol.mu_u_hi[k][j] = self.ub.l_hi[k][j];
+                }
+            }
+        }
+    }
+}

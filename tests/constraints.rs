@@ -4,25 +4,12 @@
 
 mod common;
 
-use common::{bin, fixture, tmp};
+use common::{bin, fixture, tmp, world};
 use quadpulley::ocp::Ocp;
 use quadpulley::sim;
 use quadpulley::solver::qp::{QpSolution, QpSolver, QpStatus, kkt_residual, riccati::RiccatiQp};
 use quadpulley::solver::{self as qsolver, Mpc, qp::clarabel::ClarabelQp};
-use quadpulley::sweep::with_overrides;
-use quadpulley::world::World;
 use std::path::Path;
-
-fn world(name: &str, sets: &[&str]) -> World {
-    let w = World::from_path(
-        &Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("worlds")
-            .join(name),
-    )
-    .unwrap();
-    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    with_overrides(&w, &sets).unwrap()
-}
 
 #[test]
 fn riccati_and_clarabel_agree_on_the_qps_of_the_constrained_rti_loop() {

@@ -4,20 +4,9 @@
 
 mod common;
 
-use common::{bin, fixture, tmp};
+use common::{bin, falsify, fixture, tmp};
 use std::path::Path;
 use std::process::Output;
-
-fn falsify(spec: &Path, out: &Path, extra: &[&str]) -> Output {
-    bin()
-        .arg("falsify")
-        .arg(spec)
-        .arg("--out")
-        .arg(out)
-        .args(extra)
-        .output()
-        .unwrap()
-}
 
 fn text(o: &Output) -> String {
     format!(

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{bin, fixture, tmp};
+use common::{bin, fixture, snapshot, tmp};
 use std::path::{Path, PathBuf};
 use std::process::{Output, Stdio};
 
@@ -34,22 +34,6 @@ fn stderr(o: &Output) -> String {
 }
 
 /// Every file under `d` with its contents.
-fn snapshot(d: &Path) -> Vec<(PathBuf, Vec<u8>)> {
-    let mut v = Vec::new();
-    fn walk(d: &Path, v: &mut Vec<(PathBuf, Vec<u8>)>) {
-        for e in std::fs::read_dir(d).unwrap().flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                walk(&p, v);
-            } else {
-                v.push((p.clone(), std::fs::read(&p).unwrap()));
-            }
-        }
-    }
-    walk(d, &mut v);
-    v.sort();
-    v
-}
 
 fn assert_refused(o: &Output, needle: &str) {
     let e = stderr(o);
@@ -381,19 +365,7 @@ fn a_killed_sweep_resumes_to_the_same_result() {
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let out = root.join("killed");
     let partial = root.join("killed.partial");
-    let killed = common::kill_after_lines(
-        &[
-            os("sweep"),
-            spec.as_os_str(),
-            os("--jobs"),
-            os("1"),
-            os("--out"),
-            out.as_os_str(),
-        ],
-        &partial.join("runs.jsonl.partial"),
-        2,
-        &out,
-    );
+    let killed = common::kill_sweep_after_lines(&spec, &out, 2);
     assert!(
         killed,
         "the sweep always finished before it could be killed"

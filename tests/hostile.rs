@@ -5,24 +5,13 @@
 
 mod common;
 
-use common::{bin, fixture, tmp};
+use common::{bin, falsify, fixture, tmp};
 use std::io::Write;
 use std::path::Path;
 use std::process::{Output, Stdio};
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn falsify(spec: &Path, out: &Path, extra: &[&str]) -> Output {
-    bin()
-        .arg("falsify")
-        .arg(spec)
-        .arg("--out")
-        .arg(out)
-        .args(extra)
-        .output()
-        .unwrap()
 }
 
 #[test]

@@ -1,22 +1,11 @@
 //! The constrained planner in real time: QP iterations per control step, and the deadline
 //! accounting of the closed loop (step time against the control period).
 
+mod common;
+
+use common::world;
 use quadpulley::sim;
 use quadpulley::solver::qp::QpStatus;
-use quadpulley::sweep::with_overrides;
-use quadpulley::world::World;
-use std::path::Path;
-
-fn world(name: &str, sets: &[&str]) -> World {
-    let w = World::from_path(
-        &Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("worlds")
-            .join(name),
-    )
-    .unwrap();
-    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    with_overrides(&w, &sets).unwrap()
-}
 
 /// Steps 1-2 of paper-fig2 under constraints switch on hundreds of rows far violated: a warm
 /// start that ran all 60 iterations before a cold retry took 78 and 76 in all.

@@ -2,7 +2,7 @@
 //! artifacts): names read from them, markers, verdicts and summary targets.
 
 mod common;
-use common::{bin, fixture, tmp};
+use common::{bin, fixture, snapshot, tmp};
 use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::process::Output;
@@ -286,19 +286,7 @@ fn restart_discards_a_killed_sweep_that_finished_runs() {
     let out = r.join("out");
     let partial = r.join("out.partial");
     let spec = fixture("sweep-resume.toml");
-    let killed = common::kill_after_lines(
-        &[
-            os("sweep"),
-            spec.as_os_str(),
-            os("--jobs"),
-            os("1"),
-            os("--out"),
-            out.as_os_str(),
-        ],
-        &partial.join("runs.jsonl.partial"),
-        1,
-        &out,
-    );
+    let killed = common::kill_sweep_after_lines(&spec, &out, 1);
     assert!(
         killed,
         "the sweep always finished before it could be killed"
@@ -398,27 +386,6 @@ fn shard_json_errors_name_the_field_in_the_users_words() {
     std::fs::remove_dir_all(&r).unwrap();
 }
 
-/// Every file under `d` (relative path, contents), for comparing a tree before and after.
-fn tree(d: &Path) -> Vec<(PathBuf, Vec<u8>)> {
-    fn walk(base: &Path, d: &Path, v: &mut Vec<(PathBuf, Vec<u8>)>) {
-        for e in std::fs::read_dir(d).into_iter().flatten().flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                walk(base, &p, v);
-            } else {
-                v.push((
-                    p.strip_prefix(base).unwrap().to_path_buf(),
-                    std::fs::read(&p).unwrap_or_default(),
-                ));
-            }
-        }
-    }
-    let mut v = Vec::new();
-    walk(d, d, &mut v);
-    v.sort();
-    v
-}
-
 /// Shard files mutated at random, as a corrupted or hostile CI artifact would be.
 mod fuzzed_shards {
     use super::*;
@@ -493,8 +460,8 @@ mod fuzzed_shards {
             for (f, m) in &edits {
                 apply(&shard.join(files[*f]), m);
             }
-            let before_user = tree(&user);
-            let before_shard = tree(&shard);
+            let before_user = snapshot(&user);
+            let before_shard = snapshot(&shard);
             let out = r.join("merged");
             let o = merge(&[&shard], &out, &[]);
             let e = stderr(&o);
@@ -505,8 +472,8 @@ mod fuzzed_shards {
             if o.status.code() == Some(2) {
                 prop_assert!(!out.exists(), "a refused merge wrote {}", out.display());
             }
-            prop_assert_eq!(tree(&user), before_user);
-            prop_assert_eq!(tree(&shard), before_shard);
+            prop_assert_eq!(snapshot(&user), before_user);
+            prop_assert_eq!(snapshot(&shard), before_shard);
             // nothing else appeared beside them
             let names: Vec<String> = std::fs::read_dir(&r).unwrap().flatten()
                 .map(|e| e.file_name().to_string_lossy().into_owned()).collect();

@@ -828,6 +828,17 @@ impl Route {
 mod tests {
     use super::*;
 
+    /// The default vehicle's shapes against `w`'s plates, clear by the default 2 cm margin.
+    fn default_shapes(w: &World) -> Shapes<'_> {
+        Shapes {
+            plates: &w.plates,
+            body_half: [0.2, 0.2, 0.05],
+            load_radius: 0.05,
+            cable_radius: w.spec.cable.radius,
+            clearance: 0.02,
+        }
+    }
+
     fn world(ceiling: f64) -> World {
         World::from_str(
             &format!(
@@ -853,13 +864,7 @@ mod tests {
                 );
             }
             // every sample clear of every plate by the margin (the same check, exactly)
-            let sh = Shapes {
-                plates: &w.plates,
-                body_half: [0.2, 0.2, 0.05],
-                load_radius: 0.05,
-                cable_radius: w.spec.cable.radius,
-                clearance: 0.02,
-            };
+            let sh = default_shapes(&w);
             for (i, &[_, _, z, l]) in r.points.iter().enumerate() {
                 let x = 6.0 * i as f64 / (r.points.len() - 1) as f64;
                 assert!(
@@ -925,13 +930,7 @@ mod tests {
         assert_eq!(r.at(0.0), [0.0, 0.0, 1.0, 1.0]);
         assert_eq!(r.at(r.length()), [6.0, 0.0, 1.0, 1.0]);
         // samples at most 2 cm apart (of the poses), clear by the margin, and through the window
-        let sh = Shapes {
-            plates: &w.plates,
-            body_half: [0.2, 0.2, 0.05],
-            load_radius: 0.05,
-            cable_radius: w.spec.cable.radius,
-            clearance: 0.02,
-        };
+        let sh = default_shapes(&w);
         let mut crossed = false;
         for (i, p) in r.points.iter().enumerate() {
             assert!(sh.clear(p[0], p[1], p[2], p[3], 0.0), "sample {i}: {p:?}");

@@ -67,3 +67,68 @@ pub fn skip(test: &str, why: &str) {
         let _ = f.write_all(line.as_bytes());
     }
 }
+
+/// Every file under `d` (its path and contents), sorted: a tree to compare before and after.
+/// A folder that does not exist is empty.
+pub fn snapshot(d: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    fn walk(d: &Path, v: &mut Vec<(PathBuf, Vec<u8>)>) {
+        for e in std::fs::read_dir(d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(&p, v);
+            } else {
+                v.push((p.clone(), std::fs::read(&p).unwrap_or_default()));
+            }
+        }
+    }
+    let mut v = Vec::new();
+    walk(d, &mut v);
+    v.sort();
+    v
+}
+
+/// `sweep SPEC --jobs 1 --out OUT`, killed once its unfinished folder holds `lines` run lines
+/// (see [`kill_after_lines`]).
+pub fn kill_sweep_after_lines(spec: &Path, out: &Path, lines: usize) -> bool {
+    let partial = out.with_file_name(format!(
+        "{}.partial",
+        out.file_name().unwrap().to_string_lossy()
+    ));
+    kill_after_lines(
+        &[
+            "sweep".as_ref(),
+            spec.as_os_str(),
+            "--jobs".as_ref(),
+            "1".as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ],
+        &partial.join("runs.jsonl.partial"),
+        lines,
+        out,
+    )
+}
+
+/// `quadpulley falsify SPEC --out OUT EXTRA...`.
+pub fn falsify(spec: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    bin()
+        .arg("falsify")
+        .arg(spec)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+/// A shipped world of `worlds/` with `--set` overrides.
+pub fn world(name: &str, sets: &[&str]) -> quadpulley::world::World {
+    let w = quadpulley::world::World::from_path(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("worlds")
+            .join(name),
+    )
+    .unwrap();
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    quadpulley::sweep::with_overrides(&w, &sets).unwrap()
+}

@@ -63,7 +63,18 @@ pub struct Ocp {
     /// What the route's planning found (`None` where it did not run: no plates, or the
     /// paper's method).
     pub route_report: Option<route::RouteReport>,
+    /// Whether the cost tracks the route (`mpc.reference = "route"` and a route exists)
+    /// rather than `x_des` at every node.
+    pub tracks_route: bool,
+    /// How far the route's clock is behind the flight's (s): it waits while the vehicle is
+    /// held back ([`Self::pace`]).
+    pub route_lag: f64,
 }
+
+/// Lag of the load behind the route's pose at which the route's clock starts to wait (m).
+const PACE_SLACK_M: f64 = 0.15;
+/// Lag at which the clock stops (m).
+const PACE_STOP_M: f64 = 0.45;
 
 impl Ocp {
     /// The OCP of a world.
@@ -108,9 +119,38 @@ impl Ocp {
             input_hi,
             collision: Collision::from_world(w),
             constraint_penalty: m.constraint_penalty,
+            tracks_route: route.is_some()
+                && m.resolved_reference() == crate::world::Reference::Route,
             route,
             route_report,
+            route_lag: 0.0,
         }
+    }
+
+    /// The state the cost tracks at time `t`: `x_des`, or on a tracked route the route's
+    /// vertical, level pose and its velocities at the route's clock `t - route_lag`
+    /// ([`Route::state_at`]); past the route's end, `x_des` (the goal).
+    pub fn reference(&self, t: f64) -> State {
+        match &self.route {
+            Some(r) if self.tracks_route && t - self.route_lag < r.duration => {
+                r.state_at(t - self.route_lag)
+            }
+            _ => self.x_des,
+        }
+    }
+
+    /// Advances the route's clock after the control step at `t` from the measured state: it
+    /// runs with the flight's while the load is less than [`PACE_SLACK_M`] behind the route's
+    /// pose (in progress along the route), slows linearly beyond, and stops at
+    /// [`PACE_STOP_M`], so that the reference waits for a vehicle held back (by a push, a wind,
+    /// the rows) instead of pulling it across a corner. A vehicle ahead takes back lost time.
+    pub fn pace(&mut self, t: f64, x_hat: &State) {
+        let Some(r) = self.route.as_ref().filter(|_| self.tracks_route) else {
+            return;
+        };
+        let behind = r.arc_at(t - self.route_lag) - r.progress(&[x_hat[0], x_hat[1], x_hat[2]]);
+        let wait = ((behind - PACE_SLACK_M) / (PACE_STOP_M - PACE_SLACK_M)).clamp(-1.0, 1.0);
+        self.route_lag = (self.route_lag + wait * self.dt).max(0.0);
     }
 
     /// General rows per node of the QP (0 without constraints).
@@ -125,8 +165,9 @@ impl Ocp {
 
     /// The stage residual `h_k(x, u)` at time `t` into `out` (length [`Self::stage_residual_len`]).
     pub fn stage_residual<T: Real>(&self, t: f64, x: &State<T>, u: &Input<T>, out: &mut [T]) {
+        let x_ref = self.reference(t);
         for i in 0..NX {
-            out[i] = (x[i] - self.x_des[i]) * self.stage_weights[i].sqrt();
+            out[i] = (x[i] - x_ref[i]) * self.stage_weights[i].sqrt();
         }
         for j in 0..NU {
             out[NX + j] = (u[j] - self.u_des[j]) * self.stage_weights[NX + j].sqrt();
@@ -141,8 +182,9 @@ impl Ocp {
 
     /// Stage cost `1/2 |h_k|^2`.
     pub fn stage_cost(&self, t: f64, x: &State, u: &Input) -> f64 {
+        let x_ref = self.reference(t);
         let track: f64 = (0..NX)
-            .map(|i| self.stage_weights[i] * (x[i] - self.x_des[i]).powi(2))
+            .map(|i| self.stage_weights[i] * (x[i] - x_ref[i]).powi(2))
             .chain((0..NU).map(|j| self.stage_weights[NX + j] * (u[j] - self.u_des[j]).powi(2)))
             .sum();
         let (x_l, p) = ([x[0], x[1], x[2]], [x[3], x[4], x[5]]);
@@ -156,10 +198,11 @@ impl Ocp {
         0.5 * track + 0.5 * self.obstacle_weight * obs
     }
 
-    /// Terminal cost `1/2 |h_N|^2`.
-    pub fn terminal_cost(&self, x: &State) -> f64 {
+    /// Terminal cost `1/2 |h_N|^2` of the last node, at time `t`.
+    pub fn terminal_cost(&self, t: f64, x: &State) -> f64 {
+        let x_ref = self.reference(t);
         0.5 * (0..NX)
-            .map(|i| self.terminal_weights[i] * (x[i] - self.x_des[i]).powi(2))
+            .map(|i| self.terminal_weights[i] * (x[i] - x_ref[i]).powi(2))
             .sum::<f64>()
     }
 
@@ -175,9 +218,10 @@ impl Ocp {
     ) -> f64 {
         *h = nalgebra::zero();
         let mut cost = 0.0;
+        let x_ref = self.reference(t);
         for i in 0..NZ {
             let d = if i < NX {
-                x[i] - self.x_des[i]
+                x[i] - x_ref[i]
             } else {
                 u[i - NX] - self.u_des[i - NX]
             };
@@ -226,19 +270,21 @@ impl Ocp {
         cost
     }
 
-    /// Gauss-Newton model of the terminal cost (exact: it is quadratic).
+    /// Gauss-Newton model of the terminal cost at time `t` (exact: it is quadratic).
     pub fn terminal_gauss_newton(
         &self,
+        t: f64,
         x: &State,
         h: &mut SMatrix<f64, NX, NX>,
         g: &mut SVector<f64, NX>,
     ) -> f64 {
         *h = nalgebra::zero();
+        let x_ref = self.reference(t);
         for i in 0..NX {
             h[(i, i)] = self.terminal_weights[i];
-            g[i] = self.terminal_weights[i] * (x[i] - self.x_des[i]);
+            g[i] = self.terminal_weights[i] * (x[i] - x_ref[i]);
         }
-        self.terminal_cost(x)
+        self.terminal_cost(t, x)
     }
 
     /// Whether input `j` carries a bound.

@@ -91,6 +91,21 @@ pub struct RouteReport {
     pub search_expansions: usize,
 }
 
+/// Cruise speed of the route's clock (m/s of the clock's distance).
+const CRUISE: f64 = 1.0;
+/// Cruise speed the clock may take to end the pass before the flight does (m/s).
+const CRUISE_MAX: f64 = 2.0;
+/// Duration of the clock's smooth start and stop (s).
+const RAMP_S: f64 = 1.2;
+/// Time the pass leaves at the end of the flight to settle at the goal (s).
+const SETTLE_S: f64 = 2.0;
+
+/// Clearance below which the route's clock slows down (m).
+const NEAR_M: f64 = 0.15;
+/// Clearance beyond the margin that the shortcut keeps (m): room for the tracking error and
+/// the tilt, where a straight piece hugging an edge by the margin would leave none.
+const SHORTCUT_BUFFER_M: f64 = 0.04;
+
 /// A pose of the route: load position and cable length.
 pub type Pose = [f64; 4];
 
@@ -106,8 +121,14 @@ pub struct Route {
     length: f64,
     /// Poses at samples evenly spaced in arc length, `i * length / (n - 1)`.
     pub points: Vec<Pose>,
-    /// Time scale of the initial guess: the route's duration (s).
+    /// Duration of the route's clock (s).
     pub duration: f64,
+    /// The clock's cruise speed (m/s of its distance).
+    cruise: f64,
+    /// The clock's distance at each point: cumulative `(x, y, z, L)` distance between the
+    /// points, so that the clock slows where the route climbs or reels (a line route's own
+    /// progress is along `x, y` only).
+    clock: Vec<f64>,
     /// How it was found.
     pub method: RouteMethod,
 }
@@ -528,13 +549,15 @@ impl Route {
             report.search_expansions = found.expansions;
             match found.path {
                 Some(path) => {
-                    let corners = shortcut(&sh, &path, margin + 0.005);
+                    let corners = shortcut(&sh, &path, margin + SHORTCUT_BUFFER_M);
                     route = Some(Self::polyline(corners));
                 }
                 None => report.reason = found.why,
             }
         }
-        if let Some(r) = &route {
+        if let Some(r) = &mut route {
+            r.set_clock(Some(&shapes(margin)));
+            r.retime(w.spec.simulation.t_final);
             report.found = true;
             report.method = r.method;
             report.length_m = r.load_path_length();
@@ -565,14 +588,57 @@ impl Route {
             corner_s,
             length,
             points: Vec::new(),
-            duration: Self::duration_for(length),
+            duration: 0.0,
+            cruise: CRUISE,
+            clock: Vec::new(),
             method: RouteMethod::Search,
         };
         let n = ((length / SPACING).ceil() as usize).max(1) + 1;
         r.points = (0..n)
             .map(|i| r.at(length * i as f64 / (n - 1) as f64))
             .collect();
+        r.set_clock(None);
         r
+    }
+
+    /// The clock's distances of the points and its duration at [`CRUISE`]. With the
+    /// shapes, a piece closer than [`NEAR_M`] to a plate counts up to three times its length, so the
+    /// clock slows down through a window or a tunnel's mouth, where the bodies have the least
+    /// room for a tracking error.
+    fn set_clock(&mut self, shapes: Option<&Shapes>) {
+        let n = self.points.len();
+        let step = self.length / (n - 1).max(1) as f64;
+        let slow = |i: usize| {
+            shapes.map_or(1.0, |sh| {
+                let c = sh.distance(&self.points[i], i as f64 * step / NOMINAL_SPEED);
+                1.0 + 2.0 * (1.0 - c / NEAR_M).clamp(0.0, 1.0)
+            })
+        };
+        let mut acc = 0.0;
+        let mut clock = Vec::with_capacity(n);
+        clock.push(0.0);
+        let mut prev = slow(0);
+        for i in 1..n {
+            let here = slow(i);
+            acc += dist4(&self.points[i - 1], &self.points[i]) * 0.5 * (prev + here);
+            clock.push(acc);
+            prev = here;
+        }
+        self.clock = clock;
+        self.set_cruise(CRUISE);
+    }
+
+    /// The clock at cruise speed `v` (m/s), or slower if the route is too short to reach it
+    /// between the smooth start and stop: `duration = distance / v + RAMP_S`.
+    fn set_cruise(&mut self, v: f64) {
+        let sigma = self.clock_length();
+        self.cruise = v.min(sigma / RAMP_S).max(1e-9);
+        self.duration = sigma / self.cruise + RAMP_S;
+    }
+
+    /// Total distance of the clock (m).
+    fn clock_length(&self) -> f64 {
+        self.clock.last().copied().unwrap_or(0.0)
     }
 
     /// Length of the load's path (m).
@@ -623,7 +689,6 @@ impl Route {
             jz * nl + jl
         };
         let states = nz * nl;
-        let duration = Self::duration_for(length);
         let pos = |i: usize| {
             let f = i as f64 / (n - 1) as f64;
             (a[0] + f * d[0], a[1] + f * d[1], f)
@@ -693,20 +758,28 @@ impl Route {
         // the exact start and goal at the ends
         points[0] = [a[0], a[1], a[2], s.cable_length];
         points[n - 1] = [b[0], b[1], b[2], g.cable_length];
-        Some(Route {
+        let mut r = Route {
             line: Some(([a[0], a[1]], dir)),
             corners: Vec::new(),
             corner_s: Vec::new(),
             length,
             points,
-            duration,
+            duration: 0.0,
+            cruise: CRUISE,
+            clock: Vec::new(),
             method: RouteMethod::Line,
-        })
+        };
+        r.set_clock(None);
+        Some(r)
     }
 
-    /// Duration of a minimum-jerk pass over `length` metres peaking at 1.5 m/s.
-    fn duration_for(length: f64) -> f64 {
-        1.875 * length / 1.5
+    /// Fits the pass into a flight of `t_final` seconds: it ends [`SETTLE_S`] before, at a
+    /// cruise of [`CRUISE_MAX`] at most (a longer route then ends later).
+    fn retime(&mut self, t_final: f64) {
+        if self.duration > t_final - SETTLE_S {
+            let avail = (t_final - SETTLE_S - RAMP_S).max(1e-3);
+            self.set_cruise((self.clock_length() / avail).min(CRUISE_MAX));
+        }
     }
 
     /// The pose (load `x, y, z`, `L`) at arc length `s` (clamped to the ends).
@@ -779,34 +852,47 @@ impl Route {
         ([x, yy, p[2]], [x, yy, p[2] + p[3]])
     }
 
-    /// The guess at time `t`: the vertical, level pose on the route, moving by a
-    /// minimum-jerk profile over [`Route::duration`].
-    pub fn state_at(&self, t: f64) -> State {
-        let tau = (t / self.duration).clamp(0.0, 1.0);
-        let s = self.length * (10.0 * tau.powi(3) - 15.0 * tau.powi(4) + 6.0 * tau.powi(5));
-        let sd = if (0.0..1.0).contains(&tau) {
-            self.length * (30.0 * tau.powi(2) - 60.0 * tau.powi(3) + 30.0 * tau.powi(4))
-                / self.duration
-        } else {
+    /// The clock's distance at time `t`: a cruise at [`Route::cruise`] between a smooth start
+    /// and stop of [`RAMP_S`] each (the speed ramps by the quintic smoothstep
+    /// `S(x) = 10x^3 - 15x^4 + 6x^5`, so that the acceleration is continuous).
+    fn clock_at(&self, t: f64) -> f64 {
+        let (v, ta, total) = (self.cruise, RAMP_S, self.clock_length());
+        let ramp = |x: f64| v * ta * (2.5 * x.powi(4) - 3.0 * x.powi(5) + x.powi(6));
+        if t <= 0.0 {
             0.0
-        };
-        let p = self.at(s);
-        let h = 0.01;
-        let p2 = self.at(s + h);
-        let mut x = crate::model::hanging_state([p[0], p[1], p[2]], p[3]);
-        match self.line {
-            // the line's direction exactly (as before the search existed)
-            Some((_, dir)) => {
-                x[idx::V_L] = sd * dir[0];
-                x[idx::V_L + 1] = sd * dir[1];
-            }
-            None => {
-                x[idx::V_L] = sd * (p2[0] - p[0]) / h;
-                x[idx::V_L + 1] = sd * (p2[1] - p[1]) / h;
-            }
+        } else if t < ta {
+            ramp(t / ta)
+        } else if t < self.duration - ta {
+            0.5 * v * ta + v * (t - ta)
+        } else if t < self.duration {
+            total - ramp((self.duration - t) / ta)
+        } else {
+            total
         }
-        x[idx::V_L + 2] = sd * (p2[2] - p[2]) / h;
-        x[idx::L_DOT] = sd * (p2[3] - p[3]) / h;
+    }
+
+    /// Progress (arc length, m) reached at time `t` of the clock ([`Self::clock_at`]), mapped
+    /// back to the route's progress.
+    pub fn arc_at(&self, t: f64) -> f64 {
+        let sigma = self.clock_at(t);
+        let n = self.points.len();
+        let i = self.clock.partition_point(|&c| c <= sigma).clamp(1, n - 1);
+        let (c0, c1) = (self.clock[i - 1], self.clock[i]);
+        let w = if c1 > c0 { (sigma - c0) / (c1 - c0) } else { 0.0 };
+        self.length * ((i - 1) as f64 + w.clamp(0.0, 1.0)) / (n - 1) as f64
+    }
+
+    /// The route's state at time `t` of its clock: the vertical, level pose, with the
+    /// velocities of the load and of the cable length along it (central differences in time).
+    pub fn state_at(&self, t: f64) -> State {
+        const H: f64 = 1e-3;
+        let p = self.at(self.arc_at(t));
+        let (a, b) = (self.at(self.arc_at(t - H)), self.at(self.arc_at(t + H)));
+        let mut x = crate::model::hanging_state([p[0], p[1], p[2]], p[3]);
+        for i in 0..3 {
+            x[idx::V_L + i] = (b[i] - a[i]) / (2.0 * H);
+        }
+        x[idx::L_DOT] = (b[3] - a[3]) / (2.0 * H);
         x
     }
 

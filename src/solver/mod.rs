@@ -226,6 +226,7 @@ impl Mpc {
             SolverMode::Converged => self.converged(t, x_hat, &mut info),
         }
         self.started = true;
+        self.ocp.pace(t, x_hat);
         let u0 = self.clamped_first_input();
         let t_shift = Instant::now();
         info.shift_held = !self.shift();
@@ -375,7 +376,12 @@ impl Mpc {
                 ws.qp.u_hi[k][j] = ocp.input_hi[j] - ws.u[k][j];
             }
         }
-        cost += ocp.terminal_gauss_newton(&ws.x[n], &mut ws.qp.h_n, &mut ws.qp.g_n);
+        cost += ocp.terminal_gauss_newton(
+            t + n as f64 * ocp.dt,
+            &ws.x[n],
+            &mut ws.qp.h_n,
+            &mut ws.qp.g_n,
+        );
         for k in 0..=n {
             ws.qp.x_lo[k][idx::L] = ocp.length_bounds[0] - ws.x[k][idx::L];
             ws.qp.x_hi[k][idx::L] = ocp.length_bounds[1] - ws.x[k][idx::L];
@@ -491,7 +497,7 @@ impl Mpc {
                 ws.u_trial[k][j] = ws.u[k][j] + alpha * ws.sol.du[k][j];
             }
         }
-        let mut cost = ocp.terminal_cost(&ws.x_trial[n]);
+        let mut cost = ocp.terminal_cost(t + n as f64 * ocp.dt, &ws.x_trial[n]);
         let mut infeas: f64 = (0..NX).map(|i| (ws.x_trial[0][i] - x_hat[i]).abs()).sum();
         for k in 0..n {
             cost += ocp.stage_cost(t + k as f64 * ocp.dt, &ws.x_trial[k], &ws.u_trial[k]);
@@ -515,7 +521,7 @@ impl Mpc {
         (0..n)
             .map(|k| ocp.stage_cost(t + k as f64 * ocp.dt, &self.ws.x[k], &self.ws.u[k]))
             .sum::<f64>()
-            + ocp.terminal_cost(&self.ws.x[n])
+            + ocp.terminal_cost(t + n as f64 * ocp.dt, &self.ws.x[n])
     }
 
     /// Shifts the plan by one interval; the new last node is simulated with the last input.

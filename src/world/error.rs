@@ -84,6 +84,7 @@ pub(crate) const ENUM_FIELDS: &[(&str, &str)] = &[
         "one of `potential`, `constraints`, `both`",
     ),
     ("plant", "`model` or `rapier`"),
+    ("reference", "`goal` or `route`"),
     ("body", "`quadrotor` or `load`"),
     ("normal", "one of `x`, `y`, `z`"),
     (
@@ -389,7 +390,7 @@ fn locate(text: &str, field: &str) -> Option<(usize, usize)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::world::{Axis, ObstacleMethod, PlantKind, PushBody, QpBackend, SolverMode};
+    use crate::world::{Axis, ObstacleMethod, PlantKind, PushBody, QpBackend, Reference, SolverMode};
 
     /// The names serde takes for an enum, read from its own message for a wrong one.
     fn names<T: serde::de::DeserializeOwned>() -> Vec<String> {
@@ -412,6 +413,7 @@ mod tests {
             ("qp", names::<QpBackend>()),
             ("obstacle_method", names::<ObstacleMethod>()),
             ("plant", names::<PlantKind>()),
+            ("reference", names::<Reference>()),
             ("body", names::<PushBody>()),
             ("normal", names::<Axis>()),
         ] {

@@ -239,6 +239,21 @@ pub struct MpcSpec {
     pub activation_distance: f64,
     /// Constraints: the l1 penalty per metre of violation (exact once above the multipliers).
     pub constraint_penalty: f64,
+    /// What the cost tracks: the goal at every node (the paper's), or the route through the
+    /// free space, timed (the constrained method's default). Unset: by the obstacle method.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reference: Option<Reference>,
+}
+
+/// What the planner's cost tracks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Reference {
+    /// The goal state at every node (the paper's eq. 12).
+    Goal,
+    /// The route's pose at the node's time on a minimum-jerk clock that waits for the vehicle
+    /// ([`crate::ocp::Ocp::reference`]); the goal where there is no route.
+    Route,
 }
 
 /// How the planner avoids the plates.
@@ -262,6 +277,18 @@ impl ObstacleMethod {
     /// Whether the plan is constrained on the true shapes.
     pub fn constraints(self) -> bool {
         self != ObstacleMethod::Potential
+    }
+}
+
+impl MpcSpec {
+    /// The reference the cost tracks: as set, else the route for the constrained methods and
+    /// the goal for the paper's.
+    pub fn resolved_reference(&self) -> Reference {
+        self.reference.unwrap_or(if self.obstacle_method.constraints() {
+            Reference::Route
+        } else {
+            Reference::Goal
+        })
     }
 }
 
@@ -295,6 +322,7 @@ impl Default for MpcSpec {
             constraint_samples: 3,
             activation_distance: 0.5,
             constraint_penalty: 1000.0,
+            reference: None,
         }
     }
 }

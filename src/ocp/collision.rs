@@ -121,6 +121,10 @@ impl Pose3 {
 /// Rows per plate and sample: the ball, the cable's two ends, the box.
 const ROWS_PER_PLATE: usize = 4;
 
+/// `|n' R e_i|` below which the box's body axis `i` lies in a face of normal `n` (a kink of
+/// the box's extent along `n`; about 3 degrees).
+const ALIGNED: f64 = 0.05;
+
 /// Ranks a face the plan is already beyond by the margin above every other (m).
 const BEYOND: f64 = 1e3;
 
@@ -304,6 +308,11 @@ impl Collision {
             let e = best.1;
             let y: [f64; 3] = std::array::from_fn(|i| ps.q[i] + dot(&ps.r[i], &e));
             let mut lin = point_row(&n, c, &y, true, 0.0);
+            // the attitude terms at the face's middle along axes in the face (see
+            // `Self::support_witness`)
+            let nb: [f64; 3] = std::array::from_fn(|j| (0..3).map(|i| ps.r[i][j] * n[i]).sum());
+            let e: [f64; 3] =
+                std::array::from_fn(|i| if nb[i].abs() < ALIGNED { 0.0 } else { e[i] });
             let dr = rotation_derivatives(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
             for (a, m) in dr.iter().enumerate() {
                 let dw: [f64; 3] = std::array::from_fn(|i| dot(&m[i], &e));
@@ -401,7 +410,7 @@ impl Collision {
         }
         g[idx::L] = -(1.0 - s_from_quad) * dot(&p, &n);
         if b == Body::Quadrotor {
-            let bl = ps.body_frame(&w);
+            let bl = self.support_witness(ps, &n, &w);
             let dr = rotation_derivatives(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
             for (a, m) in dr.iter().enumerate() {
                 let dw: [f64; 3] = std::array::from_fn(|i| dot(&m[i], &bl));
@@ -409,6 +418,28 @@ impl Collision {
             }
         }
         Some(Lin { d: ct.dist, g })
+    }
+
+    /// The box's body-frame witness for the rows' attitude terms: its support point toward the
+    /// normal, with the coordinates along body axes that lie in the face (`|n' R e_i| <
+    /// ALIGNED`) set to the face's middle. At such a kink of the box's extent `sum_i h_i |n' R
+    /// e_i|` (its minimum over the attitude) parry's witness is any point of the face, often a
+    /// corner, whose attitude derivative claims that turning one way shrinks the extent: the
+    /// plan then yaws and rolls into the edge of a window. The middle gives the kink's
+    /// stationary derivative; off the kink the support point is parry's witness.
+    fn support_witness(&self, ps: &Pose3, n: &[f64; 3], w: &[f64; 3]) -> [f64; 3] {
+        let nb: [f64; 3] = std::array::from_fn(|j| (0..3).map(|i| ps.r[i][j] * n[i]).sum());
+        let wb = ps.body_frame(w);
+        let h = self.body.half_extents;
+        std::array::from_fn(|i| {
+            if nb[i].abs() < ALIGNED {
+                0.0
+            } else if (wb[i] - h[i] * nb[i].signum()).abs() < 1e-6 + 0.5 * h[i] {
+                h[i] * nb[i].signum()
+            } else {
+                wb[i]
+            }
+        })
     }
 
     /// Linearized signed distance of the load's ball to the quadrotor's box.

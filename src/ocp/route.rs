@@ -878,7 +878,11 @@ impl Route {
         let n = self.points.len();
         let i = self.clock.partition_point(|&c| c <= sigma).clamp(1, n - 1);
         let (c0, c1) = (self.clock[i - 1], self.clock[i]);
-        let w = if c1 > c0 { (sigma - c0) / (c1 - c0) } else { 0.0 };
+        let w = if c1 > c0 {
+            (sigma - c0) / (c1 - c0)
+        } else {
+            0.0
+        };
         self.length * ((i - 1) as f64 + w.clamp(0.0, 1.0)) / (n - 1) as f64
     }
 

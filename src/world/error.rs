@@ -390,7 +390,9 @@ fn locate(text: &str, field: &str) -> Option<(usize, usize)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::world::{Axis, ObstacleMethod, PlantKind, PushBody, QpBackend, Reference, SolverMode};
+    use crate::world::{
+        Axis, ObstacleMethod, PlantKind, PushBody, QpBackend, Reference, SolverMode,
+    };
 
     /// The names serde takes for an enum, read from its own message for a wrong one.
     fn names<T: serde::de::DeserializeOwned>() -> Vec<String> {

@@ -284,11 +284,12 @@ impl MpcSpec {
     /// The reference the cost tracks: as set, else the route for the constrained methods and
     /// the goal for the paper's.
     pub fn resolved_reference(&self) -> Reference {
-        self.reference.unwrap_or(if self.obstacle_method.constraints() {
-            Reference::Route
-        } else {
-            Reference::Goal
-        })
+        self.reference
+            .unwrap_or(if self.obstacle_method.constraints() {
+                Reference::Route
+            } else {
+                Reference::Goal
+            })
     }
 }
 

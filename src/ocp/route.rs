@@ -35,8 +35,39 @@ use std::collections::BinaryHeap;
 use std::time::Instant;
 
 /// Grid steps and limits.
-const DZ: f64 = 0.025;
-const DL: f64 = 0.05;
+/// The line's grid: steps in `z_L` and `L` (m) and how many of each one sample may move.
+#[derive(Clone, Copy)]
+struct LineGrid {
+    dz: f64,
+    dl: f64,
+    dz_steps: i64,
+    dl_steps: i64,
+}
+
+impl LineGrid {
+    /// The first try: 2.5 cm in `z_L`, 5 cm in `L`, poses clear by the margin plus half the
+    /// sample spacing plus 5 mm.
+    const COARSE: LineGrid = LineGrid {
+        dz: 0.025,
+        dl: 0.05,
+        dz_steps: 2,
+        dl_steps: 1,
+    };
+    /// Where neither the coarse line nor the search has a way (a tunnel a few centimetres
+    /// taller than the system's stack): 1 cm in both, poses clear by the margin plus
+    /// [`FINE_PAD_M`], the bodies grown horizontally by half the sample spacing (a body moving
+    /// vertically by at most 2 cm between samples cannot skip a plate thicker than 2 cm
+    /// less twice the margin).
+    const FINE: LineGrid = LineGrid {
+        dz: 0.01,
+        dl: 0.01,
+        dz_steps: 2,
+        dl_steps: 3,
+    };
+}
+
+/// The fine line's clearance beyond the margin (m).
+const FINE_PAD_M: f64 = 0.002;
 const SPACING: f64 = 0.02;
 const MAX_SAMPLES: usize = 2_000;
 /// The speed at which the route expects the flight along the line, for moving plates (m/s):
@@ -159,6 +190,9 @@ struct Shapes<'a> {
     load_radius: f64,
     cable_radius: f64,
     clearance: f64,
+    /// Every body's horizontal half extents grown by this (m): the fine line's way of covering
+    /// the motion between its samples without a vertical pad.
+    pad_xy: f64,
 }
 
 impl Shapes<'_> {
@@ -179,10 +213,12 @@ impl Shapes<'_> {
     fn plate_clearance(&self, p: &Plate, x: f64, y: f64, z: f64, l: f64, t: f64) -> f64 {
         let c = p.center(t);
         let h = p.half_extents();
-        let ball = aabb_distance(&[x, y, z], &[0.0; 3], &c, &h) - self.load_radius;
+        let d = self.pad_xy;
+        let ball = aabb_distance(&[x, y, z], &[d, d, 0.0], &c, &h) - self.load_radius;
         let cable =
-            aabb_distance(&[x, y, z + 0.5 * l], &[0.0, 0.0, 0.5 * l], &c, &h) - self.cable_radius;
-        let bx = aabb_distance(&[x, y, z + l], &self.body_half, &c, &h);
+            aabb_distance(&[x, y, z + 0.5 * l], &[d, d, 0.5 * l], &c, &h) - self.cable_radius;
+        let bh = self.body_half;
+        let bx = aabb_distance(&[x, y, z + l], &[bh[0] + d, bh[1] + d, bh[2]], &c, &h);
         ball.min(cable).min(bx)
     }
 }
@@ -516,6 +552,7 @@ impl Route {
             load_radius: vs.load_radius,
             cable_radius: w.spec.cable.radius,
             clearance,
+            pad_xy: 0.0,
         };
         let mut report = RouteReport {
             found: false,
@@ -535,7 +572,11 @@ impl Route {
             ));
             None
         } else {
-            Self::plan_line(w, &shapes(margin + 0.5 * SPACING + 0.005))
+            Self::plan_line(
+                w,
+                &shapes(margin + 0.5 * SPACING + 0.005),
+                &LineGrid::COARSE,
+            )
         };
         if route.is_none() && report.reason.is_none() {
             let (s, g) = (&w.spec.initial, &w.spec.goal);
@@ -553,6 +594,18 @@ impl Route {
                     route = Some(Self::polyline(corners));
                 }
                 None => report.reason = found.why,
+            }
+        }
+        if route.is_none() && l_lo <= w.spec.cable.length_max {
+            // a gap too tight for both grids' pads: the line again on a fine grid, padded
+            // horizontally only (see `LineGrid::FINE`)
+            let fine = Shapes {
+                pad_xy: 0.5 * SPACING,
+                ..shapes(margin + FINE_PAD_M)
+            };
+            if let Some(r) = Self::plan_line(w, &fine, &LineGrid::FINE) {
+                route = Some(r);
+                report.reason = None;
             }
         }
         if let Some(r) = &mut route {
@@ -661,7 +714,13 @@ impl Route {
     }
 
     /// The line's dynamic programme (module docs); `None` where its grid has no way.
-    fn plan_line(w: &World, shapes: &Shapes) -> Option<Route> {
+    fn plan_line(w: &World, shapes: &Shapes, grid: &LineGrid) -> Option<Route> {
+        let LineGrid {
+            dz: step_z,
+            dl: step_l,
+            dz_steps,
+            dl_steps,
+        } = *grid;
         let (s, g) = (&w.spec.initial, &w.spec.goal);
         let (a, b) = (s.load_position, g.load_position);
         let d = [b[0] - a[0], b[1] - a[1]];
@@ -676,16 +735,16 @@ impl Route {
         if l_lo > c.length_max {
             return None;
         }
-        let nl = ((c.length_max - l_lo) / DL).floor() as usize + 1;
+        let nl = ((c.length_max - l_lo) / step_l + 1e-9).floor() as usize + 1;
         let z_lo = a[2].min(b[2]) - 1.0;
         let z_hi = a[2].max(b[2]) + 1.5;
-        let nz = ((z_hi - z_lo) / DZ).ceil() as usize + 1;
-        let zs = |j: usize| z_lo + j as f64 * DZ;
+        let nz = ((z_hi - z_lo) / step_z).ceil() as usize + 1;
+        let zs = |j: usize| z_lo + j as f64 * step_z;
         // lengths from the top: length_max is on the grid (the usual start and goal)
-        let ls = |j: usize| c.length_max - j as f64 * DL;
+        let ls = |j: usize| c.length_max - j as f64 * step_l;
         let nearest = |z: f64, l: f64| {
-            let jz = (((z - z_lo) / DZ).round().max(0.0) as usize).min(nz - 1);
-            let jl = (((c.length_max - l) / DL).round().max(0.0) as usize).min(nl - 1);
+            let jz = (((z - z_lo) / step_z).round().max(0.0) as usize).min(nz - 1);
+            let jl = (((c.length_max - l) / step_l).round().max(0.0) as usize).min(nl - 1);
             jz * nl + jl
         };
         let states = nz * nl;
@@ -715,8 +774,8 @@ impl Route {
                     continue;
                 }
                 let (jz, jl) = ((si / nl) as i64, (si % nl) as i64);
-                for dz in -2i64..=2 {
-                    for dl in -1i64..=1 {
+                for dz in -dz_steps..=dz_steps {
+                    for dl in -dl_steps..=dl_steps {
                         let (z2, l2) = (jz + dz, jl + dl);
                         if z2 < 0 || l2 < 0 || z2 >= nz as i64 || l2 >= nl as i64 {
                             continue;
@@ -730,8 +789,8 @@ impl Route {
                         // that a tunnel is flown through, not under), a little for being short
                         let (zl, ll) = (zs(z2 as usize), ls(l2 as usize));
                         let c1 = c0
-                            + (dz as f64 * DZ).abs()
-                            + (dz as f64 * DZ - dl as f64 * DL).abs()
+                            + (dz as f64 * step_z).abs()
+                            + (dz as f64 * step_z - dl as f64 * step_l).abs()
                             + SPACING * ((zl - z_line).abs() + (zl + ll - q_line).abs())
                             + 1e-3 * (c.length_max - ll);
                         if c1 < next[sj] {
@@ -926,6 +985,7 @@ mod tests {
             load_radius: 0.05,
             cable_radius: w.spec.cable.radius,
             clearance: 0.02,
+            pad_xy: 0.0,
         }
     }
 

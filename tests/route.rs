@@ -59,19 +59,39 @@ fn the_worlds_off_the_line_get_a_searched_route() {
     }
 }
 
-/// The task's goal, not reached yet: the planner breaks down (numerical QP errors from 0.32 s)
-/// on the searched routes. Run with `cargo test --release --test route -- --ignored`.
-#[test]
-#[ignore = "fails today: the QP breaks down early on the searched routes"]
-fn the_worlds_off_the_line_pass_with_every_body_clear_by_the_margin() {
-    for name in ["window-sideways.toml", "slalom.toml"] {
-        let (code, j) = run(name);
-        assert_eq!(code, 0, "{name}: {}", j["reasons"]);
-        for (b, m) in j["clearance"]["bodies"].as_object().unwrap() {
-            assert!(
-                m["min_m"].as_f64().unwrap() >= 0.02 - 0.005,
-                "{name} {b}: {m}"
-            );
-        }
+/// Every world of the kinds passes under ours, every body clear by the margin less
+/// 2 mm (the bar): the detour sideways, the slalom, the tunnel along y, the diagonal
+/// window, the hole in a floor, the sliding door, the window above the line and the 0.30 m
+/// tunnel, each in closed walls (see the worlds' comments).
+fn passes_clear_by_the_margin(name: &str) {
+    let (code, j) = run(name);
+    assert_eq!(code, 0, "{name}: {}", j["reasons"]);
+    assert_eq!(j["planner"]["route"]["found"], true, "{name}");
+    for (b, m) in j["clearance"]["bodies"].as_object().unwrap() {
+        assert!(
+            m["min_m"].as_f64().unwrap() >= 0.02 - 0.002,
+            "{name} {b}: {m}"
+        );
     }
+    assert_eq!(j["solver"]["fallback_steps"], 0, "{name}");
+}
+
+macro_rules! passable {
+    ($($test:ident: $file:literal,)*) => {$(
+        #[test]
+        fn $test() {
+            passes_clear_by_the_margin($file);
+        }
+    )*};
+}
+
+passable! {
+    window_sideways_passes_clear_by_the_margin: "window-sideways.toml",
+    slalom_passes_clear_by_the_margin: "slalom.toml",
+    tunnel_along_y_passes_clear_by_the_margin: "tunnel-along-y.toml",
+    diagonal_window_passes_clear_by_the_margin: "diagonal-window.toml",
+    hole_in_floor_passes_clear_by_the_margin: "hole-in-floor.toml",
+    sliding_door_passes_clear_by_the_margin: "sliding-door.toml",
+    window_above_passes_clear_by_the_margin: "window-above.toml",
+    low_tunnel_30cm_passes_clear_by_the_margin: "low-tunnel-30cm.toml",
 }

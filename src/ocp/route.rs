@@ -156,6 +156,8 @@ pub struct Route {
     pub duration: f64,
     /// The clock's cruise speed (m/s of its distance).
     cruise: f64,
+    /// Whether a line route is on the coarse grid (else the fine).
+    coarse: bool,
     /// The clock's distance at each point: cumulative `(x, y, z, L)` distance between the
     /// points, so that the clock slows where the route climbs or reels (a line route's own
     /// progress is along `x, y` only).
@@ -565,6 +567,7 @@ impl Route {
             search_expansions: 0,
         };
         let l_lo = Self::shortest_cable(w);
+        let nominal = |s: f64| s / NOMINAL_SPEED;
         let mut route = if l_lo > w.spec.cable.length_max {
             report.reason = Some(format!(
                 "the cable cannot be longer than {:.3} m, the system needs at least {l_lo:.3} m to keep the load below the box",
@@ -576,6 +579,7 @@ impl Route {
                 w,
                 &shapes(margin + 0.5 * SPACING + 0.005),
                 &LineGrid::COARSE,
+                &nominal,
             )
         };
         if route.is_none() && report.reason.is_none() {
@@ -603,7 +607,8 @@ impl Route {
                 pad_xy: 0.5 * SPACING,
                 ..shapes(margin + FINE_PAD_M)
             };
-            if let Some(r) = Self::plan_line(w, &fine, &LineGrid::FINE) {
+            if let Some(mut r) = Self::plan_line(w, &fine, &LineGrid::FINE, &nominal) {
+                r.coarse = false;
                 route = Some(r);
                 report.reason = None;
             }
@@ -611,6 +616,36 @@ impl Route {
         if let Some(r) = &mut route {
             r.set_clock(Some(&shapes(margin)));
             r.retime(w.spec.simulation.t_final);
+        }
+        let moving = w
+            .plates
+            .iter()
+            .any(|p| p.velocity.iter().any(|v| *v != 0.0));
+        if let Some(first) = route.as_ref().filter(|r| moving && r.line.is_some()) {
+            // moving plates where the route's own clock, not the nominal speed, gets there:
+            // the line once more on the first route's times
+            let time_of = |s: f64| first.time_at(s);
+            let grid = if first.coarse {
+                LineGrid::COARSE
+            } else {
+                LineGrid::FINE
+            };
+            let sh = if first.coarse {
+                shapes(margin + 0.5 * SPACING + 0.005)
+            } else {
+                Shapes {
+                    pad_xy: 0.5 * SPACING,
+                    ..shapes(margin + FINE_PAD_M)
+                }
+            };
+            if let Some(mut r) = Self::plan_line(w, &sh, &grid, &time_of) {
+                r.coarse = first.coarse;
+                r.set_clock(Some(&shapes(margin)));
+                r.retime(w.spec.simulation.t_final);
+                route = Some(r);
+            }
+        }
+        if let Some(r) = &route {
             report.found = true;
             report.method = r.method;
             report.length_m = r.load_path_length();
@@ -643,6 +678,7 @@ impl Route {
             points: Vec::new(),
             duration: 0.0,
             cruise: CRUISE,
+            coarse: true,
             clock: Vec::new(),
             method: RouteMethod::Search,
         };
@@ -714,7 +750,12 @@ impl Route {
     }
 
     /// The line's dynamic programme (module docs); `None` where its grid has no way.
-    fn plan_line(w: &World, shapes: &Shapes, grid: &LineGrid) -> Option<Route> {
+    fn plan_line(
+        w: &World,
+        shapes: &Shapes,
+        grid: &LineGrid,
+        time_of: &dyn Fn(f64) -> f64,
+    ) -> Option<Route> {
         let LineGrid {
             dz: step_z,
             dl: step_l,
@@ -762,7 +803,7 @@ impl Route {
         for i in 1..n {
             let (x, y, f) = pos(i);
             // moving plates where they are when the flight gets there, at a nominal speed
-            let t = f * length / NOMINAL_SPEED;
+            let t = time_of(f * length);
             let z_line = a[2] + f * (b[2] - a[2]);
             let q_line = z_line + s.cable_length + f * (g.cable_length - s.cable_length);
             for (si, fr) in free.iter_mut().enumerate() {
@@ -825,6 +866,7 @@ impl Route {
             points,
             duration: 0.0,
             cruise: CRUISE,
+            coarse: true,
             clock: Vec::new(),
             method: RouteMethod::Line,
         };
@@ -943,6 +985,24 @@ impl Route {
             0.0
         };
         self.length * ((i - 1) as f64 + w.clamp(0.0, 1.0)) / (n - 1) as f64
+    }
+
+    /// The first time of the clock at which the progress reaches `s` (bisection: the clock
+    /// never runs back).
+    fn time_at(&self, s: f64) -> f64 {
+        let (mut lo, mut hi) = (0.0, self.duration);
+        if self.arc_at(hi) <= s {
+            return hi;
+        }
+        for _ in 0..50 {
+            let mid = 0.5 * (lo + hi);
+            if self.arc_at(mid) < s {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        hi
     }
 
     /// The route's state at time `t` of its clock: the vertical, level pose, with the

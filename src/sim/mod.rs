@@ -284,7 +284,7 @@ pub struct RunResult {
     /// What the route's planning before the flight found (constrained planner with plates).
     pub route: Option<crate::ocp::route::RouteReport>,
     /// Steps whose QP or model broke down, flown on the fallback: the last feasible plan's
-    /// next input, then the hover input.
+    /// next input, then the hover controller ([`crate::solver::fallback::Hover`]).
     pub fallback_steps: usize,
     /// Wall time of the plant (s).
     pub plant_wall_s: f64,
@@ -365,7 +365,6 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
     let mut outcome = RunOutcome::Completed;
     let (mut planner_wall, mut plant_wall) = (0.0, 0.0);
     let (mut fallback_steps, mut broken_run) = (0usize, 0usize);
-    let hover = mpc.ocp.params.hover_input();
     let x0 = plant.measure();
     sensor.record(&x0);
     audit.observe(0.0, &plant.bodies(), h);
@@ -385,14 +384,18 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         let (u, info) = mpc.step(t, &x_hat);
         planner_wall += t0.elapsed().as_secs_f64();
         // where the QP or the model breaks down: the last feasible plan's next input (what
-        // the step returns then, from the shifted plan) once, then the hover input
+        // the step returns then, from the shifted plan) once, then the hover controller
         let u = if matches!(
             info.status,
             StepStatus::QpFailed | StepStatus::ModelSingular
         ) {
             fallback_steps += 1;
             broken_run += 1;
-            if broken_run == 1 { u } else { hover }
+            if broken_run == 1 {
+                u
+            } else {
+                mpc.safe_input(&x_hat)
+            }
         } else {
             broken_run = 0;
             u

@@ -12,6 +12,7 @@
 //! ([`Mpc::step`]), and the per-step [`StepInfo`]. A failed QP or a model singularity is a status
 //! in the info: the plan then falls back to the shifted previous one.
 
+pub mod fallback;
 pub mod qp;
 
 use crate::model::{self, Input, ModelError, NU, NX, Sensitivities, State, idx, rk4_sensitivities};
@@ -135,6 +136,8 @@ pub struct Mpc {
     ws: Workspace,
     merit_mu: f64,
     started: bool,
+    /// The safe action of the current breakdown, if one is under way ([`Mpc::safe_input`]).
+    hover: Option<fallback::Hover>,
 }
 
 impl Mpc {
@@ -177,6 +180,7 @@ impl Mpc {
             ws,
             merit_mu: 0.0,
             started: false,
+            hover: None,
         }
     }
 
@@ -226,6 +230,9 @@ impl Mpc {
             SolverMode::Converged => self.converged(t, x_hat, &mut info),
         }
         self.started = true;
+        if matches!(info.status, StepStatus::Ok | StepStatus::NotConverged) {
+            self.hover = None;
+        }
         self.ocp.pace(t, x_hat);
         let u0 = self.clamped_first_input();
         let t_shift = Instant::now();
@@ -237,6 +244,32 @@ impl Mpc {
             info.feedback_ms = info.time_ms - info.preparation_ms;
         }
         (u0, info)
+    }
+
+    /// The safe action while the planner is broken down: the hover controller
+    /// ([`fallback::Hover`]) holding the quadrotor where the breakdown found it. The plan is
+    /// moved onto the measured state held still, so that the next QP linearizes where the
+    /// vehicle is rather than along a plan it left.
+    pub fn safe_input(&mut self, x_hat: &State) -> Input {
+        let ocp = &self.ocp;
+        let hover = self.hover.get_or_insert_with(|| {
+            fallback::Hover::at(ocp.params.clone(), ocp.input_lo, ocp.input_hi, x_hat)
+        });
+        let u = hover.input(x_hat);
+        let mut still = *x_hat;
+        for i in (idx::V_L..idx::V_L + 9).chain([idx::L_DOT]) {
+            still[i] = 0.0;
+        }
+        model::project(&mut still);
+        let u_hold = ocp.params.hover_input();
+        self.ws.x.iter_mut().for_each(|x| *x = still);
+        self.ws.u.iter_mut().for_each(|v| *v = u_hold);
+        u
+    }
+
+    /// Whether the safe action of [`Self::safe_input`] is flying.
+    pub fn in_fallback(&self) -> bool {
+        self.hover.is_some()
     }
 
     fn clamped_first_input(&self) -> Input {

@@ -140,7 +140,8 @@ impl Collision {
     pub fn from_world(w: &World) -> Option<Self> {
         let m = &w.spec.mpc;
         let shapes = m.obstacle_method.constraints();
-        if !shapes && m.bounds.tilt_rad.is_none() && m.bounds.body_rate_radps.is_none() {
+        let (tilt, rate) = (m.resolved_tilt(), m.resolved_body_rate());
+        if !shapes && tilt.is_none() && rate.is_none() {
             return None;
         }
         let vs = &w.spec.vehicle;
@@ -168,8 +169,8 @@ impl Collision {
             margin: m.safety_margin,
             activation: m.activation_distance,
             samples: m.constraint_samples,
-            tilt_cos: m.bounds.tilt_rad.map(f64::cos),
-            rate: m.bounds.body_rate_radps,
+            tilt_cos: tilt.map(f64::cos),
+            rate,
         })
     }
 
@@ -420,8 +421,8 @@ impl Collision {
         Some(Lin { d: ct.dist, g })
     }
 
-    /// The box's body-frame witness for the rows' attitude terms: its support point toward the
-    /// normal, with the coordinates along body axes that lie in the face (`|n' R e_i| <
+    /// The box's body-frame witness for the rows' attitude terms: against a plate's face, its
+    /// support point toward the normal, with the coordinates along body axes that lie in the face (`|n' R e_i| <
     /// ALIGNED`) set to the face's middle. At such a kink of the box's extent `sum_i h_i |n' R
     /// e_i|` (its minimum over the attitude) parry's witness is any point of the face, often a
     /// corner, whose attitude derivative claims that turning one way shrinks the extent: the
@@ -430,6 +431,12 @@ impl Collision {
     fn support_witness(&self, ps: &Pose3, n: &[f64; 3], w: &[f64; 3]) -> [f64; 3] {
         let nb: [f64; 3] = std::array::from_fn(|j| (0..3).map(|i| ps.r[i][j] * n[i]).sum());
         let wb = ps.body_frame(w);
+        // only against a plate's face (the plates are axis-aligned): against its edge or
+        // corner the witness is a point of an edge of the box, whose place along the edge is
+        // the lever arm of the attitude terms
+        if n.iter().all(|c| c.abs() < 1.0 - 1e-9) {
+            return wb;
+        }
         let h = self.body.half_extents;
         std::array::from_fn(|i| {
             if nb[i].abs() < ALIGNED {
@@ -739,13 +746,16 @@ mod tests {
         let w = world("potential");
         assert!(Collision::from_world(&w).is_none());
         let c = Collision::from_world(&world("both")).unwrap();
-        assert_eq!(c.rows_per_node(), (1 + c.samples) * (4 * 2 + 1));
+        // the shapes' rows at the node and its samples, then the default tilt row and the six
+        // body-rate rows of the constrained methods
+        assert_eq!(c.rows_per_node(), (1 + c.samples) * (4 * 2 + 1) + 1 + 6);
         let mut rows = vec![SVector::<f64, NZ>::zeros(); c.rows_per_node()];
         let mut d = vec![0.0; c.rows_per_node()];
         // node 0 without a next node: nothing to constrain
         c.node_rows(None, 0.0, 0, &state(), None, &mut rows, &mut d);
         assert!(d.iter().all(|v| v.is_infinite()));
         c.node_rows(None, 0.0, 3, &state(), None, &mut rows, &mut d);
-        assert_eq!(d.iter().filter(|v| v.is_finite()).count(), 7);
+        // 7 rows of the shapes, and the tilt row and the six rate rows
+        assert_eq!(d.iter().filter(|v| v.is_finite()).count(), 7 + 7);
     }
 }

@@ -9,7 +9,7 @@
 //! z_d = F / |F|, tilted at most TILT_MAX                 roll_d, pitch_d from z_d at yaw*
 //! f   = F . R e3                                         thrust along the body's z
 //! M   = M_h + I_Q (-k_a (Phi - Phi_d) - k_w Omega)       M_h: the hover moments (the pulley's reaction)
-//! tau = tau_h - k_l Ldot                                 the winch holds the length
+//! tau = tau_h - k_lp (L - L*) - k_l Ldot                 the winch holds the length
 //! ```
 //! clamped to the input bounds. The position loop (2 rad/s) is slow beside the attitude loop
 //! (15 rad/s), so that the swinging load does not excite it. It is not a planner: it knows no
@@ -28,8 +28,10 @@ const TILT_MAX: f64 = 0.5;
 /// Attitude loop: natural frequency 15 rad/s, damping 0.8.
 const K_A: f64 = 225.0;
 const K_W: f64 = 24.0;
-/// Winch damping (N m per m/s): about 4 1/s on the winch's effective inertia.
-const K_L: f64 = 0.05;
+/// Winch loop on its effective inertia (about 0.013 kg m^2 at the paper's parameters):
+/// natural frequency 3 rad/s, damping 0.8.
+const K_LP: f64 = 0.116;
+const K_L: f64 = 0.062;
 
 /// The hover controller, holding `target`.
 #[derive(Clone, Debug)]
@@ -41,6 +43,8 @@ pub struct Hover {
     pub target: [f64; 3],
     /// The yaw to hold (rad).
     pub yaw: f64,
+    /// The cable length to hold (m).
+    pub length: f64,
 }
 
 impl Hover {
@@ -53,6 +57,7 @@ impl Hover {
             hi,
             target: quadrotor_position(x),
             yaw: x[idx::PHI + 2],
+            length: x[idx::L],
         }
     }
 
@@ -95,7 +100,7 @@ impl Hover {
             }
             u[1 + j] = hover[1 + j] + prm.inertia[j] * (-K_A * e - K_W * x[idx::BODY_RATES + j]);
         }
-        u[4] = hover[4] - K_L * x[idx::L_DOT];
+        u[4] = hover[4] - K_LP * (x[idx::L] - self.length) - K_L * x[idx::L_DOT];
         std::array::from_fn(|j| u[j].clamp(self.lo[j], self.hi[j]))
     }
 }
@@ -152,8 +157,13 @@ mod tests {
         assert!(tilt < 0.02, "level at the end: {tilt}");
         assert!(
             end[idx::L_DOT].abs() < 1e-2,
-            "the winch holds: {}",
+            "the winch is still: {}",
             end[idx::L_DOT]
+        );
+        assert!(
+            (end[idx::L] - 1.0).abs() < 0.02,
+            "the length held: {}",
+            end[idx::L]
         );
     }
 

@@ -280,7 +280,31 @@ impl ObstacleMethod {
     }
 }
 
+/// The constrained method's tilt bound where a world sets none (rad): what a real vehicle
+/// with a hanging load accepts (issue 17: the unbounded plans tilted 1.2-1.4 rad at take-off).
+pub const GENTLE_TILT_RAD: f64 = 0.6;
+/// The constrained method's body-rate bound where a world sets none (rad/s).
+pub const GENTLE_BODY_RATE_RADPS: f64 = 3.0;
+
 impl MpcSpec {
+    /// The tilt bound of the plan: as set, else [`GENTLE_TILT_RAD`] for the constrained
+    /// methods and none for the paper's.
+    pub fn resolved_tilt(&self) -> Option<f64> {
+        self.bounds.tilt_rad.or(self
+            .obstacle_method
+            .constraints()
+            .then_some(GENTLE_TILT_RAD))
+    }
+
+    /// The body-rate bound of the plan: as set, else [`GENTLE_BODY_RATE_RADPS`] for the
+    /// constrained methods and none for the paper's.
+    pub fn resolved_body_rate(&self) -> Option<f64> {
+        self.bounds.body_rate_radps.or(self
+            .obstacle_method
+            .constraints()
+            .then_some(GENTLE_BODY_RATE_RADPS))
+    }
+
     /// The reference the cost tracks: as set, else the route for the constrained methods and
     /// the goal for the paper's.
     pub fn resolved_reference(&self) -> Reference {

@@ -8,7 +8,8 @@ use quadpulley::sim;
 use quadpulley::solver::qp::QpStatus;
 
 /// Steps 1-2 of paper-fig2 under constraints switch on hundreds of rows far violated: a warm
-/// start that ran all 60 iterations before a cold retry took 78 and 76 in all.
+/// start that ran all 60 iterations before a cold retry took 78 and 76 in all. (A warm start
+/// that creeps may still be given up for a cold one, after two short steps.)
 #[test]
 fn first_constrained_steps_of_paper_fig2_take_at_most_25_qp_iterations() {
     let w = world(
@@ -25,7 +26,6 @@ fn first_constrained_steps_of_paper_fig2_take_at_most_25_qp_iterations() {
             s.info.qp_iterations,
             s.info.qp_cold_restarts
         );
-        assert_eq!(s.info.qp_cold_restarts, 0, "step {i}");
     }
 }
 
@@ -61,4 +61,31 @@ fn deadline_misses_are_counted_and_gated() {
     assert_eq!(rep.json["timing"]["deadline"]["steps_over_period"], 10);
     assert_eq!(rep.json["timing"]["deadline"]["steps_over_half_period"], 10);
     assert!(!rep.passed);
+}
+
+/// The first 1.6-2 s of stairs and two-tunnels carry rows the linearization cannot all hold
+/// (the l1 penalty active): one step length for slacks and multipliers took up to 36 and 34
+/// QP iterations in a step there; split primal and dual steps and giving up a creeping warm
+/// start after two short steps take at most 26 and 27.
+#[test]
+fn stairs_and_two_tunnels_under_constraints_take_at_most_27_qp_iterations_per_step() {
+    for name in ["stairs.toml", "two-tunnels.toml"] {
+        let w = world(
+            name,
+            &["mpc.obstacle_method=constraints", "simulation.t_final=2.4"],
+        );
+        let r = sim::simulate(&w);
+        assert_eq!(r.samples.len(), 60, "{name}");
+        let worst = r
+            .samples
+            .iter()
+            .map(|s| s.info.qp_iterations)
+            .max()
+            .unwrap();
+        assert!(worst <= 27, "{name}: {worst} QP iterations in a step");
+        assert!(
+            r.samples.iter().all(|s| s.info.qp_status.is_usable()),
+            "{name}"
+        );
+    }
 }

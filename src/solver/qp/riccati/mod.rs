@@ -153,6 +153,15 @@ impl QpSolver for RiccatiQp {
     }
 }
 
+/// The primal and dual step lengths, or their minimum for both unless `split`.
+fn step_pair((ap, ad): (f64, f64), split: bool) -> (f64, f64) {
+    if split {
+        (ap, ad)
+    } else {
+        (ap.min(ad), ap.min(ad))
+    }
+}
+
 impl Work {
     /// The interior-point iterations from the current iterate; `prepared`: its first
     /// factorization is already done.
@@ -166,6 +175,14 @@ impl Work {
             equality: f64::NAN,
             mu: f64::NAN,
         };
+        // both only where there are rows: the QPs without them keep their iterates
+        let stall = if w.started_warm && qp.ng > 0 {
+            st.stall_iterations
+        } else {
+            0
+        };
+        let split = st.split_steps && qp.ng > 0;
+        let mut short = 0;
         for it in 0..=st.max_iter {
             let (rs, re, mu) = w.residuals(qp);
             (out.stationarity, out.equality, out.mu) = (rs, re, mu);
@@ -187,8 +204,8 @@ impl Work {
             }
             // predictor
             w.newton(qp, 0.0, false);
-            let a_aff = w.step_length(qp);
-            let mu_aff = w.mu_after(qp, a_aff);
+            let (ap, ad) = step_pair(w.step_lengths(qp), split);
+            let mu_aff = w.mu_after(qp, ap, ad);
             let sigma = if mu > 0.0 {
                 (mu_aff / mu).powi(3).min(1.0)
             } else {
@@ -196,8 +213,17 @@ impl Work {
             };
             // corrector (uses the predictor's ds, dl stored in the boxes)
             w.newton(qp, sigma * mu, true);
-            let a = (st.step_fraction * w.step_length(qp)).min(1.0);
-            w.take_step(qp, a);
+            let (ap, ad) = step_pair(w.step_lengths(qp), split);
+            let (a, ad) = (
+                (st.step_fraction * ap).min(1.0),
+                (st.step_fraction * ad).min(1.0),
+            );
+            w.take_step(qp, a, ad);
+            short = if a < st.stall_step { short + 1 } else { 0 };
+            if stall > 0 && short >= stall {
+                // the warm start creeps: a cold start gets there sooner
+                break;
+            }
         }
         out
     }

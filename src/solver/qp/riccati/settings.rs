@@ -27,6 +27,19 @@ pub struct RiccatiSettings {
     /// worlds: 0.05 keeps paper-fig2 and paper-fig4c at 20 iterations or fewer per step (78-80
     /// with the retry) and takes fewer in all than 0.01 or 0.02.
     pub cold_violation: f64,
+    /// A warm start is given up for a cold one after this many iterations in a row whose step
+    /// is shorter than `stall_step` (0: never). Measured on the constrained worlds (`bench`,
+    /// max QP iterations in a step): 2 and 0.2 with `split_steps` take stairs from 36 to 26,
+    /// two-tunnels from 34 to 27; 3 and 0.1 to 27 and 28.
+    pub stall_iterations: u32,
+    /// See `stall_iterations`.
+    pub stall_step: f64,
+    /// Separate step lengths for the primal variables and slacks, and for the multipliers
+    /// (as Ipopt's `alpha_pr`, `alpha_du`), in QPs with general rows: a soft row whose
+    /// multiplier swings between its two barriers then no longer holds back the primal step
+    /// (stairs 36 -> 29 QP iterations in the worst step alone). QPs without rows take one
+    /// step length, as before.
+    pub split_steps: bool,
 }
 
 impl Default for RiccatiSettings {
@@ -40,6 +53,9 @@ impl Default for RiccatiSettings {
             warm_start: WARM_START_DEFAULT,
             warm_floor: 1e-2,
             cold_violation: 0.05,
+            stall_iterations: 2,
+            stall_step: 0.2,
+            split_steps: true,
         }
     }
 }

@@ -171,77 +171,80 @@ impl Work {
         re
     }
 
-    pub(super) fn step_length(&self, qp: &OcpQp) -> f64 {
-        let mut a: f64 = 1.0;
+    /// Largest steps in (0, 1] to the boundary: of the slacks (primal) and of the multipliers
+    /// (dual).
+    pub(super) fn step_lengths(&self, qp: &OcpQp) -> (f64, f64) {
+        let (mut ap, mut ad): (f64, f64) = (1.0, 1.0);
         let xs = &qp.x_bounded[..];
         let us = &qp.u_bounded[..];
-        max_step(&self.xb.s_lo[1..], &self.xb.ds_lo[1..], xs, &mut a);
-        max_step(&self.xb.s_hi[1..], &self.xb.ds_hi[1..], xs, &mut a);
-        max_step(&self.xb.l_lo[1..], &self.xb.dl_lo[1..], xs, &mut a);
-        max_step(&self.xb.l_hi[1..], &self.xb.dl_hi[1..], xs, &mut a);
-        max_step(&self.ub.s_lo, &self.ub.ds_lo, us, &mut a);
-        max_step(&self.ub.s_hi, &self.ub.ds_hi, us, &mut a);
-        max_step(&self.ub.l_lo, &self.ub.dl_lo, us, &mut a);
-        max_step(&self.ub.l_hi, &self.ub.dl_hi, us, &mut a);
+        max_step(&self.xb.s_lo[1..], &self.xb.ds_lo[1..], xs, &mut ap);
+        max_step(&self.xb.s_hi[1..], &self.xb.ds_hi[1..], xs, &mut ap);
+        max_step(&self.xb.l_lo[1..], &self.xb.dl_lo[1..], xs, &mut ad);
+        max_step(&self.xb.l_hi[1..], &self.xb.dl_hi[1..], xs, &mut ad);
+        max_step(&self.ub.s_lo, &self.ub.ds_lo, us, &mut ap);
+        max_step(&self.ub.s_hi, &self.ub.ds_hi, us, &mut ap);
+        max_step(&self.ub.l_lo, &self.ub.dl_lo, us, &mut ad);
+        max_step(&self.ub.l_hi, &self.ub.dl_hi, us, &mut ad);
         for i in 0..self.g_s.len() {
             if qp.gd[i].is_finite() {
-                for (v, d) in [
-                    (self.g_s[i], self.g_ds[i]),
-                    (self.g_l[i], self.g_dl[i]),
-                    (self.g_sig[i], self.g_dsig[i]),
-                    (self.g_nu[i], self.g_dnu[i]),
+                for (v, d, dual) in [
+                    (self.g_s[i], self.g_ds[i], false),
+                    (self.g_sig[i], self.g_dsig[i], false),
+                    (self.g_l[i], self.g_dl[i], true),
+                    (self.g_nu[i], self.g_dnu[i], true),
                 ] {
                     if d < 0.0 {
-                        a = a.min(-v / d);
+                        let a = if dual { &mut ad } else { &mut ap };
+                        *a = a.min(-v / d);
                     }
                 }
             }
         }
-        a
+        (ap, ad)
     }
 
-    /// Mean complementarity after a step `a`.
-    pub(super) fn mu_after(&self, qp: &OcpQp, a: f64) -> f64 {
+    /// Mean complementarity after a primal step `a` and a dual step `ad`.
+    pub(super) fn mu_after(&self, qp: &OcpQp, a: f64, ad: f64) -> f64 {
         let (mut sum, mut m) = (0.0, 0usize);
         for k in 1..=self.n {
             for &i in &qp.x_bounded {
                 let b = &self.xb;
-                sum += (b.s_lo[k][i] + a * b.ds_lo[k][i]) * (b.l_lo[k][i] + a * b.dl_lo[k][i]);
-                sum += (b.s_hi[k][i] + a * b.ds_hi[k][i]) * (b.l_hi[k][i] + a * b.dl_hi[k][i]);
+                sum += (b.s_lo[k][i] + a * b.ds_lo[k][i]) * (b.l_lo[k][i] + ad * b.dl_lo[k][i]);
+                sum += (b.s_hi[k][i] + a * b.ds_hi[k][i]) * (b.l_hi[k][i] + ad * b.dl_hi[k][i]);
                 m += 2;
             }
         }
         for k in 0..self.n {
             for &j in &qp.u_bounded {
                 let b = &self.ub;
-                sum += (b.s_lo[k][j] + a * b.ds_lo[k][j]) * (b.l_lo[k][j] + a * b.dl_lo[k][j]);
-                sum += (b.s_hi[k][j] + a * b.ds_hi[k][j]) * (b.l_hi[k][j] + a * b.dl_hi[k][j]);
+                sum += (b.s_lo[k][j] + a * b.ds_lo[k][j]) * (b.l_lo[k][j] + ad * b.dl_lo[k][j]);
+                sum += (b.s_hi[k][j] + a * b.ds_hi[k][j]) * (b.l_hi[k][j] + ad * b.dl_hi[k][j]);
                 m += 2;
             }
         }
         for i in 0..self.g_s.len() {
             if qp.gd[i].is_finite() {
-                sum += (self.g_s[i] + a * self.g_ds[i]) * (self.g_l[i] + a * self.g_dl[i]);
-                sum += (self.g_sig[i] + a * self.g_dsig[i]) * (self.g_nu[i] + a * self.g_dnu[i]);
+                sum += (self.g_s[i] + a * self.g_ds[i]) * (self.g_l[i] + ad * self.g_dl[i]);
+                sum += (self.g_sig[i] + a * self.g_dsig[i]) * (self.g_nu[i] + ad * self.g_dnu[i]);
                 m += 2;
             }
         }
         if m > 0 { sum / m as f64 } else { 0.0 }
     }
 
-    pub(super) fn take_step(&mut self, qp: &OcpQp, a: f64) {
+    pub(super) fn take_step(&mut self, qp: &OcpQp, a: f64, ad: f64) {
         let n = self.n;
         for i in 0..self.g_s.len() {
             if qp.gd[i].is_finite() {
                 self.g_s[i] += a * self.g_ds[i];
-                self.g_l[i] += a * self.g_dl[i];
+                self.g_l[i] += ad * self.g_dl[i];
                 self.g_sig[i] += a * self.g_dsig[i];
-                self.g_nu[i] += a * self.g_dnu[i];
+                self.g_nu[i] += ad * self.g_dnu[i];
             }
         }
         for k in 0..=n {
             self.dx[k] += self.stp_x[k] * a;
-            self.lam[k] += self.stp_lam[k] * a;
+            self.lam[k] += self.stp_lam[k] * ad;
             if k < n {
                 self.du[k] += self.stp_u[k] * a;
             }
@@ -251,8 +254,8 @@ impl Work {
                 let b = &mut self.xb;
                 b.s_lo[k][i] += a * b.ds_lo[k][i];
                 b.s_hi[k][i] += a * b.ds_hi[k][i];
-                b.l_lo[k][i] += a * b.dl_lo[k][i];
-                b.l_hi[k][i] += a * b.dl_hi[k][i];
+                b.l_lo[k][i] += ad * b.dl_lo[k][i];
+                b.l_hi[k][i] += ad * b.dl_hi[k][i];
             }
         }
         for k in 0..n {
@@ -260,8 +263,8 @@ impl Work {
                 let b = &mut self.ub;
                 b.s_lo[k][j] += a * b.ds_lo[k][j];
                 b.s_hi[k][j] += a * b.ds_hi[k][j];
-                b.l_lo[k][j] += a * b.dl_lo[k][j];
-                b.l_hi[k][j] += a * b.dl_hi[k][j];
+                b.l_lo[k][j] += ad * b.dl_lo[k][j];
+                b.l_hi[k][j] += ad * b.dl_hi[k][j];
             }
         }
     }

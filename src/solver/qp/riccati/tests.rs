@@ -206,7 +206,9 @@ fn rows_far_violated_at_the_warm_start_start_cold_at_once() {
     assert_eq!(i.status, QpStatus::Solved);
     assert!(!i.warm_started && !i.cold_restart, "{i:?}");
     assert_eq!(i.iterations, cold.iterations);
-    // no row on violated at dw = 0: warm
+    // no row on violated at dw = 0: warm (the stall rule, which may give up a creeping warm
+    // start later, left out: this checks the decision at the start alone)
+    rq.settings.stall_iterations = 0;
     let mut held = far.clone();
     for d in held.gd.iter_mut().filter(|d| d.is_finite()) {
         *d = d.max(0.0);

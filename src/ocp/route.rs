@@ -778,7 +778,7 @@ impl Route {
         }
         let nl = ((c.length_max - l_lo) / step_l + 1e-9).floor() as usize + 1;
         let z_lo = a[2].min(b[2]) - 1.0;
-        let z_hi = a[2].max(b[2]) + 1.5;
+        let z_hi = a[2].max(b[2]) + 2.5;
         let nz = ((z_hi - z_lo) / step_z).ceil() as usize + 1;
         let zs = |j: usize| z_lo + j as f64 * step_z;
         // lengths from the top: length_max is on the grid (the usual start and goal)

@@ -133,10 +133,11 @@ fn failing_gate_exits_1_with_reasons() {
         .arg("-q")
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(1));
+    // the world expects to fail (`expect = "fail"`): an expected failure is exit 0
+    assert_eq!(out.status.code(), Some(0));
     let rep: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
-    assert_eq!(rep["verdict"], "fail");
+    assert_eq!(rep["verdict"], "xfail");
     let failed: Vec<&str> = rep["checks"]
         .as_array()
         .unwrap()
@@ -254,10 +255,11 @@ fn tunnel_too_low_for_the_bodies_fails_with_a_collision() {
         .arg("-q")
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(1));
+    // the world expects to fail (`expect = "fail"`): an expected failure is exit 0
+    assert_eq!(out.status.code(), Some(0));
     let rep: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
-    assert_eq!(rep["verdict"], "fail");
+    assert_eq!(rep["verdict"], "xfail");
     let failed: Vec<&str> = rep["checks"]
         .as_array()
         .unwrap()

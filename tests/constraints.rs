@@ -162,8 +162,9 @@ fn a_world_that_no_plan_can_pass_fails_under_both_planners() {
             &[&format!("mpc.obstacle_method={method}")],
             &format!("must-fail-{method}"),
         );
-        assert_eq!(code, 1, "{method}");
-        assert_eq!(rep["verdict"], "fail");
+        // it expects to fail (`expect = "fail"`): an expected failure, exit 0
+        assert_eq!(code, 0, "{method}");
+        assert_eq!(rep["verdict"], "xfail");
         let failed: Vec<&str> = rep["checks"]
             .as_array()
             .unwrap()

@@ -31,7 +31,8 @@ fn run(name: &str) -> (i32, serde_json::Value) {
 #[test]
 fn the_must_fail_world_has_no_route_and_hovers_without_collision_or_singular_step() {
     let (code, j) = run("low-tunnel-must-fail.toml");
-    assert_eq!(code, 1, "the world must fail");
+    assert_eq!(code, 0, "the world must fail, as it expects: exit 0");
+    assert_eq!(j["verdict"], "xfail");
     let r = &j["planner"]["route"];
     assert_eq!(r["found"], false, "{r}");
     assert_eq!(r["method"], "none", "{r}");

@@ -116,7 +116,7 @@ fn shards_merge_to_the_unsharded_sweep() {
     assert!(
         std::fs::read_to_string(&md)
             .unwrap()
-            .contains("4 of 4 runs pass")
+            .contains("PASS: 0 of 4 runs failed; pass rate 100 %")
     );
     // every run has its own page, linked from the sweep's report
     let html = std::fs::read_to_string(merged.join("report.html")).unwrap();
@@ -384,4 +384,186 @@ fn every_shipped_world_and_sweep_validates() {
         }
     }
     assert!(n >= 16, "{n} files");
+}
+
+/// A folder with `hover.toml` (a short hover that passes) and `hover-fail.toml` (the same hover
+/// held to an impossible goal tolerance, declared `expect = "fail"`), and `sweep.toml` over
+/// `bases`.
+fn expect_folder(name: &str, bases: &str) -> std::path::PathBuf {
+    let d = tmp(name);
+    std::fs::create_dir_all(&d).unwrap();
+    let hover = std::fs::read_to_string(fixture("short-hover.toml")).unwrap();
+    std::fs::write(d.join("hover.toml"), &hover).unwrap();
+    let failing = hover.replace(
+        "name = \"short-hover\"",
+        "name = \"hover-fail\"\nexpect = \"fail\"",
+    ) + "\n[gate]\ngoal_tolerance_m = 1e-9\n";
+    std::fs::write(d.join("hover-fail.toml"), failing).unwrap();
+    std::fs::write(
+        d.join("sweep.toml"),
+        format!("name = \"expect\"\nbases = {bases}\n"),
+    )
+    .unwrap();
+    d
+}
+
+#[test]
+fn an_expected_failure_is_counted_apart_and_never_the_worst_run() {
+    let d = expect_folder("xfail", "[\"hover.toml\", \"hover-fail.toml\"]");
+    let out = d.join("out");
+    let o = bin()
+        .arg("sweep")
+        .arg(d.join("sweep.toml"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    // the gate (every run must pass) holds: the failure was expected
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        text.contains("PASS: 0 of 2 runs failed (1 more failed as expected, not counted)"),
+        "{text}"
+    );
+    assert!(text.contains("failed as expected"), "{text}");
+    let verdicts: Vec<String> = ids_and_verdicts(&out).into_iter().map(|v| v.1).collect();
+    assert_eq!(verdicts, ["pass", "xfail"]);
+    let csv = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    assert!(csv.contains(",xfail,"), "{csv}");
+    // parameter values plain, not JSON-quoted (which CSV tripled)
+    assert!(!csv.contains("\"\"\""), "{csv}");
+    assert!(csv.contains(",hover-fail,"), "{csv}");
+    let xml = std::fs::read_to_string(out.join("junit.xml")).unwrap();
+    let rep = quick_junit::Report::deserialize_from_str(&xml).unwrap();
+    assert_eq!((rep.tests, rep.failures, rep.errors), (2, 0, 0), "{xml}");
+    assert!(xml.contains("expected failure: XFAIL"), "{xml}");
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    let xid = ids_and_verdicts(&out)[1].0.clone();
+    assert!(html.contains("expected failure"), "the group is named");
+    // the line about the worst run names the passing run, never the expected failure
+    let worst = html
+        .lines()
+        .find(|l| l.starts_with("<p>Worst run") || l.starts_with("<p>Closest run"))
+        .unwrap();
+    assert!(!worst.contains(&xid), "{worst}");
+    // the run page says it, and report.json
+    let page = std::fs::read_to_string(out.join("runs").join(&xid).join("report.html")).unwrap();
+    assert!(
+        page.contains("XFAIL (expected failure): "),
+        "run page banner"
+    );
+    let j: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(out.join("runs").join(&xid).join("report.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(j["verdict"], "xfail");
+    assert_eq!(j["expect"], "fail");
+}
+
+#[test]
+fn a_world_expected_to_fail_that_passes_fails_the_gate() {
+    let d = expect_folder(
+        "xpass",
+        "[\"hover-fail.toml\", { world = \"hover.toml\", expect = \"fail\" }]",
+    );
+    let out = d.join("out");
+    let o = bin()
+        .arg("sweep")
+        .arg(d.join("sweep.toml"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{text}");
+    assert!(text.contains("FAIL: 1 of 2 runs failed"), "{text}");
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(out.join("runs.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines[0]["verdict"], "xfail");
+    assert_eq!(lines[1]["verdict"], "fail");
+    assert_eq!(
+        lines[1]["failed_checks"],
+        serde_json::json!(["expected_failure"])
+    );
+    assert!(
+        lines[1]["headline"]
+            .as_str()
+            .unwrap()
+            .starts_with("FAIL: expected to fail, passed"),
+        "{}",
+        lines[1]
+    );
+    // the runs that failed are listed by world on the terminal
+    assert!(text.contains("hover: expected_failure [fail]"), "{text}");
+    // merge accepts the expected failure's line and gives the same gate
+    let merged = d.join("merged");
+    let m = bin()
+        .arg("merge")
+        .arg(&out)
+        .arg("--out")
+        .arg(&merged)
+        .output()
+        .unwrap();
+    assert_eq!(
+        m.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&m.stderr)
+    );
+    // the same base without the table keeps its ID: the expectation is not the physics
+    let plain = d.join("plain.toml");
+    std::fs::write(
+        &plain,
+        "name = \"expect\"\nbases = [\"hover-fail.toml\", \"hover.toml\"]\n",
+    )
+    .unwrap();
+    let plan = |p: &Path| {
+        let o = bin().arg("plan").arg(p).output().unwrap();
+        String::from_utf8_lossy(&o.stdout).to_string()
+    };
+    assert_eq!(plan(&plain), plan(&d.join("sweep.toml")));
+}
+
+#[test]
+fn run_exits_0_on_an_expected_failure_and_1_when_it_passes() {
+    let d = expect_folder("xrun", "[\"hover.toml\"]");
+    let o = bin()
+        .arg("run")
+        .arg(d.join("hover-fail.toml"))
+        .arg("--out")
+        .arg(d.join("a"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{text}");
+    assert!(text.starts_with("XFAIL (expected failure): "), "{text}");
+    assert!(text.contains("verdict: XFAIL"), "{text}");
+    let o = bin()
+        .arg("run")
+        .arg(d.join("hover.toml"))
+        .args(["--set", "expect=fail", "--out"])
+        .arg(d.join("b"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{text}");
+    assert!(text.starts_with("FAIL: expected to fail, passed"), "{text}");
+    // a value it does not take is named in the user's words
+    let o = bin()
+        .arg("check")
+        .arg(d.join("hover.toml"))
+        .args(["--set", "expect=maybe"])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("expect") && e.contains("fail"), "{e}");
 }

@@ -93,7 +93,10 @@ pub fn run(a: RunArgs) -> Result<bool, CliError> {
         .map_err(|e| CliError::Io(format!("{}: cannot write the outputs: {e}", dir.display())))?;
     stage.commit(&[]).map_err(CliError::Io)?;
     if !quiet {
-        emit(&coloured(&report::summary(&w, &result, &rep), rep.passed))?;
+        emit(&coloured(
+            &report::summary(&w, &result, &rep),
+            rep.verdict.accepted(),
+        ))?;
         outln!("outputs in {}", dir.display());
     }
     if let sim::RunOutcome::PlantFailed { t_s, error } = &result.outcome {
@@ -102,5 +105,6 @@ pub fn run(a: RunArgs) -> Result<bool, CliError> {
             dir.display()
         )));
     }
-    Ok(rep.passed)
+    // an expected failure (`expect = "fail"`) is what the world asked for: exit 0
+    Ok(rep.verdict.accepted())
 }

@@ -102,7 +102,11 @@ pub fn run(a: SweepArgs) -> Result<bool, CliError> {
     let progress = |done: usize, total: usize, s: &exec::RunSummary| match &bar {
         Some(b) => {
             b.set_position(done as u64);
-            b.set_message(format!("last: {} {}", s.id, s.verdict));
+            b.set_message(format!(
+                "last: {} {}",
+                report::summary::run_words(s),
+                s.verdict
+            ));
         }
         None => errln!("[{done}/{total}] {} {}", exec::run_label(s), s.verdict),
     };
@@ -150,35 +154,58 @@ pub fn run(a: SweepArgs) -> Result<bool, CliError> {
         exec::write_markdown(p, &info, &summaries)
             .map_err(|e| CliError::Io(format!("--summary {}: cannot write: {e}", p.display())))?;
     }
-    let (_, rate) = exec::gate(&summaries, &info.gate);
     let wall = start.elapsed().as_secs_f64();
     outln!(
-        "sweep {} shard {k}/{n}: {} runs in {:.1} s ({:.2} runs/s, {jobs} jobs), pass rate {:.1} %, gate {}; outputs in {}",
+        "sweep {} shard {k}/{n}: {} runs in {:.1} s ({:.2} runs/s, {jobs} jobs); outputs in {}",
         plan.spec.name,
         summaries.len(),
         wall,
         summaries.len() as f64 / wall,
-        100.0 * rate,
-        if ok { "PASS" } else { "FAIL" },
         a.out.display()
     );
-    // the failures by check, the gate's threshold and where to look
-    let by_check = report::summary::failures_by_check(&summaries);
-    let g = &info.gate;
+    // the gate in one sentence (how many failed, against what threshold), then the failures
+    // by check and which runs failed
     outln!(
-        "  gate: {}",
-        match g.mode {
-            quadpulley::sweep::GateMode::Every => "every run must pass".to_string(),
-            quadpulley::sweep::GateMode::PassRate =>
-                format!("a pass rate of at least {:.1} %", 100.0 * g.min_pass_rate),
-        }
+        "  gate {}",
+        report::summary::gate_sentence(&summaries, &info.gate, ok)
     );
+    let by_check = report::summary::failures_by_check(&summaries);
     for (check, count) in &by_check {
         if *check == "error" {
             outln!("  broke (error): {count} run(s)");
         } else {
             outln!("  failed {check}: {count} run(s)");
         }
+    }
+    let mut failed: Vec<&exec::RunSummary> = summaries
+        .iter()
+        .filter(|s| s.verdict == "fail" || s.verdict == "error")
+        .collect();
+    failed.sort_by(|a, b| report::summary::worst_key(a).total_cmp(&report::summary::worst_key(b)));
+    if !failed.is_empty() {
+        outln!(
+            "  runs that failed, worst first (replay: quadpulley run --from-sweep SWEEP --id ID):"
+        );
+    }
+    for s in &failed {
+        outln!(
+            "    {} {}: {} [{}]",
+            s.id,
+            report::summary::run_words(s),
+            if s.verdict == "error" {
+                "broke".to_string()
+            } else {
+                s.failed_checks.join(", ")
+            },
+            s.verdict
+        );
+    }
+    let xfail: Vec<&exec::RunSummary> = summaries.iter().filter(|s| s.verdict == "xfail").collect();
+    if !xfail.is_empty() {
+        outln!("  failed as expected (expect = \"fail\"):");
+    }
+    for s in &xfail {
+        outln!("    {} {}", s.id, report::summary::run_words(s));
     }
     outln!("  report: {}", a.out.join("report.html").display());
     Ok(ok)

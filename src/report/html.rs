@@ -14,7 +14,7 @@ h1{font-size:22px}h2{font-size:18px;margin-top:28px;border-bottom:1px solid #ccc
 table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;padding:3px 8px;font-size:13px;text-align:right}\
 th{background:#f2f2f2}td.l,th.l{text-align:left}.pass{color:#080;font-weight:bold}.fail{color:#b00;font-weight:bold}\
 .error{color:#a50;font-weight:bold}.banner{font-size:20px;padding:10px;border-radius:4px;display:inline-block}\
-.bp{background:#e6f6e6}.bf{background:#fbe9e9}svg{max-width:100%;height:auto}\
+.bp{background:#e6f6e6}.bf{background:#fbe9e9}.bx{background:#fff4d6}.xfail{color:#850;font-weight:bold}svg{max-width:100%;height:auto}\
 .scroll{overflow-x:auto;max-width:100%}.failrow{background:#fbe9e9}\
 .replay{position:sticky;top:0;background:#fff;border-bottom:1px solid #ccc;padding:6px 0;z-index:2}\
 #rp-slider{width:min(60vw,600px);vertical-align:middle}.small{font-size:12px;color:#444}\
@@ -124,7 +124,7 @@ pub fn run_page(
 ) -> String {
     let j = &rep.json;
     let mut b = String::new();
-    let verdict = if rep.passed { "pass" } else { "fail" };
+    let verdict = rep.verdict.as_str();
     if let Some(c) = ctx {
         b += &format!(
             "<p class=small><a href=\"{}\">&larr; {}</a> &middot; replay: <code>{}</code></p>\n",
@@ -140,7 +140,11 @@ pub fn run_page(
     );
     b += &format!(
         "<div class=\"banner {}\"><span class=\"{verdict}\">{}</span></div>\n<p>{}</p>\n",
-        if rep.passed { "bp" } else { "bf" },
+        match rep.verdict {
+            super::Verdict::Pass => "bp",
+            super::Verdict::Fail => "bf",
+            super::Verdict::ExpectedFailure => "bx",
+        },
         esc(&super::headline(world, r, rep)),
         esc(&world.spec.description)
     );
@@ -149,8 +153,16 @@ pub fn run_page(
         b += &format!(
             "<tr><td class=l>{}</td><td class=\"{}\">{}</td><td>{}</td><td>{}</td><td class=l>{}</td></tr>\n",
             c.name,
-            if c.passed { "pass" } else { "fail" },
-            if c.passed { "ok" } else { "FAIL" },
+            match (c.passed, rep.verdict) {
+                (true, _) => "pass",
+                (false, super::Verdict::ExpectedFailure) => "xfail",
+                (false, _) => "fail",
+            },
+            match (c.passed, rep.verdict) {
+                (true, _) => "ok",
+                (false, super::Verdict::ExpectedFailure) => "failed, as expected",
+                (false, _) => "FAIL",
+            },
             check_value(c.name, c.value),
             check_value(c.name, c.threshold),
             esc(&c.message)
@@ -712,29 +724,24 @@ fn fill(pass: bool, x: f64) -> String {
 }
 
 /// The report of a sweep (or a merged set of shards).
-pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f64) -> String {
+pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool) -> String {
     let mut b = String::new();
-    let pass = summaries.iter().filter(|s| s.verdict == "pass").count();
-    let errors = summaries.iter().filter(|s| s.verdict == "error").count();
     b += &format!("<h1>quadpulley sweep: {}</h1>\n", esc(&info.sweep));
+    // the gate says how many runs failed and against what threshold, never a bare PASS
     b += &format!(
-        "<div class=\"banner {}\">gate: <span class=\"{}\">{}</span> &mdash; {} of {} runs pass ({:.1} %), {} failed, {} broke</div>\n",
+        "<div class=\"banner {}\"><span class=\"{}\">{}</span></div>\n",
         if ok { "bp" } else { "bf" },
         if ok { "pass" } else { "fail" },
-        if ok { "PASS" } else { "FAIL" },
-        pass,
-        summaries.len(),
-        100.0 * rate,
-        summaries.len() - pass - errors,
-        errors
+        esc(&super::summary::gate_sentence(summaries, &info.gate, ok))
     );
     b += &format!(
-        "<p>Gate mode {:?}{}; plan {}, master seed {}, shard {}/{}.</p>\n",
-        info.gate.mode,
-        if info.gate.mode == super::summary::GateMode::PassRate {
-            format!(", at least {:.1} %", 100.0 * info.gate.min_pass_rate)
-        } else {
-            String::new()
+        "<p>Gate: {}; an expected failure (a world with <code>expect = \"fail\"</code> that failed) counts as meeting its expectation. Plan {}, master seed {}, shard {} of {}.</p>\n",
+        match info.gate.mode {
+            super::summary::GateMode::Every => "every run must pass".to_string(),
+            super::summary::GateMode::PassRate => format!(
+                "at least {:.0} % of the runs must pass",
+                100.0 * info.gate.min_pass_rate
+            ),
         },
         esc(&info.plan_hash),
         info.seed,
@@ -762,14 +769,25 @@ pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f6
         let links: Vec<String> = rs
             .iter()
             .take(8)
-            .map(|r| format!("<a href=\"runs/{0}/report.html\">{0}</a>", esc(&r.id)))
+            .map(|r| {
+                let words = super::summary::run_words(r);
+                format!(
+                    "<a href=\"runs/{0}/report.html\" title=\"run {0}\">{1}</a>",
+                    esc(&r.id),
+                    esc(if words.is_empty() { &r.id } else { &words })
+                )
+            })
             .collect();
         b += &format!(
             "<tr><td class=\"l {}\">{}</td><td>{}</td><td class=l>{}{}</td></tr>\n",
-            if k == "pass" { "pass" } else { "fail" },
+            match k.as_str() {
+                "pass" => "pass",
+                "expected failure" => "xfail",
+                _ => "fail",
+            },
             esc(k),
             rs.len(),
-            links.join(" "),
+            links.join("; "),
             if rs.len() > 8 { " ..." } else { "" }
         );
     }
@@ -841,7 +859,7 @@ pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f6
                 s.params
                     .iter()
                     .find(|(k, _)| k == l)
-                    .map(|(_, v)| esc(&v.to_string()))
+                    .map(|(_, v)| esc(&super::summary::param_text(v)))
                     .unwrap_or_default()
             );
         }

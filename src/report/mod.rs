@@ -58,10 +58,52 @@ impl Stats {
     }
 }
 
+/// A run's verdict: the gate's, against what the world expects (`expect`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Verdict {
+    /// Every check passed, as expected.
+    Pass,
+    /// A check failed, or a world expected to fail passed.
+    Fail,
+    /// A world expected to fail failed (pytest's xfail): not a failure of the gate.
+    ExpectedFailure,
+}
+
+impl Verdict {
+    /// Its name in `report.json`, `runs.jsonl` and `summary.csv`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Verdict::Pass => "pass",
+            Verdict::Fail => "fail",
+            Verdict::ExpectedFailure => "xfail",
+        }
+    }
+
+    /// Its word for a person (terminal, pages).
+    pub fn word(self) -> &'static str {
+        match self {
+            Verdict::Pass => "PASS",
+            Verdict::Fail => "FAIL",
+            Verdict::ExpectedFailure => "XFAIL",
+        }
+    }
+
+    /// Whether the gate accepts it (exit 0): a pass or an expected failure.
+    pub fn accepted(self) -> bool {
+        self != Verdict::Fail
+    }
+}
+
+/// The name of the check that holds a world's expectation to fail.
+pub const EXPECTED_FAILURE: &str = "expected_failure";
+
 /// The evaluated run: verdict, checks and the JSON report.
 pub struct Report {
-    /// Whether every check passed.
+    /// Whether every check passed (an expected failure's physical checks failed, so `false`:
+    /// the gate's acceptance is [`Verdict::accepted`]).
     pub passed: bool,
+    /// The verdict against the world's expectation.
+    pub verdict: Verdict,
     /// The checks, in order.
     pub checks: Vec<Check>,
     /// The report document.
@@ -79,7 +121,28 @@ pub fn final_load_error(world: &World, r: &RunResult) -> f64 {
 
 /// Evaluates the gate and builds the report document.
 pub fn build(world: &World, r: &RunResult) -> Report {
-    let checks = gate::evaluate(world, r);
+    let mut checks = gate::evaluate(world, r);
+    let held = checks.iter().all(|c| c.passed);
+    let verdict = match (world.spec.expect, held) {
+        (crate::world::Expect::Pass, true) => Verdict::Pass,
+        (crate::world::Expect::Pass, false) => Verdict::Fail,
+        (crate::world::Expect::Fail, true) => Verdict::Fail,
+        (crate::world::Expect::Fail, false) => Verdict::ExpectedFailure,
+    };
+    if world.spec.expect == crate::world::Expect::Fail {
+        checks.push(Check {
+            name: EXPECTED_FAILURE,
+            passed: !held,
+            value: None,
+            threshold: None,
+            message: if held {
+                "expected to fail, passed: every check of the gate held (`expect = \"fail\"`)"
+                    .into()
+            } else {
+                "expected to fail, and failed (`expect = \"fail\"`): an expected failure".into()
+            },
+        });
+    }
     let passed = checks.iter().all(|c| c.passed);
     let step_ms: Vec<f64> = r.samples.iter().map(|s| s.info.time_ms).collect();
     let qp_failures: usize = r.samples.iter().map(|s| s.info.qp_failures).sum();
@@ -112,8 +175,9 @@ pub fn build(world: &World, r: &RunResult) -> Report {
     }
     let json = json!({
         "schema": "quadpulley.report/1",
-        "verdict": if passed { "pass" } else { "fail" },
-        "reasons": checks.iter().filter(|c| !c.passed || passed).map(|c| c.message.clone()).collect::<Vec<_>>(),
+        "verdict": verdict.as_str(),
+        "expect": world.spec.expect,
+        "reasons": checks.iter().filter(|c| !c.passed || passed || c.name == EXPECTED_FAILURE).map(|c| c.message.clone()).collect::<Vec<_>>(),
         "checks": checks,
         "run": {
             "world": world.spec.name,
@@ -199,6 +263,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
     });
     Report {
         passed,
+        verdict,
         checks,
         json,
     }
@@ -455,6 +520,9 @@ pub fn headline(world: &World, r: &RunResult, rep: &Report) -> String {
     if deepest.is_some() && !others.is_empty() {
         out += &format!(" (also failed: {})", others.join(", "));
     }
+    if rep.verdict == Verdict::ExpectedFailure {
+        out = format!("XFAIL (expected failure): {}", &out["FAIL: ".len()..]);
+    }
     out
 }
 
@@ -586,13 +654,14 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
     if let RunOutcome::PlantFailed { t_s, error } = &r.outcome {
         out += &format!("  plant failed at t = {t_s:.3} s: {error}\n");
     }
-    out += &format!("verdict: {}\n", if rep.passed { "PASS" } else { "FAIL" });
+    out += &format!("verdict: {}\n", rep.verdict.word());
     for c in &rep.checks {
-        out += &format!(
-            "  [{}] {}\n",
-            if c.passed { "ok" } else { "FAIL" },
-            c.message
-        );
+        let tag = match (c.passed, rep.verdict) {
+            (true, _) => "ok",
+            (false, Verdict::ExpectedFailure) => "xfail",
+            (false, _) => "FAIL",
+        };
+        out += &format!("  {:<7} {}\n", format!("[{tag}]"), c.message);
     }
     for c in &r.collisions {
         out += &format!(

@@ -43,7 +43,7 @@ pub struct RunSummary {
     pub seed: u64,
     /// Parameter labels and values, in file order.
     pub params: Vec<(String, serde_json::Value)>,
-    /// `"pass"`, `"fail"` or `"error"`.
+    /// `"pass"`, `"fail"`, `"xfail"` (failed as its world expects: not a failure) or `"error"`.
     pub verdict: String,
     /// Failed checks with their messages (or the error).
     pub reasons: Vec<String>,
@@ -109,7 +109,8 @@ pub struct ShardInfo {
     pub labels: Vec<String>,
 }
 
-/// Sort key, worst first: errors, then failures, then by clearance.
+/// Sort key, worst first: errors, then failures, then by clearance; an expected failure
+/// (`"xfail"`) last, so that it is never the worst run.
 pub fn worst_key(s: &RunSummary) -> f64 {
     let c = s
         .metrics
@@ -119,16 +120,72 @@ pub fn worst_key(s: &RunSummary) -> f64 {
     match s.verdict.as_str() {
         "error" => -2e9,
         "fail" => -1e9 + c,
+        "xfail" => 2e9 + c,
         _ => c,
     }
 }
 
+/// A parameter's value as a person reads it: a string without its JSON quotes.
+pub fn param_text(v: &serde_json::Value) -> String {
+    match v {
+        serde_json::Value::String(s) => s.clone(),
+        v => v.to_string(),
+    }
+}
+
+/// A run in words: its world and planner when the sweep varies them, else its parameters
+/// (`"two-tunnels, obstacle_method potential"`), without the ID.
+pub fn run_words(s: &RunSummary) -> String {
+    s.params
+        .iter()
+        .map(|(k, v)| {
+            if k == "world" {
+                param_text(v)
+            } else {
+                format!("{k} {}", param_text(v))
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The sweep's gate in one sentence that hides no failure: how many runs failed of how many,
+/// the expected failures apart, and the pass rate against its threshold.
+pub fn gate_sentence(summaries: &[RunSummary], g: &SweepGate, ok: bool) -> String {
+    let n = summaries.len();
+    let count = |v: &str| summaries.iter().filter(|s| s.verdict == v).count();
+    let (pass, xfail) = (count("pass"), count("xfail"));
+    let failed = n - pass - xfail;
+    let rate = 100.0 * (pass + xfail) as f64 / n.max(1) as f64;
+    let mut out = format!(
+        "{}: {failed} of {n} runs failed",
+        if ok { "PASS" } else { "FAIL" }
+    );
+    if xfail > 0 {
+        out += &format!(" ({xfail} more failed as expected, not counted)");
+    }
+    out += &match g.mode {
+        GateMode::Every => {
+            format!("; pass rate {rate:.0} %, every run must pass or fail as expected")
+        }
+        GateMode::PassRate => format!(
+            "; pass rate {rate:.0} % against the minimum {:.0} %",
+            100.0 * g.min_pass_rate
+        ),
+    };
+    out
+}
+
 /// How a run failed, for grouping: its failed checks, and for a clearance or collision failure
 /// the body and the plate (`"clearance + collisions: cable at second-ceiling"`); `"pass"` for a
-/// run that passed, `"error"` for one that broke.
+/// run that passed, `"error"` for one that broke, `"expected failure"` for one that failed as
+/// its world expects.
 pub fn signature(s: &RunSummary) -> String {
     if s.verdict == "error" {
         return "error (the run broke)".into();
+    }
+    if s.verdict == "xfail" {
+        return "expected failure".into();
     }
     if s.failed_checks.is_empty() {
         return "pass".into();
@@ -152,7 +209,8 @@ pub fn signature(s: &RunSummary) -> String {
 /// How many runs failed each check, and how many broke (under `"error"`), by name.
 pub fn failures_by_check(summaries: &[RunSummary]) -> std::collections::BTreeMap<&str, usize> {
     let mut by_check: std::collections::BTreeMap<&str, usize> = Default::default();
-    for r in summaries {
+    // an expected failure is not a failure
+    for r in summaries.iter().filter(|r| r.verdict != "xfail") {
         if r.verdict == "error" {
             *by_check.entry("error").or_default() += 1;
         }
@@ -163,8 +221,8 @@ pub fn failures_by_check(summaries: &[RunSummary]) -> std::collections::BTreeMap
     by_check
 }
 
-/// The runs grouped by [`signature`], the largest group first (`"pass"` last), each group's
-/// runs worst first.
+/// The runs grouped by [`signature`], the largest group first (`"expected failure"` and
+/// `"pass"` last), each group's runs worst first.
 pub fn by_signature(summaries: &[RunSummary]) -> Vec<(String, Vec<&RunSummary>)> {
     let mut groups: Vec<(String, Vec<&RunSummary>)> = Vec::new();
     for r in summaries {
@@ -177,10 +235,11 @@ pub fn by_signature(summaries: &[RunSummary]) -> Vec<(String, Vec<&RunSummary>)>
     for g in &mut groups {
         g.1.sort_by(|a, b| worst_key(a).total_cmp(&worst_key(b)));
     }
-    groups.sort_by(|a, b| {
-        (a.0 == "pass")
-            .cmp(&(b.0 == "pass"))
-            .then(b.1.len().cmp(&a.1.len()))
-    });
+    let rank = |k: &str| match k {
+        "pass" => 2,
+        "expected failure" => 1,
+        _ => 0,
+    };
+    groups.sort_by(|a, b| rank(&a.0).cmp(&rank(&b.0)).then(b.1.len().cmp(&a.1.len())));
     groups
 }

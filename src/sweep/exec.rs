@@ -66,7 +66,7 @@ pub fn run_one(plan: &Plan, run: &PlannedRun, dir: &Path) -> Result<RunSummary, 
             Ok(base("error", vec![format!("the run crashed: {msg}")]))
         }
         Ok((r, rep, pages)) => {
-            let mut s = base(if rep.passed { "pass" } else { "fail" }, Vec::new());
+            let mut s = base(rep.verdict.as_str(), Vec::new());
             if let sim::RunOutcome::PlantFailed { t_s, error } = &r.outcome {
                 s.verdict = "error".into();
                 s.reasons.push(format!(
@@ -111,10 +111,15 @@ pub fn shard_runs(plan: &Plan, k: usize, n: usize) -> Vec<&PlannedRun> {
     plan.runs.iter().filter(|r| r.index % n == k - 1).collect()
 }
 
-/// Verdict of a set of runs under the sweep's gate: (passed, pass rate).
+/// Verdict of a set of runs under the sweep's gate: (passed, pass rate), an expected failure
+/// counted as meeting its expectation.
 pub fn gate(summaries: &[RunSummary], g: &super::SweepGate) -> (bool, f64) {
     let n = summaries.len().max(1);
-    let pass = summaries.iter().filter(|s| s.verdict == "pass").count();
+    // an expected failure meets its world's expectation, as a pass does
+    let pass = summaries
+        .iter()
+        .filter(|s| s.verdict == "pass" || s.verdict == "xfail")
+        .count();
     let rate = pass as f64 / n as f64;
     let ok = match g.mode {
         GateMode::Every => pass == summaries.len(),
@@ -243,10 +248,10 @@ pub fn write_outputs(
     write_atomic(&dir.join("runs.jsonl"), jsonl.as_bytes())?;
     write_atomic(&dir.join("summary.csv"), &summary_csv(info, summaries)?)?;
     write_atomic(&dir.join("junit.xml"), junit(info, summaries)?.as_bytes())?;
-    let (ok, rate) = gate(summaries, &info.gate);
+    let (ok, _) = gate(summaries, &info.gate);
     write_atomic(
         &dir.join("report.html"),
-        report::html::sweep_page(info, summaries, ok, rate).as_bytes(),
+        report::html::sweep_page(info, summaries, ok).as_bytes(),
     )?;
     let mut text = serde_json::to_string_pretty(info).map_err(std::io::Error::other)?;
     text.push('\n');
@@ -286,7 +291,7 @@ fn summary_csv(info: &ShardInfo, summaries: &[RunSummary]) -> std::io::Result<Ve
                 s.params
                     .iter()
                     .find(|(k, _)| k == l)
-                    .map(|(_, v)| v.to_string())
+                    .map(|(_, v)| crate::report::summary::param_text(v))
                     .unwrap_or_default(),
             );
         }
@@ -316,7 +321,11 @@ fn summary_csv(info: &ShardInfo, summaries: &[RunSummary]) -> std::io::Result<Ve
 
 /// Label of a run in tables and JUnit: its ID and parameters.
 pub fn run_label(s: &RunSummary) -> String {
-    let p: Vec<String> = s.params.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    let p: Vec<String> = s
+        .params
+        .iter()
+        .map(|(k, v)| format!("{k}={}", crate::report::summary::param_text(v)))
+        .collect();
     if p.is_empty() {
         s.id.clone()
     } else {
@@ -341,6 +350,14 @@ fn junit(info: &ShardInfo, summaries: &[RunSummary]) -> std::io::Result<String> 
     for s in summaries {
         let status = match s.verdict.as_str() {
             "pass" => TestCaseStatus::success(),
+            // as pytest writes an xfail: skipped, with the reason
+            "xfail" => {
+                let mut st = TestCaseStatus::skipped();
+                st.set_type("expected failure");
+                st.set_message(format!("expected failure: {}", s.headline));
+                st.set_description(s.reasons.join("\n"));
+                st
+            }
             v => {
                 let mut st = TestCaseStatus::non_success(if v == "error" {
                     NonSuccessKind::Error
@@ -378,30 +395,21 @@ pub fn write_markdown(
     info: &ShardInfo,
     summaries: &[RunSummary],
 ) -> std::io::Result<()> {
-    let (ok, rate) = gate(summaries, &info.gate);
+    let (ok, _) = gate(summaries, &info.gate);
     let mut f = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(path)?;
-    f.write_all(markdown(info, summaries, ok, rate).as_bytes())?;
+    f.write_all(markdown(info, summaries, ok).as_bytes())?;
     f.sync_data()
 }
 
-fn markdown(info: &ShardInfo, summaries: &[RunSummary], ok: bool, rate: f64) -> String {
-    let pass = summaries.iter().filter(|s| s.verdict == "pass").count();
+fn markdown(info: &ShardInfo, summaries: &[RunSummary], ok: bool) -> String {
     let mut s = format!(
-        "## quadpulley sweep `{}`: {}\n\n{} of {} runs pass ({:.1} %), gate `{:?}`{}; plan `{}`, seed {}.\n\n",
+        "## quadpulley sweep `{}`: {}\n\n{}; plan `{}`, seed {}.\n\n",
         info.sweep,
         if ok { "PASS" } else { "FAIL" },
-        pass,
-        summaries.len(),
-        100.0 * rate,
-        info.gate.mode,
-        if info.gate.mode == GateMode::PassRate {
-            format!(" (at least {:.1} %)", 100.0 * info.gate.min_pass_rate)
-        } else {
-            String::new()
-        },
+        crate::report::summary::gate_sentence(summaries, &info.gate, ok),
         info.plan_hash,
         info.seed
     );

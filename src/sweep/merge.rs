@@ -300,7 +300,7 @@ fn check_line(dir: &Path, info: &ShardInfo, s: &RunSummary) -> Result<(), String
         Err(_) => {
             return Err(refuse(
                 "verdict",
-                "is pass or fail, but the run has no report.json",
+                "is pass, fail or xfail, but the run has no report.json",
             ));
         }
     };
@@ -322,7 +322,7 @@ fn check_line(dir: &Path, info: &ShardInfo, s: &RunSummary) -> Result<(), String
     }
     match s.verdict.as_str() {
         "error" => {}
-        "pass" | "fail" => {
+        "pass" | "fail" | "xfail" => {
             if rep["verdict"].as_str() != Some(s.verdict.as_str()) {
                 return Err(refuse("verdict", "differs from the run's report.json"));
             }
@@ -340,7 +340,7 @@ fn check_line(dir: &Path, info: &ShardInfo, s: &RunSummary) -> Result<(), String
                 return Err(refuse("metrics", "are missing"));
             }
         }
-        _ => return Err(refuse("verdict", "is not pass, fail or error")),
+        _ => return Err(refuse("verdict", "is not pass, fail, xfail or error")),
     }
     let Some(m) = &s.metrics else { return Ok(()) };
     let num = |ptr: &str| rep.pointer(ptr).and_then(Value::as_f64);

@@ -97,9 +97,10 @@ pub struct SweepFile {
     /// Base world: a path relative to the sweep file, or `"builtin"`.
     #[serde(default)]
     pub base: Option<String>,
-    /// Several base worlds instead of one: the slowest dimension of the grid, labelled `world`.
+    /// Several base worlds instead of one: the slowest dimension of the grid, labelled `world`;
+    /// each a path, or `{ world = "path", expect = "fail" }` to set the world's `expect`.
     #[serde(default)]
-    pub bases: Option<Vec<String>>,
+    pub bases: Option<Vec<BaseEntry>>,
     /// Master seed.
     #[serde(default)]
     pub seed: u64,
@@ -115,6 +116,27 @@ pub struct SweepFile {
     /// Settings of `quadpulley falsify` (ignored by `sweep`).
     #[serde(default)]
     pub falsify: Option<falsify::FalsifySpec>,
+}
+
+/// One of a sweep's `bases`: a world's path, or a table with its expected verdict.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum BaseEntry {
+    /// A path relative to the sweep file, or `"builtin"`.
+    Path(String),
+    /// `{ world = "path", expect = "fail" }`: the world with its `expect` set (pytest's xfail).
+    With(BaseWith),
+}
+
+/// A base world with its expected verdict.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BaseWith {
+    /// A path relative to the sweep file, or `"builtin"`.
+    pub world: String,
+    /// The verdict its runs are expected to get (default: the world's own `expect`).
+    #[serde(default)]
+    pub expect: Option<crate::world::Expect>,
 }
 
 fn one() -> usize {
@@ -252,12 +274,16 @@ pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> 
             "must be in [0, 1]".into(),
         ));
     }
-    let names: Vec<(String, String)> = match (&spec.base, &spec.bases) {
-        (Some(b), None) => vec![("base".to_string(), b.clone())],
+    type Named = (String, String, Option<crate::world::Expect>);
+    let names: Vec<Named> = match (&spec.base, &spec.bases) {
+        (Some(b), None) => vec![("base".to_string(), b.clone(), None)],
         (None, Some(bs)) if !bs.is_empty() => bs
             .iter()
             .enumerate()
-            .map(|(i, b)| (format!("bases[{i}]"), b.clone()))
+            .map(|(i, b)| match b {
+                BaseEntry::Path(p) => (format!("bases[{i}]"), p.clone(), None),
+                BaseEntry::With(w) => (format!("bases[{i}]"), w.world.clone(), w.expect),
+            })
             .collect(),
         (Some(_), Some(_)) => {
             return Err(err(
@@ -277,8 +303,8 @@ pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> 
         }
     };
     let mut bases: Vec<(String, toml::Value)> = Vec::new();
-    for (field, name) in &names {
-        let w = if name == "builtin" {
+    for (field, name, expect) in &names {
+        let mut w = if name == "builtin" {
             World::default_world()
         } else {
             let p: PathBuf = dir.join(name);
@@ -290,6 +316,9 @@ pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> 
                 }
             })?
         };
+        if let Some(e) = expect {
+            w.spec.expect = *e;
+        }
         let v =
             toml::Value::try_from(&w.spec).map_err(|e| err(file, text, field, e.to_string()))?;
         bases.push((w.spec.name.clone(), v));
@@ -468,6 +497,8 @@ pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> 
                     err(file, text, &field, crate::world::user_message(e.message()))
                 })?;
                 wf.simulation.seed = 0;
+                // the ID names the physics: neither the seed nor the expected verdict
+                let expect = std::mem::take(&mut wf.expect);
                 let world =
                     World::from_spec(wf, "", &format!("{file} run {index}")).map_err(|e| {
                         err(file, text, &field, format!("`{}`: {}", e.field, e.message))
@@ -484,6 +515,7 @@ pub fn plan_str(text: &str, file: &str, dir: &Path) -> Result<Plan, SweepError> 
                 let seed = stream_seed(spec.seed, u64::from_str_radix(&id, 16).expect("hex"));
                 let mut world = world;
                 world.spec.simulation.seed = seed;
+                world.spec.expect = expect;
                 // name the run after the sweep (set after the ID: the ID names the physics only)
                 world.spec.name = format!("{}-{}", spec.name, id);
                 world.spec.description = format!(

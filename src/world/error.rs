@@ -91,6 +91,7 @@ pub(crate) const ENUM_FIELDS: &[(&str, &str)] = &[
         "one of `gate`, `clearance`, `self_collision`, `goal`, `tension`, `qp_failures`",
     ),
     ("stop", "`first` or `budget`"),
+    ("expect", "`pass` or `fail`"),
 ];
 
 /// A serde message in the user's words: no Rust type names.

@@ -572,6 +572,24 @@ impl Default for GateSpec {
     }
 }
 
+/// The verdict a world is expected to get.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Expect {
+    /// The gate must pass (the default).
+    #[default]
+    Pass,
+    /// The gate must fail: a failure is counted as expected, a pass fails the gate.
+    Fail,
+}
+
+impl Expect {
+    /// Whether it is the default.
+    pub fn is_pass(&self) -> bool {
+        *self == Expect::Pass
+    }
+}
+
 /// A world file, with every default filled in once parsed (the resolved world).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -581,6 +599,9 @@ pub struct WorldFile {
     /// Free text.
     #[serde(default)]
     pub description: String,
+    /// The verdict the world should get: `"fail"` for a world that must fail (pytest's xfail).
+    #[serde(default, skip_serializing_if = "Expect::is_pass")]
+    pub expect: Expect,
     /// Planner's vehicle parameters.
     #[serde(default)]
     pub vehicle: VehicleSpec,

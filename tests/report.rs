@@ -433,3 +433,140 @@ fn a_planner_that_broke_down_says_so_in_the_verdict_and_every_sweep_output() {
     assert!(page.contains(&format!("every collision event ({})", events.len())));
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn clearances_read_in_mm_aligned_and_a_cable_depth_is_explained_where_it_met_the_plate() {
+    let root = tmp("units");
+    let out = root.join("run");
+    let o = bin()
+        .arg("run")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/two-tunnels.toml"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    let first = text.lines().next().unwrap();
+    // the paper's planner cuts the second ceiling with its cable: the depth says what it is
+    assert!(
+        first.contains("deep at t = ")
+            && first.contains("the cable's length past the plate's face"),
+        "{first}"
+    );
+    // the detail lines: one unit (mm) and one value column
+    let details: Vec<&str> = text
+        .lines()
+        .filter(|l| {
+            [
+                "  true clearance",
+                "  load to quadrotor",
+                "  point clearance",
+                "  final load error",
+            ]
+            .iter()
+            .any(|p| l.starts_with(p))
+        })
+        .collect();
+    assert_eq!(details.len(), 6, "{text}");
+    let column: Vec<usize> = details.iter().map(|l| l.find(" mm").unwrap()).collect();
+    assert!(
+        column.iter().all(|c| *c == column[0]),
+        "aligned: {details:#?}"
+    );
+    assert!(
+        !details.iter().any(|l| l.contains(" m at t")),
+        "{details:#?}"
+    );
+    // the check lines: the messages start in one column
+    let checks: Vec<usize> = text
+        .lines()
+        .filter(|l| l.starts_with("  [ok]") || l.starts_with("  [FAIL]"))
+        .map(|l| l.len() - l[9..].trim_start().len())
+        .collect();
+    assert!(
+        checks.len() > 5 && checks.iter().all(|c| *c == checks[0]),
+        "{text}"
+    );
+    // the page: the depth explained, and the deepest point where the cable met the plate (its
+    // lower face at z = 1.495 m), not the cable's top end 23 cm above it
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("the length of cable past the plate's face"));
+    let row = html
+        .split("<tr><td class=l>cable</td><td class=l>second-ceiling</td>")
+        .nth(1)
+        .unwrap();
+    let row = &row[..row.find("</tr>").unwrap()];
+    assert!(row.contains("1.495)"), "{row}");
+    assert!(!html.contains(
+        "point clearance (cable points to the plate planes, inside the footprints): -0.0"
+    ));
+    let svg = std::fs::read_to_string(out.join("clearance.svg")).unwrap();
+    assert!(svg.contains("clearance (mm)") && !svg.contains("clearance (m)"));
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// The page's width as laid out at a phone's width, against the window's, in Chromium: a copy
+/// beside the page (so that its links resolve) with a script that writes both into the DOM.
+fn laid_out_width(chrome: &Path, page: &Path, profile: &Path) -> (u64, u64) {
+    let copy = page.with_file_name(".width.html");
+    let mut html = std::fs::read_to_string(page).unwrap();
+    html += "<script>document.body.setAttribute('data-w', document.documentElement.scrollWidth + ' ' + window.innerWidth)</script>";
+    std::fs::write(&copy, html).unwrap();
+    let (dom, _) = render(chrome, &copy, "", profile);
+    std::fs::remove_file(&copy).unwrap();
+    let w = dom
+        .split("data-w=\"")
+        .nth(1)
+        .and_then(|s| s.split('"').next())
+        .unwrap_or_else(|| panic!("no width: {}", &dom[..dom.len().min(300)]))
+        .to_string();
+    let (a, b) = w.split_once(' ').unwrap();
+    (a.parse().unwrap(), b.parse().unwrap())
+}
+
+#[test]
+fn no_page_scrolls_sideways_at_a_phones_width() {
+    let Some(chrome) = chromium() else {
+        common::skip(
+            "no_page_scrolls_sideways_at_a_phones_width",
+            "Chromium is not installed (apt-get install chromium; .ci/run installs it)",
+        );
+        return;
+    };
+    let root = tmp("phone");
+    let out = root.join("run");
+    run_world(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/two-tunnels.toml"),
+        &out,
+    );
+    let sw = root.join("sweep");
+    let o = bin()
+        .arg("sweep")
+        .arg(fixture("sweep-small.toml"))
+        .arg("--out")
+        .arg(&sw)
+        .output()
+        .unwrap();
+    assert!(matches!(o.status.code(), Some(0 | 1)));
+    let run_of_sweep = std::fs::read_dir(sw.join("runs"))
+        .unwrap()
+        .flatten()
+        .next()
+        .unwrap()
+        .path()
+        .join("report.html");
+    // the world's TOML and the versions wrap in their box instead of widening the page
+    for page in [
+        out.join("report.html"),
+        sw.join("report.html"),
+        run_of_sweep,
+    ] {
+        let (w, window) = laid_out_width(&chrome, &page, &root.join("profile"));
+        assert!(
+            w <= window,
+            "{}: {w} px wide in a {window} px window",
+            page.display()
+        );
+    }
+    std::fs::remove_dir_all(&root).unwrap();
+}

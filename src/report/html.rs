@@ -21,7 +21,14 @@ th{background:#f2f2f2}td.l,th.l{text-align:left}.pass{color:#080;font-weight:bol
 .tag{display:inline-block;background:#fbe9e9;color:#900;border-radius:3px;padding:0 5px;margin:1px;font-size:12px}\
 figure.facet{display:inline-block;margin:4px 12px 4px 0;vertical-align:top}figcaption{font-size:12px;text-align:center}\
 td.l:last-child{min-width:14em}.legend{font-size:12px;margin:4px 0}.sw{display:inline-block;width:60px;height:10px;vertical-align:middle;margin:0 4px}\
-details summary{cursor:pointer;color:#06c}";
+details summary{cursor:pointer;color:#06c}\
+pre{white-space:pre-wrap;overflow-wrap:anywhere;max-width:100%;background:#f7f7f7;padding:6px;font-size:12px}\
+code{overflow-wrap:anywhere}#rp-time{white-space:nowrap;display:inline-block;min-width:6.5em}\
+@media (max-width:640px){body{margin:10px}.fig{overflow-x:auto}.fig svg{min-width:600px}}";
+
+/// What a collision's depth is, said above the collisions (a cable's depth exceeds a plate's
+/// thickness).
+const DEPTH_MEANS: &str = "<p class=small>Depth is how far the body would have to move to be clear of the plate (parry's penetration depth): for the quadrotor's box and the load's ball how far they went into it; for the cable, which goes through a plate, the length of cable past the plate's face, which can be more than the plate is thick. The point is where the body met the plate at the deepest moment (parry's witness on the plate).</p>\n";
 
 /// Escapes text for HTML.
 pub fn esc(s: &str) -> String {
@@ -209,8 +216,8 @@ pub fn run_page(
     b += "</table>\n";
     if let Some(c) = &r.point_clearance {
         b += &format!(
-            "<p>The paper's point clearance (cable points to the plate planes, inside the footprints): {:.4} m at t = {:.3} s ({}, cable point {}).</p>\n",
-            c.min_m,
+            "<p>The paper's point clearance (cable points to the plate planes, inside the footprints): {:.1} mm at t = {:.3} s ({}, cable point {}).</p>\n",
+            1000.0 * c.min_m,
             c.t_s,
             esc(&c.obstacle),
             c.point
@@ -220,6 +227,7 @@ pub fn run_page(
     if r.collisions.is_empty() {
         b += "<p>None.</p>\n";
     } else {
+        b += DEPTH_MEANS;
         // one row per body and plate (first contact, last end, events, deepest), the events
         // themselves folded beneath: a run that breaks down has a hundred of them
         let mut groups: Vec<(&str, &str, Vec<&crate::sim::audit::Collision>)> = Vec::new();
@@ -232,7 +240,7 @@ pub fn run_page(
                 None => groups.push((c.body.as_str(), c.obstacle.as_str(), vec![c])),
             }
         }
-        b += "<table><tr><th class=l>body</th><th class=l>obstacle</th><th>events</th><th>first (s)</th><th>last end (s)</th><th>in contact (s)</th><th>deepest (mm)</th><th class=l>deepest where (x, y, z m)</th></tr>\n";
+        b += "<table><tr><th class=l>body</th><th class=l>obstacle</th><th>events</th><th>first (s)</th><th>last end (s)</th><th>in contact (s)</th><th>deepest (mm)</th><th class=l>deepest, where it met the plate (x, y, z m)</th></tr>\n";
         for (body, obstacle, cs) in &groups {
             let deepest = cs
                 .iter()
@@ -248,12 +256,12 @@ pub fn run_page(
                     .fold(0.0, f64::max),
                 cs.iter().map(|c| c.duration_s).sum::<f64>(),
                 1000.0 * deepest.max_penetration_m,
-                point(deepest.at)
+                point(deepest.at_obstacle)
             );
         }
         b += "</table>\n";
         b += &format!(
-            "<details><summary>every collision event ({})</summary><table><tr><th class=l>body</th><th class=l>obstacle</th><th>start (s)</th><th>duration (s)</th><th>deepest (mm)</th><th class=l>where (x, y, z m)</th></tr>\n",
+            "<details><summary>every collision event ({})</summary><table><tr><th class=l>body</th><th class=l>obstacle</th><th>start (s)</th><th>duration (s)</th><th>deepest (mm)</th><th class=l>where it met the plate (x, y, z m)</th></tr>\n",
             r.collisions.len()
         );
         for c in &r.collisions {
@@ -264,7 +272,7 @@ pub fn run_page(
                 c.start_s,
                 c.duration_s,
                 1000.0 * c.max_penetration_m,
-                point(c.at)
+                point(c.at_obstacle)
             );
         }
         b += "</table></details>\n";
@@ -484,7 +492,7 @@ fn histogram(title: &str, values: &[f64], unit: &str) -> String {
     let mut s = format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{}\" height=\"{}\"><text x=\"10\" y=\"16\" font-size=\"13\">{}</text>",
         w,
-        h + 50.0,
+        h + 64.0,
         esc(title)
     );
     for (k, c) in counts.iter().enumerate() {
@@ -503,7 +511,7 @@ fn histogram(title: &str, values: &[f64], unit: &str) -> String {
     }
     // the axes: runs up, the value across, with its ends and, where it is inside, zero
     s += &format!(
-        "<line x1=\"29\" y1=\"25\" x2=\"29\" y2=\"{b:.0}\" stroke=\"#333\"/><line x1=\"29\" y1=\"{b:.0}\" x2=\"{:.0}\" y2=\"{b:.0}\" stroke=\"#333\"/><text x=\"25\" y=\"30\" font-size=\"11\" text-anchor=\"end\">{}</text><text x=\"25\" y=\"{b:.0}\" font-size=\"11\" text-anchor=\"end\">0</text><text x=\"30\" y=\"{:.0}\" font-size=\"11\">{:.4} {unit}</text><text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"end\">{:.4} {unit}</text><text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"middle\">{} ({unit}); bars: runs</text>",
+        "<line x1=\"29\" y1=\"25\" x2=\"29\" y2=\"{b:.0}\" stroke=\"#333\"/><line x1=\"29\" y1=\"{b:.0}\" x2=\"{:.0}\" y2=\"{b:.0}\" stroke=\"#333\"/><text x=\"25\" y=\"30\" font-size=\"11\" text-anchor=\"end\">{}</text><text x=\"25\" y=\"{b:.0}\" font-size=\"11\" text-anchor=\"end\">0</text><text x=\"30\" y=\"{:.0}\" font-size=\"11\">{:.1} {unit}</text><text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"end\">{:.1} {unit}</text><text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"middle\">{} ({unit}); bars: runs</text>",
         w - 10.0,
         max as usize,
         h + 40.0,
@@ -512,21 +520,30 @@ fn histogram(title: &str, values: &[f64], unit: &str) -> String {
         h + 40.0,
         hi,
         w / 2.0,
-        h + 40.0,
+        h + 56.0,
         esc(title),
         b = 25.0 + h
     );
     if lo < 0.0 && hi > 0.0 {
         let x0 = 30.0 + (w - 40.0) * (-lo) / (hi - lo);
         s += &format!(
-            "<line x1=\"{x0:.1}\" y1=\"25\" x2=\"{x0:.1}\" y2=\"{:.0}\" stroke=\"#b00\" stroke-dasharray=\"4 3\"/><text x=\"{x0:.1}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"middle\">0</text>",
+            "<line x1=\"{x0:.1}\" y1=\"25\" x2=\"{x0:.1}\" y2=\"{:.0}\" stroke=\"#b00\" stroke-dasharray=\"4 3\"/>",
             30.0 + h,
-            40.0 + h
         );
+        // its label only where it clears the end labels (about 64 px wide)
+        if x0 - 30.0 > 70.0 && w - 10.0 - x0 > 70.0 {
+            s += &format!(
+                "<text x=\"{x0:.1}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"middle\">0</text>",
+                40.0 + h
+            );
+        }
     }
     s += "</svg>";
     s
 }
+
+/// The width of a character of 12 px text, at most (px), for laying out labels.
+const LABEL_EM: f64 = 7.0;
 
 /// A map per check over the first two parameters, one small map per combination of the others
 /// (small multiples), each cell coloured by whether its runs pass the check (green) or not
@@ -545,7 +562,7 @@ fn check_maps(
     let key = |s: &RunSummary, i: usize| {
         s.params
             .get(i)
-            .map(|(_, v)| v.to_string())
+            .map(|(_, v)| super::summary::param_text(v))
             .unwrap_or_default()
     };
     let distinct = |i: usize| {
@@ -606,19 +623,35 @@ fn check_maps(
         fill(true, 0.0),
         fill(true, 1.0)
     );
+    // column labels wider than a column are turned (40 degrees) so that none overlaps the next
+    let (cw, ch) = (86.0, 36.0);
+    let longest = xs.iter().map(|x| x.chars().count()).max().unwrap_or(0) as f64 * LABEL_EM;
+    let turned = longest > cw - 6.0;
+    let drop = if turned { 0.65 * longest + 14.0 } else { 20.0 };
     for f in &facets {
-        let (cw, ch) = (86.0, 36.0);
-        let (w, h) = (120.0 + cw * xs.len() as f64, 62.0 + ch * ys.len() as f64);
-        let mut sv = format!(
-            "<figure class=facet><svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\">"
+        let (w, h) = (
+            120.0 + cw * xs.len() as f64,
+            42.0 + drop + ch * ys.len() as f64,
         );
+        let mut sv = format!(
+            "<figure class=facet><svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h:.0}\">"
+        );
+        let top = 10.0 + ch * ys.len() as f64;
         for (xi, x) in xs.iter().enumerate() {
-            sv += &format!(
-                "<text x=\"{:.0}\" y=\"{:.0}\" font-size=\"12\" text-anchor=\"middle\">{}</text>",
-                120.0 + cw * (xi as f64 + 0.5),
-                h - 30.0,
-                esc(x)
-            );
+            let cx = 120.0 + cw * (xi as f64 + 0.5);
+            sv += &if turned {
+                format!(
+                    "<text x=\"{cx:.0}\" y=\"{y:.0}\" font-size=\"12\" text-anchor=\"end\" transform=\"rotate(-40 {cx:.0} {y:.0})\">{}</text>",
+                    esc(x),
+                    y = top + 12.0
+                )
+            } else {
+                format!(
+                    "<text x=\"{cx:.0}\" y=\"{:.0}\" font-size=\"12\" text-anchor=\"middle\">{}</text>",
+                    top + 16.0,
+                    esc(x)
+                )
+            };
         }
         sv += &format!(
             "<text x=\"{:.0}\" y=\"{:.0}\" font-size=\"13\" text-anchor=\"middle\">{}</text>",
@@ -686,7 +719,11 @@ fn check_maps(
                         .unwrap_or_else(|| "pass".into())),
                     cx + cw / 2.0,
                     cy + ch / 2.0 + 4.0,
-                    v.map_or("err".into(), |v| format!("{v:.3}")),
+                    v.map_or("err".into(), |v| if v.abs() >= 100.0 {
+                        format!("{v:.0}")
+                    } else {
+                        format!("{v:.1}")
+                    }),
                     pass,
                     cell.len(),
                     id = esc(&worst.id)
@@ -809,8 +846,13 @@ pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool) -> Strin
         info,
         summaries,
         "clearance",
-        &|s| s.metrics.as_ref().and_then(|m| m.clearance_min_m),
-        "m",
+        &|s| {
+            s.metrics
+                .as_ref()
+                .and_then(|m| m.clearance_min_m)
+                .map(|m| 1000.0 * m)
+        },
+        "mm",
         true,
     );
     b += &format!("<h2>Goal over {over}</h2>\n");
@@ -818,20 +860,21 @@ pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool) -> Strin
         info,
         summaries,
         "goal",
-        &|s| s.metrics.as_ref().map(|m| m.final_load_error_m),
-        "m of final load error",
+        &|s| s.metrics.as_ref().map(|m| 1000.0 * m.final_load_error_m),
+        "mm of final load error",
         false,
     );
     b += "<h2>Distributions</h2>\n";
     let clear: Vec<f64> = summaries
         .iter()
         .filter_map(|s| s.metrics.as_ref().and_then(|m| m.clearance_min_m))
+        .map(|m| 1000.0 * m)
         .collect();
     let steps: Vec<f64> = summaries
         .iter()
         .filter_map(|s| s.metrics.as_ref().map(|m| m.step_ms_median))
         .collect();
-    b += &histogram("minimum true clearance", &clear, "m");
+    b += &histogram("minimum true clearance", &clear, "mm");
     b += &histogram("median planner step time", &steps, "ms");
     b += "<h2>Runs, worst first</h2>\n<table><tr><th class=l>run</th><th>side view</th>";
     for l in &info.labels {
@@ -891,4 +934,89 @@ pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool) -> Strin
     }
     b += "</table>\n";
     page(&format!("quadpulley sweep {}", info.sweep), &b)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn summary(world: &str, method: &str) -> RunSummary {
+        RunSummary {
+            index: 0,
+            id: format!("{world}-{method}"),
+            seed: 0,
+            params: vec![
+                ("world".into(), serde_json::json!(world)),
+                ("obstacle_method".into(), serde_json::json!(method)),
+            ],
+            verdict: "pass".into(),
+            reasons: Vec::new(),
+            failed_checks: Vec::new(),
+            metrics: None,
+            headline: String::new(),
+        }
+    }
+
+    fn info() -> ShardInfo {
+        ShardInfo {
+            sweep: "s".into(),
+            plan_hash: "0".into(),
+            shard: [1, 1],
+            plan_ids: Vec::new(),
+            run_ids: Vec::new(),
+            seed: 0,
+            gate: Default::default(),
+            labels: vec!["world".into(), "obstacle_method".into()],
+        }
+    }
+
+    /// The column labels of a map: (centre x, text, turned).
+    fn column_labels(svg: &str) -> Vec<(f64, String, bool)> {
+        svg.split("<text ")
+            .skip(1)
+            .filter(|t| {
+                t.contains("font-size=\"12\"") && !t.contains("text-anchor=\"end\">")
+                    || t.contains("rotate(")
+            })
+            .filter_map(|t| {
+                let x: f64 = t.split("x=\"").nth(1)?.split('"').next()?.parse().ok()?;
+                let text = t.split('>').nth(1)?.split('<').next()?.to_string();
+                Some((x, text, t.contains("rotate(-40")))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn map_labels_never_overlap_and_values_are_unquoted() {
+        // long world names, as in the planner comparison: turned, so they cannot overlap
+        let long: Vec<RunSummary> = ["long-narrow-tunnel", "low-tunnel-must-fail", "stairs"]
+            .iter()
+            .flat_map(|w| [summary(w, "potential"), summary(w, "constraints")])
+            .collect();
+        let svg = check_maps(&info(), &long, "clearance", &|_| Some(1.0), "mm", true);
+        assert!(!svg.contains("&quot;potential&quot;") && !svg.contains("\"potential\""));
+        let labels = column_labels(&svg);
+        assert!(
+            labels.iter().any(|l| l.1 == "low-tunnel-must-fail"),
+            "{labels:?}"
+        );
+        assert!(
+            labels
+                .iter()
+                .filter(|l| l.1.contains("tunnel"))
+                .all(|l| l.2),
+            "{labels:?}"
+        );
+        // short names stay level, each narrower than its column
+        let short: Vec<RunSummary> = ["a", "b"]
+            .iter()
+            .flat_map(|w| [summary(w, "potential")])
+            .collect();
+        let svg = check_maps(&info(), &short, "clearance", &|_| Some(1.0), "mm", true);
+        let labels = column_labels(&svg);
+        let cols: Vec<_> = labels.iter().filter(|l| l.1 == "a" || l.1 == "b").collect();
+        assert_eq!(cols.len(), 2, "{labels:?}");
+        assert!(cols.iter().all(|l| !l.2));
+        assert!(cols[1].0 - cols[0].0 >= LABEL_EM * 1.0 + 6.0);
+    }
 }

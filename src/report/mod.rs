@@ -474,6 +474,10 @@ pub fn headline(world: &World, r: &RunResult, rep: &Report) -> String {
                 format!("t = {a:.2}-{b:.2} s")
             };
             let mut s = format!("FAIL: {what} {} deep at {when}", mm(c.max_penetration_m));
+            if c.body == "cable" {
+                // a cable's depth is no plate's thickness: say what it measures
+                s += " (depth: the cable's length past the plate's face)";
+            }
             if let Some(p) = &r.point_clearance
                 && p.min_m > 0.0
                 && c.obstacle != crate::sim::audit::SELF_OBSTACLE
@@ -586,9 +590,11 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
         r.qp_backend,
         r.plant_engine
     );
+    // the detail lines in one layout: a label column, then clearances in mm (as the verdict)
     out += &format!(
-        "  final load error {:.4} m; cable {:.3}..{:.3} m, lowest tension {:.3} N\n",
-        final_load_error(world, r),
+        "  {:<27}{:>9.1} mm; cable {:.3}..{:.3} m, lowest tension {:.3} N\n",
+        "final load error",
+        1000.0 * final_load_error(world, r),
         r.cable.min_length_m,
         r.samples
             .iter()
@@ -599,9 +605,9 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
     for (i, m) in r.body_clearance.iter().enumerate() {
         if let Some(m) = m {
             out += &format!(
-                "  true clearance {:<9} {:>8.4} m at t = {:.2} s ({})\n",
-                crate::sim::audit::BODY_NAMES[i],
-                m.min_m,
+                "  {:<27}{:>9.1} mm at t = {:.2} s ({})\n",
+                format!("true clearance {}", crate::sim::audit::BODY_NAMES[i]),
+                1000.0 * m.min_m,
                 m.t_s,
                 m.obstacle
             );
@@ -609,14 +615,20 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
     }
     if let Some(m) = &r.self_clearance {
         out += &format!(
-            "  load to quadrotor box    {:>8.4} m at t = {:.2} s\n",
-            m.min_m, m.t_s
+            "  {:<27}{:>9.1} mm at t = {:.2} s\n",
+            "load to quadrotor's box",
+            1000.0 * m.min_m,
+            m.t_s
         );
     }
     if let Some(c) = &r.point_clearance {
         out += &format!(
-            "  point clearance (paper) {:.4} m at t = {:.2} s ({}, cable point {})\n",
-            c.min_m, c.t_s, c.obstacle, c.point
+            "  {:<27}{:>9.1} mm at t = {:.2} s ({}, cable point {})\n",
+            "point clearance (paper's)",
+            1000.0 * c.min_m,
+            c.t_s,
+            c.obstacle,
+            c.point
         );
     }
     let mm = &r.mismatch["one_step"];
@@ -663,14 +675,29 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
         };
         out += &format!("  {:<7} {}\n", format!("[{tag}]"), c.message);
     }
+    // one line per body and plate, as the page's table: a run that breaks down has a hundred
+    let mut groups: Vec<(&str, &str, Vec<&crate::sim::audit::Collision>)> = Vec::new();
     for c in &r.collisions {
+        match groups
+            .iter_mut()
+            .find(|(b, o, _)| *b == c.body.as_str() && *o == c.obstacle.as_str())
+        {
+            Some(g) => g.2.push(c),
+            None => groups.push((c.body.as_str(), c.obstacle.as_str(), vec![c])),
+        }
+    }
+    for (body, obstacle, cs) in &groups {
+        let first = cs.iter().map(|c| c.start_s).fold(f64::INFINITY, f64::min);
+        let last = cs
+            .iter()
+            .map(|c| c.start_s + c.duration_s)
+            .fold(0.0, f64::max);
+        let deepest = cs.iter().map(|c| c.max_penetration_m).fold(0.0, f64::max);
         out += &format!(
-            "  collision: {} with `{}` at t = {:.3} s for {:.0} ms, {:.1} mm deep\n",
-            c.body,
-            c.obstacle,
-            c.start_s,
-            1000.0 * c.duration_s,
-            1000.0 * c.max_penetration_m
+            "  collision: {body} with `{obstacle}`, {} event(s) at t = {first:.3}-{last:.3} s, {:.0} ms in contact, {:.1} mm deep at the deepest\n",
+            cs.len(),
+            1000.0 * cs.iter().map(|c| c.duration_s).sum::<f64>(),
+            1000.0 * deepest
         );
     }
     out

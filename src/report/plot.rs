@@ -639,15 +639,17 @@ fn plan_view(
 }
 
 /// True clearance of each body over time (per control interval), the paper's point clearance,
-/// and the gate's threshold. Values above 0.5 m are clipped to keep the near misses readable.
+/// and the gate's threshold, in mm. Values above 500 mm are clipped to keep the near misses
+/// readable.
 fn clearance_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
     let t1 = r.final_time.max(1e-3);
-    let cap = 0.5;
+    // in mm, as the verdict, the tables and the terminal say it
+    let cap = 500.0;
     let body = |i: usize| -> Vec<(f64, f64)> {
         r.samples
             .iter()
             .filter(|s| s.body_clearance_m[i].is_finite())
-            .map(|s| (s.t, s.body_clearance_m[i].min(cap)))
+            .map(|s| (s.t, (1000.0 * s.body_clearance_m[i]).min(cap)))
             .collect()
     };
     let series: Vec<(&str, RGBColor, Vec<(f64, f64)>)> = vec![
@@ -659,14 +661,14 @@ fn clearance_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
             RGBColor(0, 150, 0),
             r.samples
                 .iter()
-                .filter_map(|s| s.clearance_m.map(|c| (s.t, c.min(cap))))
+                .filter_map(|s| s.clearance_m.map(|c| (s.t, (1000.0 * c).min(cap))))
                 .collect(),
         ),
     ];
     let lo = series
         .iter()
         .flat_map(|(_, _, v)| v.iter().map(|p| p.1))
-        .fold(world.spec.gate.min_clearance_m, f64::min)
+        .fold(1000.0 * world.spec.gate.min_clearance_m, f64::min)
         .min(0.0);
     let mut s = String::new();
     let axis;
@@ -675,13 +677,13 @@ fn clearance_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
         root.fill(&WHITE).map_err(err)?;
         let mut c = ChartBuilder::on(&root)
             .caption(
-                "clearance to the obstacles (clipped at 0.5 m)",
+                "clearance to the obstacles (clipped at 500 mm)",
                 ("sans-serif", 20),
             )
             .margin(15)
             .x_label_area_size(40)
             .y_label_area_size(55)
-            .build_cartesian_2d(0.0..t1, (lo - 0.02)..(cap + 0.02))
+            .build_cartesian_2d(0.0..t1, (lo - 20.0)..(cap + 20.0))
             .map_err(err)?;
         c.configure_mesh()
             .label_style(("sans-serif", 13))
@@ -689,10 +691,10 @@ fn clearance_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
             .x_desc("t (s)")
-            .y_desc("clearance (m)")
+            .y_desc("clearance (mm)")
             .draw()
             .map_err(err)?;
-        let th = world.spec.gate.min_clearance_m;
+        let th = 1000.0 * world.spec.gate.min_clearance_m;
         c.draw_series(LineSeries::new(
             [(0.0, th), (t1, th)],
             BLACK.stroke_width(2),

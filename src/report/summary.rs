@@ -243,3 +243,91 @@ pub fn by_signature(summaries: &[RunSummary]) -> Vec<(String, Vec<&RunSummary>)>
     groups.sort_by(|a, b| rank(&a.0).cmp(&rank(&b.0)).then(b.1.len().cmp(&a.1.len())));
     groups
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(id: &str, verdict: &str, clearance: f64) -> RunSummary {
+        RunSummary {
+            index: 0,
+            id: id.into(),
+            seed: 0,
+            params: vec![
+                ("world".into(), serde_json::json!("two-tunnels")),
+                ("obstacle_method".into(), serde_json::json!("potential")),
+            ],
+            verdict: verdict.into(),
+            reasons: Vec::new(),
+            failed_checks: if verdict == "pass" {
+                Vec::new()
+            } else {
+                vec!["goal".into()]
+            },
+            metrics: Some(Metrics {
+                clearance_min_m: Some(clearance),
+                clearance_body: None,
+                clearance_obstacle: None,
+                point_clearance_min_m: None,
+                final_load_error_m: 0.0,
+                min_tension_n: 0.0,
+                collisions: 0,
+                slack_events: 0,
+                qp_failures: 0,
+                step_ms_median: 0.0,
+                step_ms_max: 0.0,
+                mismatch_load_position_rms_m: 0.0,
+                real_time_factor: 0.0,
+            }),
+            headline: String::new(),
+        }
+    }
+
+    #[test]
+    fn the_gate_sentence_says_how_many_failed_against_the_threshold() {
+        let runs = [
+            run("a", "pass", 0.1),
+            run("b", "fail", 0.2),
+            run("c", "xfail", -1.0),
+        ];
+        let g = SweepGate {
+            mode: GateMode::PassRate,
+            min_pass_rate: 0.0,
+        };
+        assert_eq!(
+            gate_sentence(&runs, &g, true),
+            "PASS: 1 of 3 runs failed (1 more failed as expected, not counted); pass rate 67 % against the minimum 0 %"
+        );
+        let every = SweepGate::default();
+        assert!(gate_sentence(&runs, &every, false).starts_with("FAIL: 1 of 3 runs failed"));
+    }
+
+    #[test]
+    fn an_expected_failure_is_never_the_worst_run_nor_a_failure_by_check() {
+        let runs = [run("a", "pass", 0.5), run("c", "xfail", -1.0)];
+        let worst = runs
+            .iter()
+            .min_by(|a, b| worst_key(a).total_cmp(&worst_key(b)))
+            .unwrap();
+        assert_eq!(worst.id, "a");
+        assert!(failures_by_check(&runs).is_empty());
+        assert_eq!(signature(&runs[1]), "expected failure");
+        let three = [
+            run("b", "fail", 0.0),
+            run("c", "xfail", -1.0),
+            run("a", "pass", 1.0),
+        ];
+        let groups = by_signature(&three);
+        let keys: Vec<&str> = groups.iter().map(|g| g.0.as_str()).collect();
+        assert_eq!(keys, ["goal", "expected failure", "pass"]);
+    }
+
+    #[test]
+    fn runs_are_named_by_world_and_parameters_without_quotes() {
+        assert_eq!(
+            run_words(&run("a", "pass", 0.0)),
+            "two-tunnels, obstacle_method potential"
+        );
+        assert_eq!(param_text(&serde_json::json!(0.5)), "0.5");
+    }
+}

@@ -133,11 +133,10 @@ fn failing_gate_exits_1_with_reasons() {
         .arg("-q")
         .output()
         .unwrap();
-    // the world expects to fail (`expect = "fail"`): an expected failure is exit 0
-    assert_eq!(out.status.code(), Some(0));
+    assert_eq!(out.status.code(), Some(1));
     let rep: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
-    assert_eq!(rep["verdict"], "xfail");
+    assert_eq!(rep["verdict"], "fail");
     let failed: Vec<&str> = rep["checks"]
         .as_array()
         .unwrap()

@@ -570,3 +570,124 @@ fn no_page_scrolls_sideways_at_a_phones_width() {
     }
     std::fs::remove_dir_all(&root).unwrap();
 }
+
+#[test]
+fn a_pass_that_flew_over_a_tunnel_says_so() {
+    let root = tmp("over");
+    let world = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/two-tunnels.toml");
+    let o = bin()
+        .arg("run")
+        .arg(&world)
+        .args(["--set", "mpc.obstacle_method=constraints", "--out"])
+        .arg(root.join("ours"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    let first = text.lines().next().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{text}");
+    assert!(first.contains("it went over `second-ceiling`"), "{first}");
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(root.join("ours/report.json")).unwrap()).unwrap();
+    assert_eq!(
+        j["planner"]["went_over"],
+        serde_json::json!(["second-ceiling"])
+    );
+    // the default world flies through its tunnel: nothing flown over
+    let o = bin()
+        .args(["run", "-q", "--out"])
+        .arg(root.join("fig2"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0));
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(root.join("fig2/report.json")).unwrap()).unwrap();
+    assert_eq!(j["planner"]["went_over"], serde_json::json!([]));
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn every_scene_entity_has_every_field_and_the_collisions_are_marked_and_labelled() {
+    let root = tmp("mcap-fields");
+    let out = root.join("run");
+    run_world(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/two-tunnels.toml"),
+        &out,
+    );
+    let bytes = std::fs::read(out.join("flight.mcap")).unwrap();
+    let mut labelled = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic != "/scene" {
+            continue;
+        }
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        for e in v["entities"].as_array().unwrap() {
+            // the current foxglove-sdk SceneEntity makes every field required
+            for k in [
+                "timestamp",
+                "frame_id",
+                "id",
+                "lifetime",
+                "frame_locked",
+                "metadata",
+                "arrows",
+                "cubes",
+                "spheres",
+                "cylinders",
+                "lines",
+                "triangles",
+                "texts",
+                "models",
+            ] {
+                assert!(!e[k].is_null(), "entity {} has no {k}", e["id"]);
+            }
+            if e["id"] == "collisions" {
+                for t in e["texts"].as_array().unwrap() {
+                    for k in [
+                        "pose",
+                        "billboard",
+                        "font_size",
+                        "scale_invariant",
+                        "color",
+                        "text",
+                    ] {
+                        assert!(!t[k].is_null(), "text has no {k}");
+                    }
+                    labelled.push((m.log_time, t["text"].as_str().unwrap().to_string()));
+                }
+            }
+        }
+    }
+    // the cable's cut through the second ceiling (t = 1.57-1.99 s) is labelled while it lasts
+    let cut: Vec<_> = labelled
+        .iter()
+        .filter(|(_, t)| t.starts_with("cable in second-ceiling"))
+        .collect();
+    assert!(cut.len() >= 8, "{labelled:?}");
+    assert!(
+        cut.iter()
+            .all(|(ns, _)| (1.5e9..2.1e9).contains(&(*ns as f64))),
+        "{cut:?}"
+    );
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn the_falsify_page_gives_robustness_its_unit_and_shows_the_failing_flight() {
+    let root = tmp("falsify-page");
+    let out = root.join("f");
+    let o = common::falsify(&fixture("falsify-delay.toml"), &out, &["--jobs", "2"]);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("(robustness in "), "the unit is said");
+    assert!(html.contains("<img src=\"runs/minimal/side_view.svg\""));
+    assert!(out.join("runs/minimal/side_view.svg").is_file());
+    // the versions can wrap (in code): a JSON line does not widen the page on a phone
+    assert!(html.contains("<p>versions: <code>{"));
+    std::fs::remove_dir_all(&root).unwrap();
+}

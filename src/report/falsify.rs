@@ -283,8 +283,9 @@ pub fn page(info: &FalsifyInfo, evals: &[Evaluation], convergence: &str) -> Stri
         format!("FALSIFIED: {}", info.finding)
     } else {
         format!(
-            "NOT FALSIFIED within {} evaluations: the lowest robustness was {:.4}",
-            info.search.evaluations, info.search.best_robustness
+            "NOT FALSIFIED within {} evaluations: the lowest robustness was {}",
+            info.search.evaluations,
+            info.objective.show(info.search.best_robustness)
         )
     };
     h += &format!(
@@ -294,8 +295,9 @@ pub fn page(info: &FalsifyInfo, evals: &[Evaluation], convergence: &str) -> Stri
         esc(&headline)
     );
     h += &format!(
-        "<p>Objective <code>{}</code> of <code>{}</code>, CMA-ES with IPOP restarts, seed {}, budget {} evaluations. Reproduce: <code>{}</code></p>",
+        "<p>Objective <code>{}</code> of <code>{}</code> (robustness in {}; negative: fails), CMA-ES with IPOP restarts, seed {}, budget {} evaluations. Reproduce: <code>{}</code></p>",
         info.objective.name(),
+        info.objective.unit(),
         esc(&info.base),
         info.seed,
         info.budget,
@@ -308,10 +310,10 @@ pub fn page(info: &FalsifyInfo, evals: &[Evaluation], convergence: &str) -> Stri
     h += "<table><tr><th>search</th><th>evaluations</th><th>first failure</th><th>lowest robustness</th><th>restarts</th><th>ended</th></tr>";
     let mut row = |name: &str, p: &PhaseInfo| {
         h += &format!(
-            "<tr><td>{name}</td><td>{}</td><td>{}</td><td>{:.4}</td><td>{}</td><td>{:?}</td></tr>",
+            "<tr><td>{name}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:?}</td></tr>",
             p.evaluations,
             first(p),
-            p.best_robustness,
+            info.objective.show(p.best_robustness),
             p.restarts,
             p.stop
         );
@@ -351,19 +353,23 @@ pub fn page(info: &FalsifyInfo, evals: &[Evaluation], convergence: &str) -> Stri
     h += "<h2>Found worlds</h2><ul>";
     let w = &evals[info.worst];
     h += &format!(
-        "<li>worst (evaluation {}, robustness {:.4}, {}): <a href=\"worst.toml\">worst.toml</a>, <a href=\"runs/worst/report.html\">its run</a>; replay with <code>quadpulley run worst.toml</code></li>",
+        "<li>worst (evaluation {}, robustness {}, {}): <a href=\"worst.toml\">worst.toml</a>, <a href=\"runs/worst/report.html\">its run</a>; replay with <code>quadpulley run worst.toml</code></li>",
         w.index,
-        w.robustness,
+        info.objective.show(w.robustness),
         esc(&w.verdict)
     );
     if let Some(m) = info.minimal {
         let e = &evals[m];
         h += &format!(
-            "<li>minimal failing (evaluation {}, robustness {:.4}): <a href=\"minimal.toml\">minimal.toml</a>, <a href=\"runs/minimal/report.html\">its run</a>; why: {}</li>",
+            "<li>minimal failing (evaluation {}, robustness {}): <a href=\"minimal.toml\">minimal.toml</a>, <a href=\"runs/minimal/report.html\">its run</a>; why: {}</li>",
             e.index,
-            e.robustness,
+            info.objective.show(e.robustness),
             esc(&e.reasons.join("; "))
         );
+        // the failing flight itself, its side view linked to its page (a crash has no run)
+        if !e.margins.is_empty() {
+            h += "<li><a href=\"runs/minimal/report.html\"><img src=\"runs/minimal/side_view.svg\" alt=\"side view of the minimal failing run\" style=\"max-width:100%\"></a></li>";
+        }
     }
     h += "</ul><h2>Convergence</h2>";
     h += convergence;
@@ -374,12 +380,12 @@ pub fn page(info: &FalsifyInfo, evals: &[Evaluation], convergence: &str) -> Stri
     h += "</tr>";
     for e in evals {
         h += &format!(
-            "<tr class=\"{}\"><td>{}</td><td>{}</td><td>{}</td><td>{:.4}</td><td>{}</td><td>{}</td>",
+            "<tr class=\"{}\"><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>",
             if e.falsifies() { "failrow" } else { "" },
             e.index,
             e.phase,
             e.batch,
-            e.robustness,
+            info.objective.show(e.robustness),
             esc(&e.verdict),
             esc(&e.failed_checks.join(", "))
         );
@@ -389,6 +395,10 @@ pub fn page(info: &FalsifyInfo, evals: &[Evaluation], convergence: &str) -> Stri
         h += "</tr>";
     }
     h += "</table></details>";
-    h += &format!("<p>versions: {}</p>", esc(&info.versions.to_string()));
+    // in code, which wraps anywhere: a JSON line would widen the page on a phone
+    h += &format!(
+        "<p>versions: <code>{}</code></p>",
+        esc(&info.versions.to_string())
+    );
     super::html::page(&format!("falsify {}", info.name), &h)
 }

@@ -265,6 +265,39 @@ impl Objective {
         }
     }
 
+    /// What its robustness is measured in, for a person.
+    pub fn unit(self) -> &'static str {
+        match self {
+            Objective::Clearance | Objective::SelfCollision => {
+                "mm: the clearance less the gate's margin"
+            }
+            Objective::Gate => {
+                "the smallest margin of the gate's checks: metres for clearances, a fraction of its threshold for the others"
+            }
+            Objective::Goal | Objective::Tension | Objective::QpFailures => {
+                "a fraction of the check's threshold"
+            }
+        }
+    }
+
+    /// A robustness value with its unit (clearances in mm), flagged when it fails by less
+    /// than a millimetre (or 1 % of a threshold): a marginal failure.
+    pub fn show(self, v: f64) -> String {
+        let marginal = |small: bool| {
+            if v < 0.0 && small {
+                " (a marginal failure)"
+            } else {
+                ""
+            }
+        };
+        match self {
+            Objective::Clearance | Objective::SelfCollision if v > BROKEN => {
+                format!("{:.1} mm{}", 1000.0 * v, marginal(v > -1e-3))
+            }
+            _ => format!("{v:.4}{}", marginal(v > -1e-2)),
+        }
+    }
+
     /// The checks whose margins it takes the minimum of (`None`: all of them).
     fn checks(self) -> Option<&'static [&'static str]> {
         match self {
@@ -381,4 +414,22 @@ pub fn robustness(objective: Objective, margins: &[Margin]) -> f64 {
         .filter(|m| objective != Objective::Gate || gate_checks(m))
         .map(|m| m.value)
         .fold(f64::INFINITY, f64::min)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn robustness_is_shown_with_its_unit_and_a_marginal_failure_is_flagged() {
+        assert_eq!(
+            Objective::Clearance.show(-0.0003),
+            "-0.3 mm (a marginal failure)"
+        );
+        assert_eq!(Objective::Clearance.show(0.012), "12.0 mm");
+        assert_eq!(Objective::Clearance.show(-0.05), "-50.0 mm");
+        assert_eq!(Objective::Goal.show(-0.5), "-0.5000");
+        assert!(Objective::Clearance.unit().starts_with("mm"));
+        assert!(Objective::Gate.unit().contains("metres"));
+    }
 }

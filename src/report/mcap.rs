@@ -51,8 +51,11 @@ pub fn scene(world: &World, r: &RunResult, i: usize) -> Value {
     let x = &s.x;
     let stamp = time(s.t);
     let entity = |id: &str, extra: Value| {
+        // every field, as the current foxglove-sdk schema requires: the empty arrays too
         let mut e = json!({"timestamp": stamp, "frame_id": "world", "id": id,
-            "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": false, "metadata": []});
+            "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": false, "metadata": [],
+            "arrows": [], "cubes": [], "spheres": [], "cylinders": [], "lines": [],
+            "triangles": [], "texts": [], "models": []});
         if let (Value::Object(m), Value::Object(x)) = (&mut e, extra) {
             m.extend(x);
         }
@@ -78,8 +81,32 @@ pub fn scene(world: &World, r: &RunResult, i: usize) -> Value {
             "scale_invariant": false, "points": pts.into_iter().map(v3).collect::<Vec<_>>(),
             "color": c, "colors": [], "indices": []})
     };
+    // the collisions going on at this time: a ball where each body met its plate, labelled
+    let active: Vec<&crate::sim::audit::Collision> = r
+        .collisions
+        .iter()
+        .filter(|c| c.start_s <= s.t + 1e-9 && s.t <= c.start_s + c.duration_s + 1e-9)
+        .collect();
+    let marks: Vec<Value> = active
+        .iter()
+        .map(|c| {
+            json!({"pose": pose(c.at_obstacle, IDENTITY), "size": v3([0.04, 0.04, 0.04]),
+                "color": colour(1.0, 0.55, 0.0, 0.9)})
+        })
+        .collect();
+    let labels: Vec<Value> = active
+        .iter()
+        .map(|c| {
+            let at = c.at_obstacle;
+            json!({"pose": pose([at[0], at[1], at[2] + 0.06], IDENTITY), "billboard": true,
+                "font_size": 14.0, "scale_invariant": true, "color": colour(1.0, 0.55, 0.0, 1.0),
+                "text": format!("{} in {}: {:.0} mm deep at the deepest", c.body, c.obstacle,
+                    1000.0 * c.max_penetration_m)})
+        })
+        .collect();
     json!({"deletions": [], "entities": [
         entity("plates", json!({"cubes": plates})),
+        entity("collisions", json!({"spheres": marks, "texts": labels})),
         entity("vehicle", json!({
             "cubes": [{"pose": pose(q, [qq.x, qq.y, qq.z, qq.w]),
                 "size": v3(world.spec.vehicle.body_size), "color": colour(0.84, 0.15, 0.16, 0.9)}],

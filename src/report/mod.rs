@@ -218,7 +218,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "max_moment_nm": r.samples.iter().map(|s| s.u[1].abs().max(s.u[2].abs())).fold(0.0, f64::max),
             "max_body_rate_radps": r.samples.iter().map(|s| (0..3).map(|i| s.x[idx::BODY_RATES + i].abs()).fold(0.0, f64::max)).fold(0.0, f64::max),
         },
-        "planner": { "route": r.route },
+        "planner": { "route": r.route, "went_over": went_over(world, r) },
         "collisions": r.collisions,
         "model_mismatch": r.mismatch,
         "cable": r.cable,
@@ -444,9 +444,21 @@ pub fn headline(world: &World, r: &RunResult, rep: &Report) -> String {
         }
     };
     if rep.passed {
+        let over = went_over(world, r);
+        let over = if over.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "; it went over {} instead of through the gap below",
+                over.iter()
+                    .map(|n| format!("`{n}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        };
         return match r.true_clearance() {
             Some((b, m)) => format!(
-                "PASS: the closest approach was the {} to `{}`, {} at t = {:.2} s (threshold {})",
+                "PASS: the closest approach was the {} to `{}`, {} at t = {:.2} s (threshold {}){over}",
                 crate::sim::audit::BODY_NAMES[b],
                 m.obstacle,
                 mm(m.min_m),
@@ -574,6 +586,46 @@ pub fn route_line(rt: &crate::ocp::route::RouteReport, fallback_steps: usize) ->
         s += &format!("; {fallback_steps} steps on the fallback input");
     }
     s
+}
+
+/// The horizontal plates the flight went over: each with another plate below it in its
+/// footprint (a tunnel's ceiling, a stair), which the load (the lowest body) stayed above while
+/// inside its footprint. A tunnel flown over is not a tunnel passed, so the verdict says so.
+pub fn went_over(world: &World, r: &RunResult) -> Vec<String> {
+    use crate::world::Axis;
+    let level: Vec<_> = world
+        .spec
+        .obstacles
+        .plates
+        .iter()
+        .filter(|p| p.normal == Axis::Z)
+        .collect();
+    let overlaps = |a: Option<[f64; 2]>, b: [f64; 2]| a.is_some_and(|a| a[0] < b[1] && b[0] < a[1]);
+    let mut out = Vec::new();
+    for p in &level {
+        let (Some(px), Some(py)) = (p.x, p.y) else {
+            continue;
+        };
+        let below = level
+            .iter()
+            .any(|q| q.name != p.name && q.at < p.at && overlaps(q.x, px) && overlaps(q.y, py));
+        if !below {
+            continue;
+        }
+        let (mut inside, mut above) = (0, true);
+        for smp in &r.samples {
+            let v = p.velocity;
+            let (x, y, z) = (smp.x[0] - v[0] * smp.t, smp.x[1] - v[1] * smp.t, smp.x[2]);
+            if (px[0]..=px[1]).contains(&x) && (py[0]..=py[1]).contains(&y) {
+                inside += 1;
+                above &= z > p.at + v[2] * smp.t + 0.5 * p.thickness;
+            }
+        }
+        if inside > 0 && above {
+            out.push(p.name.clone());
+        }
+    }
+    out
 }
 
 /// One-paragraph summary for the terminal: the headline first.

@@ -58,10 +58,52 @@ impl Stats {
     }
 }
 
+/// A run's verdict: the gate's, against what the world expects (`expect`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Verdict {
+    /// Every check passed, as expected.
+    Pass,
+    /// A check failed, or a world expected to fail passed.
+    Fail,
+    /// A world expected to fail failed (pytest's xfail): not a failure of the gate.
+    ExpectedFailure,
+}
+
+impl Verdict {
+    /// Its name in `report.json`, `runs.jsonl` and `summary.csv`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Verdict::Pass => "pass",
+            Verdict::Fail => "fail",
+            Verdict::ExpectedFailure => "xfail",
+        }
+    }
+
+    /// Its word for a person (terminal, pages).
+    pub fn word(self) -> &'static str {
+        match self {
+            Verdict::Pass => "PASS",
+            Verdict::Fail => "FAIL",
+            Verdict::ExpectedFailure => "XFAIL",
+        }
+    }
+
+    /// Whether the gate accepts it (exit 0): a pass or an expected failure.
+    pub fn accepted(self) -> bool {
+        self != Verdict::Fail
+    }
+}
+
+/// The name of the check that holds a world's expectation to fail.
+pub const EXPECTED_FAILURE: &str = "expected_failure";
+
 /// The evaluated run: verdict, checks and the JSON report.
 pub struct Report {
-    /// Whether every check passed.
+    /// Whether every check passed (an expected failure's physical checks failed, so `false`:
+    /// the gate's acceptance is [`Verdict::accepted`]).
     pub passed: bool,
+    /// The verdict against the world's expectation.
+    pub verdict: Verdict,
     /// The checks, in order.
     pub checks: Vec<Check>,
     /// The report document.
@@ -79,7 +121,28 @@ pub fn final_load_error(world: &World, r: &RunResult) -> f64 {
 
 /// Evaluates the gate and builds the report document.
 pub fn build(world: &World, r: &RunResult) -> Report {
-    let checks = gate::evaluate(world, r);
+    let mut checks = gate::evaluate(world, r);
+    let held = checks.iter().all(|c| c.passed);
+    let verdict = match (world.spec.expect, held) {
+        (crate::world::Expect::Pass, true) => Verdict::Pass,
+        (crate::world::Expect::Pass, false) => Verdict::Fail,
+        (crate::world::Expect::Fail, true) => Verdict::Fail,
+        (crate::world::Expect::Fail, false) => Verdict::ExpectedFailure,
+    };
+    if world.spec.expect == crate::world::Expect::Fail {
+        checks.push(Check {
+            name: EXPECTED_FAILURE,
+            passed: !held,
+            value: None,
+            threshold: None,
+            message: if held {
+                "expected to fail, passed: every check of the gate held (`expect = \"fail\"`)"
+                    .into()
+            } else {
+                "expected to fail, and failed (`expect = \"fail\"`): an expected failure".into()
+            },
+        });
+    }
     let passed = checks.iter().all(|c| c.passed);
     let step_ms: Vec<f64> = r.samples.iter().map(|s| s.info.time_ms).collect();
     let qp_failures: usize = r.samples.iter().map(|s| s.info.qp_failures).sum();
@@ -112,8 +175,9 @@ pub fn build(world: &World, r: &RunResult) -> Report {
     }
     let json = json!({
         "schema": "quadpulley.report/1",
-        "verdict": if passed { "pass" } else { "fail" },
-        "reasons": checks.iter().filter(|c| !c.passed || passed).map(|c| c.message.clone()).collect::<Vec<_>>(),
+        "verdict": verdict.as_str(),
+        "expect": world.spec.expect,
+        "reasons": checks.iter().filter(|c| !c.passed || passed || c.name == EXPECTED_FAILURE).map(|c| c.message.clone()).collect::<Vec<_>>(),
         "checks": checks,
         "run": {
             "world": world.spec.name,
@@ -154,7 +218,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "max_moment_nm": r.samples.iter().map(|s| s.u[1].abs().max(s.u[2].abs())).fold(0.0, f64::max),
             "max_body_rate_radps": r.samples.iter().map(|s| (0..3).map(|i| s.x[idx::BODY_RATES + i].abs()).fold(0.0, f64::max)).fold(0.0, f64::max),
         },
-        "planner": { "route": r.route },
+        "planner": { "route": r.route, "went_over": went_over(world, r) },
         "collisions": r.collisions,
         "model_mismatch": r.mismatch,
         "cable": r.cable,
@@ -199,6 +263,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
     });
     Report {
         passed,
+        verdict,
         checks,
         json,
     }
@@ -379,9 +444,21 @@ pub fn headline(world: &World, r: &RunResult, rep: &Report) -> String {
         }
     };
     if rep.passed {
+        let over = went_over(world, r);
+        let over = if over.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "; it went over {} instead of through the gap below",
+                over.iter()
+                    .map(|n| format!("`{n}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        };
         return match r.true_clearance() {
             Some((b, m)) => format!(
-                "PASS: the closest approach was the {} to `{}`, {} at t = {:.2} s (threshold {})",
+                "PASS: the closest approach was the {} to `{}`, {} at t = {:.2} s (threshold {}){over}",
                 crate::sim::audit::BODY_NAMES[b],
                 m.obstacle,
                 mm(m.min_m),
@@ -409,6 +486,10 @@ pub fn headline(world: &World, r: &RunResult, rep: &Report) -> String {
                 format!("t = {a:.2}-{b:.2} s")
             };
             let mut s = format!("FAIL: {what} {} deep at {when}", mm(c.max_penetration_m));
+            if c.body == "cable" {
+                // a cable's depth is no plate's thickness: say what it measures
+                s += " (depth: the cable's length past the plate's face)";
+            }
             if let Some(p) = &r.point_clearance
                 && p.min_m > 0.0
                 && c.obstacle != crate::sim::audit::SELF_OBSTACLE
@@ -454,6 +535,9 @@ pub fn headline(world: &World, r: &RunResult, rep: &Report) -> String {
         .collect();
     if deepest.is_some() && !others.is_empty() {
         out += &format!(" (also failed: {})", others.join(", "));
+    }
+    if rep.verdict == Verdict::ExpectedFailure {
+        out = format!("XFAIL (expected failure): {}", &out["FAIL: ".len()..]);
     }
     out
 }
@@ -504,6 +588,46 @@ pub fn route_line(rt: &crate::ocp::route::RouteReport, fallback_steps: usize) ->
     s
 }
 
+/// The horizontal plates the flight went over: each with another plate below it in its
+/// footprint (a tunnel's ceiling, a stair), which the load (the lowest body) stayed above while
+/// inside its footprint. A tunnel flown over is not a tunnel passed, so the verdict says so.
+pub fn went_over(world: &World, r: &RunResult) -> Vec<String> {
+    use crate::world::Axis;
+    let level: Vec<_> = world
+        .spec
+        .obstacles
+        .plates
+        .iter()
+        .filter(|p| p.normal == Axis::Z)
+        .collect();
+    let overlaps = |a: Option<[f64; 2]>, b: [f64; 2]| a.is_some_and(|a| a[0] < b[1] && b[0] < a[1]);
+    let mut out = Vec::new();
+    for p in &level {
+        let (Some(px), Some(py)) = (p.x, p.y) else {
+            continue;
+        };
+        let below = level
+            .iter()
+            .any(|q| q.name != p.name && q.at < p.at && overlaps(q.x, px) && overlaps(q.y, py));
+        if !below {
+            continue;
+        }
+        let (mut inside, mut above) = (0, true);
+        for smp in &r.samples {
+            let v = p.velocity;
+            let (x, y, z) = (smp.x[0] - v[0] * smp.t, smp.x[1] - v[1] * smp.t, smp.x[2]);
+            if (px[0]..=px[1]).contains(&x) && (py[0]..=py[1]).contains(&y) {
+                inside += 1;
+                above &= z > p.at + v[2] * smp.t + 0.5 * p.thickness;
+            }
+        }
+        if inside > 0 && above {
+            out.push(p.name.clone());
+        }
+    }
+    out
+}
+
 /// One-paragraph summary for the terminal: the headline first.
 pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
     let s = &rep.json["solver"]["step_ms"];
@@ -518,9 +642,11 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
         r.qp_backend,
         r.plant_engine
     );
+    // the detail lines in one layout: a label column, then clearances in mm (as the verdict)
     out += &format!(
-        "  final load error {:.4} m; cable {:.3}..{:.3} m, lowest tension {:.3} N\n",
-        final_load_error(world, r),
+        "  {:<27}{:>9.1} mm; cable {:.3}..{:.3} m, lowest tension {:.3} N\n",
+        "final load error",
+        1000.0 * final_load_error(world, r),
         r.cable.min_length_m,
         r.samples
             .iter()
@@ -531,9 +657,9 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
     for (i, m) in r.body_clearance.iter().enumerate() {
         if let Some(m) = m {
             out += &format!(
-                "  true clearance {:<9} {:>8.4} m at t = {:.2} s ({})\n",
-                crate::sim::audit::BODY_NAMES[i],
-                m.min_m,
+                "  {:<27}{:>9.1} mm at t = {:.2} s ({})\n",
+                format!("true clearance {}", crate::sim::audit::BODY_NAMES[i]),
+                1000.0 * m.min_m,
                 m.t_s,
                 m.obstacle
             );
@@ -541,14 +667,20 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
     }
     if let Some(m) = &r.self_clearance {
         out += &format!(
-            "  load to quadrotor box    {:>8.4} m at t = {:.2} s\n",
-            m.min_m, m.t_s
+            "  {:<27}{:>9.1} mm at t = {:.2} s\n",
+            "load to quadrotor's box",
+            1000.0 * m.min_m,
+            m.t_s
         );
     }
     if let Some(c) = &r.point_clearance {
         out += &format!(
-            "  point clearance (paper) {:.4} m at t = {:.2} s ({}, cable point {})\n",
-            c.min_m, c.t_s, c.obstacle, c.point
+            "  {:<27}{:>9.1} mm at t = {:.2} s ({}, cable point {})\n",
+            "point clearance (paper's)",
+            1000.0 * c.min_m,
+            c.t_s,
+            c.obstacle,
+            c.point
         );
     }
     let mm = &r.mismatch["one_step"];
@@ -586,22 +718,38 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
     if let RunOutcome::PlantFailed { t_s, error } = &r.outcome {
         out += &format!("  plant failed at t = {t_s:.3} s: {error}\n");
     }
-    out += &format!("verdict: {}\n", if rep.passed { "PASS" } else { "FAIL" });
+    out += &format!("verdict: {}\n", rep.verdict.word());
     for c in &rep.checks {
-        out += &format!(
-            "  [{}] {}\n",
-            if c.passed { "ok" } else { "FAIL" },
-            c.message
-        );
+        let tag = match (c.passed, rep.verdict) {
+            (true, _) => "ok",
+            (false, Verdict::ExpectedFailure) => "xfail",
+            (false, _) => "FAIL",
+        };
+        out += &format!("  {:<7} {}\n", format!("[{tag}]"), c.message);
     }
+    // one line per body and plate, as the page's table: a run that breaks down has a hundred
+    let mut groups: Vec<(&str, &str, Vec<&crate::sim::audit::Collision>)> = Vec::new();
     for c in &r.collisions {
+        match groups
+            .iter_mut()
+            .find(|(b, o, _)| *b == c.body.as_str() && *o == c.obstacle.as_str())
+        {
+            Some(g) => g.2.push(c),
+            None => groups.push((c.body.as_str(), c.obstacle.as_str(), vec![c])),
+        }
+    }
+    for (body, obstacle, cs) in &groups {
+        let first = cs.iter().map(|c| c.start_s).fold(f64::INFINITY, f64::min);
+        let last = cs
+            .iter()
+            .map(|c| c.start_s + c.duration_s)
+            .fold(0.0, f64::max);
+        let deepest = cs.iter().map(|c| c.max_penetration_m).fold(0.0, f64::max);
         out += &format!(
-            "  collision: {} with `{}` at t = {:.3} s for {:.0} ms, {:.1} mm deep\n",
-            c.body,
-            c.obstacle,
-            c.start_s,
-            1000.0 * c.duration_s,
-            1000.0 * c.max_penetration_m
+            "  collision: {body} with `{obstacle}`, {} event(s) at t = {first:.3}-{last:.3} s, {:.0} ms in contact, {:.1} mm deep at the deepest\n",
+            cs.len(),
+            1000.0 * cs.iter().map(|c| c.duration_s).sum::<f64>(),
+            1000.0 * deepest
         );
     }
     out

@@ -161,7 +161,21 @@ mod tests {
 
     #[test]
     fn sensitivities_match_finite_differences() {
-        let prm = Params::paper();
+        check_sensitivities(&Params::paper());
+    }
+
+    #[test]
+    fn sensitivities_match_finite_differences_under_external_forces() {
+        // the estimated forces change A and B (through p in the cable and load terms)
+        check_sensitivities(&Params {
+            force_quad: [0.7, -1.5, 0.4],
+            force_load: [-0.3, 0.2, -0.6],
+            ..Params::paper()
+        });
+    }
+
+    fn check_sensitivities(prm: &Params) {
+        let prm = prm.clone();
         let x = test_state();
         let u = [21.0, 0.01, -0.02, 0.005, -0.03];
         let h = 0.04;

@@ -31,9 +31,22 @@
 //! `L'' = (tau - m_L r (p . b) / M_t) / (m_L r m_Q |p|^2 / M_t + I_p / r)` and
 //! `v_L' = (b + m_Q p L'') / M_t - g e3`.
 //!
+//! # External forces
+//! Constant forces `F_Q` on the quadrotor's centre of mass and `F_L` on the load (N, I; the
+//! plants apply [`crate::sim::ExternalForces`] the same way) enter as parameters. With the
+//! tension `T` (load: `m_L (a_L + g e3) = -T p + F_L`, reel: `I_p / r L'' = tau + r T`) the
+//! equations above become, exactly (`|p| = 1`):
+//! ```text
+//! m_Q L omega' = -p x (f R e3 + F_Q - (m_Q / m_L) F_L) - 2 m_Q Ldot omega
+//! b = (p . (f R e3 + F_Q + F_L) - m_Q L |p'|^2) p,   tau -> tau + r (p . F_L) in L''
+//! v_L' = (b + m_Q p L'') / M_t + (F_L - (p . F_L) p) / m_L - g e3
+//! ```
+//! Zero forces (the default) leave every number as it was: the force terms are skipped.
+//!
 //! The model is singular at pitch = ±90° (Euler rates) and at `L <= 0` (eq. 4); both are
 //! reported as a [`ModelError`], never as a NaN.
 
+pub mod estimate;
 mod integrate;
 mod jet;
 
@@ -153,6 +166,17 @@ pub struct Params {
     pub r: f64,
     /// Gravity (m/s^2).
     pub g: f64,
+    /// Constant external force on the quadrotor's centre of mass (N, I): the plant's wind, or
+    /// the planner's estimate of it ([`estimate`]). Zero by default.
+    #[serde(skip_serializing_if = "is_zero3")]
+    pub force_quad: [f64; 3],
+    /// Constant external force on the load (N, I); a load-mass error `dm` is `-dm g e3`.
+    #[serde(skip_serializing_if = "is_zero3")]
+    pub force_load: [f64; 3],
+}
+
+fn is_zero3(v: &[f64; 3]) -> bool {
+    v.iter().all(|&x| x == 0.0)
 }
 
 impl Params {
@@ -165,6 +189,8 @@ impl Params {
             i_p: 0.0003,
             r: 0.03,
             g: 9.81,
+            force_quad: [0.0; 3],
+            force_load: [0.0; 3],
         }
     }
 
@@ -283,9 +309,20 @@ pub fn dynamics_into<T: Scalar>(
     let zb = body_z(&phi);
     let thrust = [zb[0] * f, zb[1] * f, zb[2] * f];
     let p_dot = cross(&w, &p);
+    let forced = !(is_zero3(&prm.force_quad) && is_zero3(&prm.force_load));
+    let (fq, fl) = (prm.force_quad, prm.force_load);
 
-    // eq. 4
-    let pxf = cross(&p, &thrust);
+    // eq. 4; the load's force pulls the cable's far end: relative to the quadrotor it counts
+    // m_Q / m_L times, against
+    let pxf = if forced {
+        let k = prm.m_q / prm.m_l;
+        cross(
+            &p,
+            &std::array::from_fn(|i| thrust[i] + (fq[i] - k * fl[i])),
+        )
+    } else {
+        cross(&p, &thrust)
+    };
     let den_w = l * prm.m_q;
     let w_dot = [
         (-pxf[0] - w[0] * l_dot * (2.0 * prm.m_q)) / den_w,
@@ -305,16 +342,29 @@ pub fn dynamics_into<T: Scalar>(
 
     // eq. 6 by block elimination
     let m_t = prm.m_q + prm.m_l;
-    let s = dot(&p, &thrust) - l * dot(&p_dot, &p_dot) * prm.m_q;
+    let mut s = dot(&p, &thrust) - l * dot(&p_dot, &p_dot) * prm.m_q;
+    let mut tau_eff = tau;
+    let p_fl = forced.then(|| p[0] * fl[0] + p[1] * fl[1] + p[2] * fl[2]);
+    if let Some(p_fl) = p_fl {
+        s = s + p[0] * (fq[0] + fl[0]) + p[1] * (fq[1] + fl[1]) + p[2] * (fq[2] + fl[2]);
+        tau_eff = tau + p_fl * prm.r;
+    }
     let b = [p[0] * s, p[1] * s, p[2] * s];
     let pp = dot(&p, &p);
     let mlr = prm.m_l * prm.r;
-    let l_ddot = (tau - dot(&p, &b) * (mlr / m_t)) / (pp * (mlr * prm.m_q / m_t) + prm.i_p / prm.r);
-    let a = [
+    let l_ddot =
+        (tau_eff - dot(&p, &b) * (mlr / m_t)) / (pp * (mlr * prm.m_q / m_t) + prm.i_p / prm.r);
+    let mut a = [
         (b[0] + p[0] * l_ddot * prm.m_q) / m_t,
         (b[1] + p[1] * l_ddot * prm.m_q) / m_t,
         (b[2] + p[2] * l_ddot * prm.m_q) / m_t - prm.g,
     ];
+    if let Some(p_fl) = p_fl {
+        // the part of F_L across the cable moves the load alone
+        for i in 0..3 {
+            a[i] = a[i] + (p[i] * p_fl * -1.0 + fl[i]) / prm.m_l;
+        }
+    }
 
     // Euler rates, Phi' = W^-1 Omega
     let phi_dot = [

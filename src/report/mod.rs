@@ -154,7 +154,11 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "max_moment_nm": r.samples.iter().map(|s| s.u[1].abs().max(s.u[2].abs())).fold(0.0, f64::max),
             "max_body_rate_radps": r.samples.iter().map(|s| (0..3).map(|i| s.x[idx::BODY_RATES + i].abs()).fold(0.0, f64::max)).fold(0.0, f64::max),
         },
-        "planner": { "route": r.route },
+        "planner": {
+            "route": r.route,
+            "disturbance_estimation": r.force_estimate.is_some(),
+            "disturbance_estimate": r.force_estimate,
+        },
         "collisions": r.collisions,
         "model_mismatch": r.mismatch,
         "cable": r.cable,
@@ -247,6 +251,14 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
         .iter()
         .map(|s| s.to_string()),
     );
+    let estimated = r.force_estimate.is_some();
+    if estimated {
+        head.extend(
+            crate::model::estimate::CSV_COLUMNS
+                .iter()
+                .map(|s| s.to_string()),
+        );
+    }
     w.write_record(&head)?;
     for s in &r.samples {
         let mut row: Vec<String> = Vec::with_capacity(head.len());
@@ -288,6 +300,10 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
         row.push(format!("{:.3e}", s.info.max_slack));
         row.push(s.info.qp_cold_restarts.to_string());
         row.push(u8::from(s.info.time_ms > r.period_ms).to_string());
+        if estimated {
+            let e = s.force_estimate.unwrap_or_default().to_array();
+            row.extend(e.iter().map(|v| format!("{v:.6}")));
+        }
         w.write_record(&row)?;
     }
     w.into_inner().map_err(|e| csv::Error::from(e.into_error()))
@@ -581,6 +597,14 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
             "  route planned before the flight in {:.1} ms: {}\n",
             rt.planning_ms,
             route_line(rt, r.fallback_steps)
+        );
+    }
+    if let Some(e) = &r.force_estimate {
+        let v = |f: &[f64; 3]| format!("[{:.2}, {:.2}, {:.2}]", f[0], f[1], f[2]);
+        out += &format!(
+            "  disturbance estimate at the end: quadrotor {} N, load {} N\n",
+            v(&e.quad_n),
+            v(&e.load_n)
         );
     }
     if let RunOutcome::PlantFailed { t_s, error } = &r.outcome {

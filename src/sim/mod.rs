@@ -15,6 +15,7 @@ pub mod disturbance;
 pub mod mismatch;
 pub mod rapier;
 
+use crate::model::estimate::{DisturbanceEstimator, ForceEstimate, MeasurementNoise};
 use crate::model::{self, Input, ModelError, Params, State, idx};
 use crate::ocp::Ocp;
 use crate::solver::{self, Mpc, StepInfo, StepStatus};
@@ -66,8 +67,9 @@ pub trait Plant {
     fn advance(&mut self, u: &Input, ext: &ExternalForces) -> Result<(), ModelError>;
 }
 
-/// The analytic model as the plant (external forces are not part of the model: validation keeps
-/// disturbances for the rapier plant).
+/// The analytic model as the plant, the external forces applied as the model's force parameters
+/// (added to its own: validation keeps a world's disturbances for the rapier plant, the tests
+/// drive this one directly).
 pub struct AnalyticPlant {
     params: Params,
     x: State,
@@ -119,12 +121,16 @@ impl Plant for AnalyticPlant {
     fn tension(&self) -> f64 {
         self.tension
     }
-    fn advance(&mut self, u: &Input, _ext: &ExternalForces) -> Result<(), ModelError> {
-        let mut x = model::rk4(&self.params, &self.x, u, self.h)?;
+    fn advance(&mut self, u: &Input, ext: &ExternalForces) -> Result<(), ModelError> {
+        let mut p = self.params.clone();
+        for i in 0..3 {
+            p.force_quad[i] += ext.quad[i];
+            p.force_load[i] += ext.load[i];
+        }
+        let mut x = model::rk4(&p, &self.x, u, self.h)?;
         model::project(&mut x);
         // T = (I_p / r^2) L'' - tau / r, at the new state
-        let xd = model::dynamics(&self.params, &x, u)?;
-        let p = &self.params;
+        let xd = model::dynamics(&p, &x, u)?;
         self.tension = p.i_p / (p.r * p.r) * xd[idx::L_DOT] - u[4] / p.r;
         self.x = x;
         self.t += self.h;
@@ -159,6 +165,8 @@ pub struct Sample {
     /// The plan the MPC held at `t`, for the replay: the planned (load, quadrotor) positions at
     /// about [`PLAN_NODES`] nodes spread over the horizon, its end included.
     pub plan: PlanPath,
+    /// The disturbance estimate the planner used at `t` (`None` with estimation off).
+    pub force_estimate: Option<ForceEstimate>,
 }
 
 /// Nodes of the plan kept per sample (besides the first and the last).
@@ -294,6 +302,8 @@ pub struct RunResult {
     pub total_wall_s: f64,
     /// The control period `mpc.dt` (ms): each step's deadline.
     pub period_ms: f64,
+    /// The disturbance estimate at the end (`None` with `mpc.disturbance_estimation` off).
+    pub force_estimate: Option<ForceEstimate>,
 }
 
 impl RunResult {
@@ -366,6 +376,7 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
     let (mut planner_wall, mut plant_wall) = (0.0, 0.0);
     let (mut fallback_steps, mut broken_run) = (0usize, 0usize);
     let hover = mpc.ocp.params.hover_input();
+    let mut estimator = estimator(world, mpc, h);
     let x0 = plant.measure();
     sensor.record(&x0);
     audit.observe(0.0, &plant.bodies(), h);
@@ -382,7 +393,12 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         let x_true = plant.measure();
         let x_hat = sensor.measure();
         let t0 = Instant::now();
-        let (u, info) = mpc.step(t, &x_hat);
+        // offset-free MPC: the estimate into the planner's model and rest target (its time
+        // is part of the step's)
+        let force_estimate = estimator.as_mut().map(|e| e.step(&mut mpc.ocp, &x_hat));
+        let t_est = t0.elapsed().as_secs_f64();
+        let (u, mut info) = mpc.step(t, &x_hat);
+        info.time_ms += t_est * 1e3;
         planner_wall += t0.elapsed().as_secs_f64();
         // where the QP or the model breaks down: the last feasible plan's next input (what
         // the step returns then, from the shifted plan) once, then the hover input
@@ -397,6 +413,9 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
             broken_run = 0;
             u
         };
+        if let Some(e) = estimator.as_mut() {
+            e.estimator.push_input(&u);
+        }
         let (mm, hm) = mismatch.control_step(i, &x_true, &u);
         mismatch.plan(i, mpc.plan().0);
         let plan = PlanPath::of(mpc.plan().0);
@@ -446,6 +465,7 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
             horizon_mismatch: hm,
             min_tension_n: interval_tension,
             plan,
+            force_estimate,
         });
         if let Some(error) = failed {
             outcome = RunOutcome::PlantFailed {
@@ -485,7 +505,51 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         audit_wall_s: audit.wall_s,
         total_wall_s: t_start.elapsed().as_secs_f64(),
         period_ms: dt * 1e3,
+        force_estimate: estimator.map(|e| e.estimator.estimate()),
     }
+}
+
+/// The estimator of a run and the planner's target without forces.
+struct Offset {
+    estimator: DisturbanceEstimator,
+    x_des: State,
+    u_des: Input,
+}
+
+impl Offset {
+    /// Updates the estimate from `y` and writes it into the planner's model and target.
+    fn step(&mut self, ocp: &mut Ocp, y: &State) -> ForceEstimate {
+        self.estimator.update(y);
+        self.estimator.write_forces(&mut ocp.params);
+        (ocp.x_des, ocp.u_des) =
+            model::estimate::shift_target(&ocp.params, &self.x_des, &self.u_des);
+        self.estimator.estimate()
+    }
+}
+
+/// The world's disturbance estimator, where `mpc.disturbance_estimation` is on.
+fn estimator(world: &World, mpc: &Mpc, h: f64) -> Option<Offset> {
+    let m = &world.spec.mpc;
+    if !m.disturbance_estimation() {
+        return None;
+    }
+    let s = &world.spec.sensor;
+    let noise = MeasurementNoise {
+        velocity_mps: s.velocity_std_mps,
+        rate_radps: s.rate_std_radps,
+        length_rate_mps: s.length_rate_std_mps,
+    };
+    Some(Offset {
+        estimator: DisturbanceEstimator::new(
+            &mpc.ocp.params,
+            m.dt,
+            s.delay_steps as f64 * h,
+            noise,
+            &mpc.ocp.u_des,
+        ),
+        x_des: mpc.ocp.x_des,
+        u_des: mpc.ocp.u_des,
+    })
 }
 
 #[cfg(test)]

@@ -60,6 +60,8 @@ impl VehicleSpec {
             i_p: self.pulley_inertia,
             r: self.pulley_radius,
             g: self.gravity,
+            force_quad: [0.0; 3],
+            force_load: [0.0; 3],
         }
     }
 }
@@ -239,6 +241,19 @@ pub struct MpcSpec {
     pub activation_distance: f64,
     /// Constraints: the l1 penalty per metre of violation (exact once above the multipliers).
     pub constraint_penalty: f64,
+    /// Estimate the constant external forces on the quadrotor and the load and plan with them
+    /// (offset-free MPC, [`crate::model::estimate`]). Unset: on where the plan is constrained
+    /// (`"constraints"`, `"both"`), off for the paper's `"potential"`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub disturbance_estimation: Option<bool>,
+}
+
+impl MpcSpec {
+    /// Whether the planner estimates the disturbance forces (the option, or its default).
+    pub fn disturbance_estimation(&self) -> bool {
+        self.disturbance_estimation
+            .unwrap_or(self.obstacle_method.constraints())
+    }
 }
 
 /// How the planner avoids the plates.
@@ -295,6 +310,7 @@ impl Default for MpcSpec {
             constraint_samples: 3,
             activation_distance: 0.5,
             constraint_penalty: 1000.0,
+            disturbance_estimation: None,
         }
     }
 }

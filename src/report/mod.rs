@@ -158,6 +158,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "route": r.route,
             "disturbance_estimation": r.force_estimate.is_some(),
             "disturbance_estimate": r.force_estimate,
+            "estimator_ms_per_step": r.force_estimate.map(|_| r.estimator_wall_s * 1e3 / r.samples.len().max(1) as f64),
         },
         "collisions": r.collisions,
         "model_mismatch": r.mismatch,

@@ -304,6 +304,8 @@ pub struct RunResult {
     pub period_ms: f64,
     /// The disturbance estimate at the end (`None` with `mpc.disturbance_estimation` off).
     pub force_estimate: Option<ForceEstimate>,
+    /// Wall time of the disturbance estimator (s; part of the planner's and the steps' times).
+    pub estimator_wall_s: f64,
 }
 
 impl RunResult {
@@ -373,7 +375,7 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
     let mut sensor = Sensor::new(&world.spec.sensor, seed);
     let mut samples = Vec::with_capacity(steps);
     let mut outcome = RunOutcome::Completed;
-    let (mut planner_wall, mut plant_wall) = (0.0, 0.0);
+    let (mut planner_wall, mut plant_wall, mut estimator_wall) = (0.0, 0.0, 0.0);
     let (mut fallback_steps, mut broken_run) = (0usize, 0usize);
     let hover = mpc.ocp.params.hover_input();
     let mut estimator = estimator(world, mpc, h);
@@ -397,6 +399,7 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         // is part of the step's)
         let force_estimate = estimator.as_mut().map(|e| e.step(&mut mpc.ocp, &x_hat));
         let t_est = t0.elapsed().as_secs_f64();
+        estimator_wall += t_est;
         let (u, mut info) = mpc.step(t, &x_hat);
         info.time_ms += t_est * 1e3;
         planner_wall += t0.elapsed().as_secs_f64();
@@ -506,6 +509,7 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         total_wall_s: t_start.elapsed().as_secs_f64(),
         period_ms: dt * 1e3,
         force_estimate: estimator.map(|e| e.estimator.estimate()),
+        estimator_wall_s: estimator_wall,
     }
 }
 

@@ -158,7 +158,6 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "route": r.route,
             "disturbance_estimation": r.force_estimate.is_some(),
             "disturbance_estimate": r.force_estimate,
-            "estimator_ms_per_step": r.force_estimate.map(|_| r.estimator_wall_s * 1e3 / r.samples.len().max(1) as f64),
         },
         "collisions": r.collisions,
         "model_mismatch": r.mismatch,
@@ -191,6 +190,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "planner_s": r.planner_wall_s,
             "plant_s": r.plant_wall_s,
             "audit_s": r.audit_wall_s,
+            "estimator_s": r.force_estimate.map(|_| r.estimator_wall_s),
             "total_s": r.total_wall_s,
             "real_time_factor": if wall > 0.0 { sim_time / wall } else { 0.0 },
             "deadline": {

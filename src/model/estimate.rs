@@ -18,7 +18,7 @@
 //! prediction   y^ = Phi(y_{k-1}, u; d^)           RK4 sub-steps of at most 10 ms
 //! sensitivity  G = dy^/dd                          forward differences, 0.1 N per force
 //! residual     e = S (y_k - y^)                    S: v_L, omega, Ldot (7 rows)
-//! random walk  P <- P + Q dt,   Q = q^2 I6
+//! random walk  P <- P + Q dt,   Q = diag(q_Q^2 I3, q_L^2 I3)
 //! update       K = P G^T (G P G^T + R)^-1,  d^ <- d^ + K e,  P <- (I - K G) P
 //! cap          |F_Q^|, |F_L^| <= 0.5 (m_Q + m_L) g each (half the system's weight)
 //! ```
@@ -27,12 +27,17 @@
 //! (modulo `dt`), then the last one.
 //!
 //! # Tuning (stated, not fitted per world)
-//! `q = 1 N/sqrt(s)` (the estimate follows a step in the wind within about 0.5 s),
-//! `P_0 = (2 N)^2 I6`; `R = diag(2 sigma^2 + sigma_m^2)` per row, `sigma` the sensor's standard
-//! deviation of the row and `sigma_m` a floor for the model's own one-step error: 0.01 m/s for
-//! `v_L` and `Ldot`, 0.02 rad/s for `omega`. A measurement or prediction that is not finite is
-//! skipped (the estimate held). Per step: 7 predictions of one control step, a 7x7 Cholesky
-//! factorization; no allocation.
+//! On the quadrotor `q_Q = 0.4 N/sqrt(s)`, `P_0 = (1 N)^2`: a steady wind is found within about 0.5
+//! s (1.5 N on Fig. 2 under constraints: to 0.15 N by 0.4 s, 0.02 N after 1 s). On the load `q_L =
+//! 0.02 N/sqrt(s)`, `P_0 = (0.1 N)^2`: the cable dynamics weigh a load force `m_Q / m_L` (20) times
+//! a quadrotor force, so a noisy load estimate swings the plan; with `q_L = 0.25` the noisy Fig. 2
+//! below (`q_Q = 0.25`) tumbled in its first 0.2 s, with 0.02 it passes, and a 50 g load-mass error
+//! is still found to 10% within about 3 s. (Noisy Fig. 2: constraints, sensor noise 0.02 m/s, 0.02
+//! rad/s, 5 mm, 5 mrad, 3 ms delay, wind [0.5, 1, 0] N with 0.3 N gusts.) `R = diag(2 sigma^2 +
+//! sigma_m^2)` per row, `sigma` the sensor's standard deviation of the row and `sigma_m` a floor
+//! for the model's own one-step error: 0.01 m/s for `v_L` and `Ldot`, 0.02 rad/s for `omega`. A
+//! measurement or prediction that is not finite is skipped (the estimate held). Per step: 7
+//! predictions of one control step, a 7x7 Cholesky factorization; no allocation.
 
 use super::{Input, NU, Params, State, idx, project, rk4};
 use nalgebra::{SMatrix, SVector};
@@ -50,10 +55,10 @@ const ROWS: [usize; 7] = [
 const NR: usize = ROWS.len();
 /// Inputs remembered for the delay (delays up to `HISTORY - 2` control periods are exact).
 const HISTORY: usize = 16;
-/// Random walk intensity `q` (N / sqrt(s)).
-pub const RANDOM_WALK_N: f64 = 1.0;
-/// Initial standard deviation of each force (N).
-pub const INITIAL_STD_N: f64 = 2.0;
+/// Random walk intensity `q` (N / sqrt(s)) of the force on the quadrotor and on the load.
+pub const RANDOM_WALK_N: [f64; 2] = [0.4, 0.02];
+/// Initial standard deviation of each force (N), quadrotor and load.
+pub const INITIAL_STD_N: [f64; 2] = [1.0, 0.1];
 /// The cap on each body's estimated force, as a fraction of the system's weight.
 pub const CAP_WEIGHT_FRACTION: f64 = 0.5;
 /// Longest RK4 sub-step of the prediction (s).
@@ -147,7 +152,7 @@ impl DisturbanceEstimator {
             delay_periods: (periods as usize).min(HISTORY - 2),
             delay_rem: (delay_s - periods * dt).max(0.0),
             d: SVector::from([q[0], q[1], q[2], l[0], l[1], l[2]]),
-            p: SMatrix::identity() * INITIAL_STD_N.powi(2),
+            p: SMatrix::from_diagonal(&SVector::from_fn(|i, _| INITIAL_STD_N[i / 3].powi(2))),
             r,
             prev: None,
             inputs: [*u0; HISTORY],
@@ -239,7 +244,9 @@ impl DisturbanceEstimator {
             }
         }
         let e = SVector::<f64, NR>::from_fn(|i, _| y[ROWS[i]] - y0[ROWS[i]]);
-        self.p += SMatrix::<f64, 6, 6>::identity() * (RANDOM_WALK_N.powi(2) * self.dt);
+        for i in 0..6 {
+            self.p[(i, i)] += RANDOM_WALK_N[i / 3].powi(2) * self.dt;
+        }
         let pgt = self.p * g.transpose();
         let mut s = g * pgt;
         for i in 0..NR {

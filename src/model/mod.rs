@@ -33,7 +33,7 @@
 //!
 //! # External forces
 //! Constant forces `F_Q` on the quadrotor's centre of mass and `F_L` on the load (N, I; the
-//! plants apply [`crate::sim::ExternalForces`] the same way) enter as parameters. With the
+//! plants apply `sim::ExternalForces` the same way) enter as parameters. With the
 //! tension `T` (load: `m_L (a_L + g e3) = -T p + F_L`, reel: `I_p / r L'' = tau + r T`) the
 //! equations above become, exactly (`|p| = 1`):
 //! ```text

@@ -133,7 +133,12 @@ impl Ocp {
     pub fn reference(&self, t: f64) -> State {
         match &self.route {
             Some(r) if self.tracks_route && t - self.route_lag < r.duration => {
-                r.state_at(t - self.route_lag)
+                // the route's pose and velocities; the cable's direction and the tilt of the
+                // rest target, which the disturbance estimate moves to its equilibrium
+                let mut x = r.state_at(t - self.route_lag);
+                x[idx::P..idx::P + 3].copy_from_slice(&self.x_des[idx::P..idx::P + 3]);
+                x[idx::PHI..idx::PHI + 2].copy_from_slice(&self.x_des[idx::PHI..idx::PHI + 2]);
+                x
             }
             _ => self.x_des,
         }

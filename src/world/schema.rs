@@ -259,7 +259,7 @@ pub enum Reference {
     /// The goal state at every node (the paper's eq. 12).
     Goal,
     /// The route's pose at the node's time on a minimum-jerk clock that waits for the vehicle
-    /// ([`crate::ocp::Ocp::reference`]); the goal where there is no route.
+    /// (the OCP's reference); the goal where there is no route.
     Route,
 }
 

@@ -129,9 +129,7 @@ fn a_load_mass_error_is_seen_as_a_vertical_load_force_of_m_err_g() {
             assert!(e.load_n[k].abs() < 0.03, "analytic {analytic}: {e:?}");
         }
         for k in 0..3 {
-            // a little of the flight's end is still in the quadrotor's estimate (0.054 N in x on
-            // the analytic plant since ours tracks its route)
-            assert!(e.quad_n[k].abs() < 0.08, "analytic {analytic}: {e:?}");
+            assert!(e.quad_n[k].abs() < 0.05, "analytic {analytic}: {e:?}");
         }
         assert!(goal_error(&w, &r) < w.spec.gate.goal_tolerance_m);
     }

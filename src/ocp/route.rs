@@ -20,13 +20,18 @@
 //!    each straight piece checked every centimetre) and resampled every 2 cm or less. A graph
 //!    search rather than a sampling planner: it is complete on its lattice, so "no route" is a
 //!    statement about the lattice, not about luck, and it is deterministic.
+//! 3. **The fine line**, where neither has a way (a gap a few centimetres taller than the
+//!    system's stack): the line on a 1 cm grid ([`LineGrid::FINE`]).
 //!
 //! Moving plates are taken where they are when the flight gets there at a nominal speed
-//! (2 m/s along the route), by both. No route: the planner holds a hover at the start
-//! ([`crate::ocp::Ocp`]).
+//! (2 m/s along the route); a line route is then planned again on its own clock's times. No
+//! route: the planner holds a hover at the start ([`crate::ocp::Ocp`]).
 //!
-//! The route only shapes the plan's initial guess, the new last node after each shift and the
-//! faces of the constraint rows; the cost, the dynamics and the constraints decide the plan.
+//! The route is timed by its clock ([`Route::state_at`]: a cruise with a smooth start and stop,
+//! slowed where the route meets a plate) and gives the plan its initial guess, the new last
+//! node after each shift, the faces of the constraint rows and, under `mpc.reference =
+//! "route"`, the cost's reference ([`crate::ocp::Ocp::reference`]); the dynamics and the
+//! constraints decide the plan.
 
 use crate::model::{State, idx};
 use crate::world::{Plate, World};
@@ -131,8 +136,12 @@ const RAMP_S: f64 = 1.2;
 /// Time the pass leaves at the end of the flight to settle at the goal (s).
 const SETTLE_S: f64 = 2.0;
 
-/// Clearance below which the route's clock slows down (m).
+/// Clearance below which the route's clock slows down where it meets a plate (m).
 const NEAR_M: f64 = 0.15;
+/// Change of the clearance along the route (per metre) at which the clock slows down fully.
+const MEETING: f64 = 0.5;
+/// Distance before and after a meeting over which the clock is slowed (m of progress).
+const MEETING_REACH: f64 = 0.2;
 /// Clearance beyond the margin that the shortcut keeps (m): room for the tracking error and
 /// the tilt, where a straight piece hugging an edge by the margin would leave none.
 const SHORTCUT_BUFFER_M: f64 = 0.04;
@@ -568,6 +577,18 @@ impl Route {
         };
         let l_lo = Self::shortest_cable(w);
         let nominal = |s: f64| s / NOMINAL_SPEED;
+        // the line's poses: clear by the margin plus half the sample spacing plus 5 mm
+        // (coarse), or by the margin plus FINE_PAD_M with the bodies grown horizontally (fine)
+        let line_shapes = |coarse: bool| {
+            if coarse {
+                shapes(margin + 0.5 * SPACING + 0.005)
+            } else {
+                Shapes {
+                    pad_xy: 0.5 * SPACING,
+                    ..shapes(margin + FINE_PAD_M)
+                }
+            }
+        };
         let mut route = if l_lo > w.spec.cable.length_max {
             report.reason = Some(format!(
                 "the cable cannot be longer than {:.3} m, the system needs at least {l_lo:.3} m to keep the load below the box",
@@ -575,12 +596,7 @@ impl Route {
             ));
             None
         } else {
-            Self::plan_line(
-                w,
-                &shapes(margin + 0.5 * SPACING + 0.005),
-                &LineGrid::COARSE,
-                &nominal,
-            )
+            Self::plan_line(w, &line_shapes(true), &LineGrid::COARSE, &nominal)
         };
         if route.is_none() && report.reason.is_none() {
             let (s, g) = (&w.spec.initial, &w.spec.goal);
@@ -603,11 +619,8 @@ impl Route {
         if route.is_none() && l_lo <= w.spec.cable.length_max {
             // a gap too tight for both grids' pads: the line again on a fine grid, padded
             // horizontally only (see `LineGrid::FINE`)
-            let fine = Shapes {
-                pad_xy: 0.5 * SPACING,
-                ..shapes(margin + FINE_PAD_M)
-            };
-            if let Some(mut r) = Self::plan_line(w, &fine, &LineGrid::FINE, &nominal) {
+            if let Some(mut r) = Self::plan_line(w, &line_shapes(false), &LineGrid::FINE, &nominal)
+            {
                 r.coarse = false;
                 route = Some(r);
                 report.reason = None;
@@ -630,15 +643,7 @@ impl Route {
             } else {
                 LineGrid::FINE
             };
-            let sh = if first.coarse {
-                shapes(margin + 0.5 * SPACING + 0.005)
-            } else {
-                Shapes {
-                    pad_xy: 0.5 * SPACING,
-                    ..shapes(margin + FINE_PAD_M)
-                }
-            };
-            if let Some(mut r) = Self::plan_line(w, &sh, &grid, &time_of) {
+            if let Some(mut r) = Self::plan_line(w, &line_shapes(first.coarse), &grid, &time_of) {
                 r.coarse = first.coarse;
                 r.set_clock(Some(&shapes(margin)));
                 r.retime(w.spec.simulation.t_final);
@@ -691,27 +696,48 @@ impl Route {
     }
 
     /// The clock's distances of the points and its duration at [`CRUISE`]. With the
-    /// shapes, a piece closer than [`NEAR_M`] to a plate counts up to three times its length, so the
-    /// clock slows down through a window or a tunnel's mouth, where the bodies have the least
-    /// room for a tracking error.
+    /// shapes, a piece where the route meets a plate counts up to three times its length, so
+    /// that the clock slows down at a window or a tunnel's mouth, where a tracking error
+    /// turns into a collision: closer than [`NEAR_M`] to a plate *and* the clearance changing
+    /// along the route (by [`MEETING`] per metre or more), within [`MEETING_REACH`] of the
+    /// piece. Inside a tunnel the clearance stays the same and the clock cruises.
     fn set_clock(&mut self, shapes: Option<&Shapes>) {
         let n = self.points.len();
         let step = self.length / (n - 1).max(1) as f64;
-        let slow = |i: usize| {
-            shapes.map_or(1.0, |sh| {
-                let c = sh.distance(&self.points[i], i as f64 * step / NOMINAL_SPEED);
-                1.0 + 2.0 * (1.0 - c / NEAR_M).clamp(0.0, 1.0)
-            })
+        let c: Vec<f64> = match shapes {
+            Some(sh) => (0..n)
+                .map(|i| sh.distance(&self.points[i], i as f64 * step / NOMINAL_SPEED))
+                .collect(),
+            None => vec![f64::INFINITY; n],
         };
+        let here: Vec<f64> = (0..n)
+            .map(|i| {
+                let (a, b) = (i.saturating_sub(1), (i + 1).min(n - 1));
+                let ds = dist4(&self.points[a], &self.points[b]);
+                let change = if ds > 0.0 && c[a].is_finite() && c[b].is_finite() {
+                    (c[b] - c[a]).abs() / ds
+                } else {
+                    0.0
+                };
+                (1.0 - c[i] / NEAR_M).clamp(0.0, 1.0) * (change / MEETING).min(1.0)
+            })
+            .collect();
+        // the largest within the reach, so that the clock has slowed before the mouth
+        let reach = (MEETING_REACH / self.length * (n - 1) as f64).ceil() as usize;
+        let slow: Vec<f64> = (0..n)
+            .map(|i| {
+                let w = here[i.saturating_sub(reach)..(i + reach + 1).min(n)]
+                    .iter()
+                    .fold(0.0, |m: f64, v| m.max(*v));
+                1.0 + 2.0 * w
+            })
+            .collect();
         let mut acc = 0.0;
         let mut clock = Vec::with_capacity(n);
         clock.push(0.0);
-        let mut prev = slow(0);
         for i in 1..n {
-            let here = slow(i);
-            acc += dist4(&self.points[i - 1], &self.points[i]) * 0.5 * (prev + here);
+            acc += dist4(&self.points[i - 1], &self.points[i]) * 0.5 * (slow[i - 1] + slow[i]);
             clock.push(acc);
-            prev = here;
         }
         self.clock = clock;
         self.set_cruise(CRUISE);

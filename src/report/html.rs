@@ -230,16 +230,7 @@ pub fn run_page(
         b += DEPTH_MEANS;
         // one row per body and plate (first contact, last end, events, deepest), the events
         // themselves folded beneath: a run that breaks down has a hundred of them
-        let mut groups: Vec<(&str, &str, Vec<&crate::sim::audit::Collision>)> = Vec::new();
-        for c in &r.collisions {
-            match groups
-                .iter_mut()
-                .find(|(b, o, _)| *b == c.body.as_str() && *o == c.obstacle.as_str())
-            {
-                Some(g) => g.2.push(c),
-                None => groups.push((c.body.as_str(), c.obstacle.as_str(), vec![c])),
-            }
-        }
+        let groups = super::collision_groups(&r.collisions);
         b += "<table><tr><th class=l>body</th><th class=l>obstacle</th><th>events</th><th>first (s)</th><th>last end (s)</th><th>in contact (s)</th><th>deepest (mm)</th><th class=l>deepest, where it met the plate (x, y, z m)</th></tr>\n";
         for (body, obstacle, cs) in &groups {
             let deepest = cs

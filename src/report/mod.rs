@@ -754,17 +754,7 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
         out += &format!("  {:<7} {}\n", format!("[{tag}]"), c.message);
     }
     // one line per body and plate, as the page's table: a run that breaks down has a hundred
-    let mut groups: Vec<(&str, &str, Vec<&crate::sim::audit::Collision>)> = Vec::new();
-    for c in &r.collisions {
-        match groups
-            .iter_mut()
-            .find(|(b, o, _)| *b == c.body.as_str() && *o == c.obstacle.as_str())
-        {
-            Some(g) => g.2.push(c),
-            None => groups.push((c.body.as_str(), c.obstacle.as_str(), vec![c])),
-        }
-    }
-    for (body, obstacle, cs) in &groups {
+    for (body, obstacle, cs) in &collision_groups(&r.collisions) {
         let first = cs.iter().map(|c| c.start_s).fold(f64::INFINITY, f64::min);
         let last = cs
             .iter()
@@ -779,6 +769,27 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
         );
     }
     out
+}
+
+/// A run's collisions by body and plate, in the order of their first contact: the terminal's
+/// lines and the page's table.
+pub(crate) type CollisionGroup<'a> = (&'a str, &'a str, Vec<&'a crate::sim::audit::Collision>);
+
+/// Groups collisions by body and plate ([`CollisionGroup`]).
+pub(crate) fn collision_groups(
+    collisions: &[crate::sim::audit::Collision],
+) -> Vec<CollisionGroup<'_>> {
+    let mut groups: Vec<CollisionGroup> = Vec::new();
+    for c in collisions {
+        match groups
+            .iter_mut()
+            .find(|(b, o, _)| *b == c.body.as_str() && *o == c.obstacle.as_str())
+        {
+            Some(g) => g.2.push(c),
+            None => groups.push((c.body.as_str(), c.obstacle.as_str(), vec![c])),
+        }
+    }
+    groups
 }
 
 #[cfg(test)]

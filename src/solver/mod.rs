@@ -267,11 +267,6 @@ impl Mpc {
         u
     }
 
-    /// Whether the safe action of [`Self::safe_input`] is flying.
-    pub fn in_fallback(&self) -> bool {
-        self.hover.is_some()
-    }
-
     fn clamped_first_input(&self) -> Input {
         std::array::from_fn(|j| self.ws.u[0][j].clamp(self.ocp.input_lo[j], self.ocp.input_hi[j]))
     }

@@ -490,6 +490,8 @@ impl Collision {
     /// The rows of node `k` of `n` at time `t_k`, into `rows`/`d` (length
     /// [`Self::rows_per_node`]; a row that is off gets `d = inf`). `next` holds what the
     /// samples between node `k` and `k + 1` need: `x_{k+1}`, `A_k`, `B_k`, `c_k`, `dt`.
+    /// `tube` (robust margins) holds the deviation ellipsoids of nodes `k` and `k + 1` and the
+    /// settings: each clearance row is tightened by its back-off. Returns the largest back-off.
     #[allow(clippy::too_many_arguments)]
     pub fn node_rows(
         &self,
@@ -506,7 +508,13 @@ impl Collision {
         )>,
         rows: &mut [SVector<f64, NZ>],
         d: &mut [f64],
-    ) {
+        tube: Option<(
+            &super::robust::Robust,
+            &super::robust::StateMatrix,
+            Option<&super::robust::StateMatrix>,
+        )>,
+    ) -> f64 {
+        let mut widest: f64 = 0.0;
         for v in d.iter_mut() {
             *v = f64::INFINITY;
         }
@@ -535,11 +543,21 @@ impl Collision {
             let t = t_k + dtn.map_or(0.0, |(.., dt)| s * dt);
             let ps = Pose3::of(&xs);
             let mut put = |slot: usize, lin: Lin| {
+                // the deviation's support along the distance's gradient, interpolated between
+                // the nodes' ellipsoids for a sample
+                let back = tube.map_or(0.0, |(rb, p0, p1)| {
+                    let b0 = rb.backoff(p0, &lin.g);
+                    match p1 {
+                        Some(p1) if s > 0.0 => (1.0 - s) * b0 + s * rb.backoff(p1, &lin.g),
+                        _ => b0,
+                    }
+                });
+                widest = widest.max(back);
                 let (row, bound) = match dtn {
                     None => {
                         let mut r = SVector::<f64, NZ>::zeros();
                         r.fixed_rows_mut::<NX>(0).copy_from(&lin.g);
-                        (r, lin.d - self.margin)
+                        (r, lin.d - self.margin - back)
                     }
                     Some((a, b, c, _)) => {
                         // g' ((1 - s) I + s A) on dx_k, s g' B on du_k, s g'c moved right
@@ -552,7 +570,7 @@ impl Collision {
                         for i in 0..NU {
                             r[NX + i] = s * gb[i];
                         }
-                        (r, lin.d - self.margin - s * lin.g.dot(c))
+                        (r, lin.d - self.margin - back - s * lin.g.dot(c))
                     }
                 };
                 rows[slot] = row;
@@ -583,7 +601,7 @@ impl Collision {
             }
         }
         if k == 0 {
-            return;
+            return widest;
         }
         if let Some(ct) = self.tilt_cos {
             // cos r cos p + d(cos r cos p) >= cos tilt_max
@@ -607,6 +625,7 @@ impl Collision {
                 }
             }
         }
+        widest
     }
 
     /// The true signed distances at a state (the rows' `d` before linearization): smallest over
@@ -752,9 +771,9 @@ mod tests {
         let mut rows = vec![SVector::<f64, NZ>::zeros(); c.rows_per_node()];
         let mut d = vec![0.0; c.rows_per_node()];
         // node 0 without a next node: nothing to constrain
-        c.node_rows(None, 0.0, 0, &state(), None, &mut rows, &mut d);
+        c.node_rows(None, 0.0, 0, &state(), None, &mut rows, &mut d, None);
         assert!(d.iter().all(|v| v.is_infinite()));
-        c.node_rows(None, 0.0, 3, &state(), None, &mut rows, &mut d);
+        c.node_rows(None, 0.0, 3, &state(), None, &mut rows, &mut d, None);
         // 7 rows of the shapes, and the tilt row and the six rate rows
         assert_eq!(d.iter().filter(|v| v.is_finite()).count(), 7 + 7);
     }

@@ -13,6 +13,7 @@
 
 pub mod collision;
 pub mod potential;
+pub mod robust;
 pub mod route;
 
 use crate::model::{Input, NU, NX, Params, Real, State, idx};
@@ -69,6 +70,8 @@ pub struct Ocp {
     /// How far the route's clock is behind the flight's (s): it waits while the vehicle is
     /// held back ([`Self::pace`]).
     pub route_lag: f64,
+    /// Robust margins (`mpc.robust`): the fixed ancillary feedback and the force bound.
+    pub robust: Option<robust::Robust>,
 }
 
 /// Lag of the load behind the route's pose at which the route's clock starts to wait (m).
@@ -124,6 +127,7 @@ impl Ocp {
             route,
             route_report,
             route_lag: 0.0,
+            robust: robust::Robust::from_world(w),
         }
     }
 

@@ -556,7 +556,7 @@ impl Route {
         }
         let t0 = Instant::now();
         let vs = &w.spec.vehicle;
-        let margin = w.spec.mpc.safety_margin;
+        let margin = w.spec.mpc.planning_margin();
         let shapes = |clearance| Shapes {
             plates: &w.plates,
             body_half: vs.body_size.map(|x| 0.5 * x),
@@ -663,7 +663,7 @@ impl Route {
     /// The shortest cable that keeps the load's ball below the box by the margin (m).
     fn shortest_cable(w: &World) -> f64 {
         let vs = &w.spec.vehicle;
-        let l_self = vs.load_radius + 0.5 * vs.body_size[2] + w.spec.mpc.safety_margin + 0.01;
+        let l_self = vs.load_radius + 0.5 * vs.body_size[2] + w.spec.mpc.planning_margin() + 0.01;
         w.spec.cable.length_min.max(l_self)
     }
 

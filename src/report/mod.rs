@@ -223,6 +223,16 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "went_over": went_over(world, r),
             "disturbance_estimation": r.force_estimate.is_some(),
             "disturbance_estimate": r.force_estimate,
+            "robust": world.spec.mpc.robust.as_ref().map(|rb| {
+                let widest = r.samples.iter().map(|s| s.info.max_backoff).fold(0.0, f64::max);
+                json!({
+                    "force_quad_n": rb.force_quad_n,
+                    "force_load_n": rb.force_load_n,
+                    "max_backoff_m": rb.max_backoff_m,
+                    "largest_backoff_m": widest,
+                    "capped": widest >= rb.max_backoff_m,
+                })
+            }),
         },
         "collisions": r.collisions,
         "model_mismatch": r.mismatch,

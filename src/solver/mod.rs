@@ -111,6 +111,9 @@ pub struct StepInfo {
     /// The shift could not simulate the plan's new last node (the model was singular there),
     /// so it holds the previous one: counted in `report.json` (`solver.shift_held_steps`).
     pub shift_held: bool,
+    /// Largest back-off of a clearance row in the step's last linearization (m; robust margins,
+    /// `mpc.robust`; 0 without).
+    pub max_backoff: f64,
 }
 
 /// All buffers of the SQP, allocated once.
@@ -124,6 +127,10 @@ pub struct Workspace {
     sens: Vec<Sensitivities>,
     x_trial: Vec<State>,
     u_trial: Vec<Input>,
+    /// Deviation ellipsoids `P_0..P_N` of the robust margins (empty without them).
+    tube: Vec<crate::ocp::robust::StateMatrix>,
+    /// Largest back-off of the last linearization (m).
+    max_backoff: f64,
 }
 
 /// The model predictive controller: OCP, settings, QP backend and workspace.
@@ -166,6 +173,12 @@ impl Mpc {
             sens: vec![Sensitivities::default(); n],
             x_trial: vec![*x_init; n + 1],
             u_trial: vec![*u_init; n],
+            tube: if ocp.robust.is_some() {
+                vec![crate::ocp::robust::StateMatrix::zeros(); n + 1]
+            } else {
+                Vec::new()
+            },
+            max_backoff: 0.0,
         };
         // the constrained planner starts on its route through the free space
         if let Some(r) = &ocp.route {
@@ -221,6 +234,7 @@ impl Mpc {
             max_gap: f64::NAN,
             max_slack: 0.0,
             shift_held: false,
+            max_backoff: 0.0,
         };
         match self.settings.mode {
             SolverMode::Rti if self.settings.converge_first_step && !self.started => {
@@ -230,6 +244,7 @@ impl Mpc {
             SolverMode::Converged => self.converged(t, x_hat, &mut info),
         }
         self.started = true;
+        info.max_backoff = self.ws.max_backoff;
         if matches!(info.status, StepStatus::Ok | StepStatus::NotConverged) {
             self.hover = None;
         }
@@ -414,6 +429,22 @@ impl Mpc {
             ws.qp.x_lo[k][idx::L] = ocp.length_bounds[0] - ws.x[k][idx::L];
             ws.qp.x_hi[k][idx::L] = ocp.length_bounds[1] - ws.x[k][idx::L];
         }
+        if let Some(rb) = &ocp.robust {
+            // the deviation ellipsoids along this linearization (x_0 is measured: none)
+            ws.tube[0] = nalgebra::zero();
+            for k in 0..n {
+                ws.tube[k + 1] = rb.propagate(
+                    &ocp.params,
+                    &ws.x[k],
+                    &ws.u[k],
+                    &ws.qp.a[k],
+                    &ws.qp.b[k],
+                    ocp.dt,
+                    &ws.tube[k],
+                );
+            }
+        }
+        ws.max_backoff = 0.0;
         if let Some(col) = &ocp.collision {
             let ng = ws.qp.ng;
             for k in 0..=n {
@@ -423,7 +454,11 @@ impl Mpc {
                     &mut ws.qp.gc[k * ng..(k + 1) * ng],
                     &mut ws.qp.gd[k * ng..(k + 1) * ng],
                 );
-                col.node_rows(
+                let tube = ocp
+                    .robust
+                    .as_ref()
+                    .map(|rb| (rb, &ws.tube[k], ws.tube.get(k + 1)));
+                let widest = col.node_rows(
                     ocp.route.as_ref(),
                     t + k as f64 * ocp.dt,
                     k,
@@ -431,7 +466,9 @@ impl Mpc {
                     next,
                     rows,
                     d,
+                    tube,
                 );
+                ws.max_backoff = ws.max_backoff.max(widest);
             }
         }
         Ok(cost)

@@ -250,6 +250,32 @@ pub struct MpcSpec {
     /// free space, timed (the constrained method's default). Unset: by the obstacle method.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reference: Option<Reference>,
+    /// Constraints: robust margins, the clearance rows tightened along the horizon by how far a
+    /// bounded unknown force can push the flight ([`crate::ocp::robust`]). Unset: off.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robust: Option<RobustSpec>,
+}
+
+/// `[mpc.robust]`: the bound on the forces the plan is made robust to.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobustSpec {
+    /// Largest unknown force on the quadrotor, `|F_Q|` (N), varying in any way.
+    pub force_quad_n: f64,
+    /// Largest unknown force on the load, `|F_L|` (N).
+    pub force_load_n: f64,
+    /// Largest back-off of one row (m): where the tube grows wider, the row keeps this much.
+    pub max_backoff_m: f64,
+}
+
+impl Default for RobustSpec {
+    fn default() -> Self {
+        Self {
+            force_quad_n: 0.5,
+            force_load_n: 0.05,
+            max_backoff_m: 0.05,
+        }
+    }
 }
 
 /// What the planner's cost tracks.
@@ -320,6 +346,12 @@ impl MpcSpec {
             .then_some(GENTLE_BODY_RATE_RADPS))
     }
 
+    /// The clearance the route keeps: the safety margin, plus the widest back-off of the
+    /// robust margins where they are on (the route must leave room for the tightened rows).
+    pub fn planning_margin(&self) -> f64 {
+        self.safety_margin + self.robust.as_ref().map_or(0.0, |r| r.max_backoff_m)
+    }
+
     /// The reference the cost tracks: as set, else the route for the constrained methods and
     /// the goal for the paper's.
     pub fn resolved_reference(&self) -> Reference {
@@ -364,6 +396,7 @@ impl Default for MpcSpec {
             constraint_penalty: 1000.0,
             reference: None,
             disturbance_estimation: None,
+            robust: None,
         }
     }
 }

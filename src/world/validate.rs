@@ -291,6 +291,25 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
         " m",
     )?;
     positive("mpc.constraint_penalty", m.constraint_penalty)?;
+    if let Some(r) = &m.robust {
+        if !m.obstacle_method.constraints() {
+            return Err((
+                "mpc.robust".into(),
+                "tightens the constraint rows: it needs mpc.obstacle_method = \"constraints\" or \"both\"".into(),
+            ));
+        }
+        // half the system's weight, as the estimator's cap: beyond it no plan holds anyway
+        let cap = 0.5 * (w.vehicle.mass_quadrotor + w.vehicle.mass_load) * w.vehicle.gravity;
+        let cap = (cap * 100.0).floor() / 100.0;
+        for (f, v) in [
+            ("mpc.robust.force_quad_n", r.force_quad_n),
+            ("mpc.robust.force_load_n", r.force_load_n),
+        ] {
+            within(f, v, 0.0, cap, " N (half the system's weight)")?;
+        }
+        positive("mpc.robust.max_backoff_m", r.max_backoff_m)?;
+        within("mpc.robust.max_backoff_m", r.max_backoff_m, 0.0, 1.0, " m")?;
+    }
     if let Some(t) = m.bounds.tilt_rad
         && !(t > 0.0 && t < std::f64::consts::FRAC_PI_2)
     {

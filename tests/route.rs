@@ -36,7 +36,17 @@ fn the_must_fail_world_has_no_route_and_hovers_without_collision_or_singular_ste
     let r = &j["planner"]["route"];
     assert_eq!(r["found"], false, "{r}");
     assert_eq!(r["method"], "none", "{r}");
-    assert!(r["reason"].as_str().unwrap().contains("blocked"), "{r}");
+    let why = r["reason"].as_str().unwrap();
+    assert!(why.contains("blocked"), "{r}");
+    // and names the gap that is too tight: 0.19 m between the tunnel's plates (1.2 and 1.4 m,
+    // 1 cm thick) against the stack's 0.27 m (box 0.05 above its centre, shortest cable 0.13 m,
+    // ball 0.05 m, 2 cm twice)
+    assert!(
+        why.contains(
+            "the tightest opening is 0.190 m tall between `tunnel-floor` and `tunnel-ceiling`"
+        ) && why.contains("the system needs 0.270 m"),
+        "{why}"
+    );
     assert_eq!(j["collisions"].as_array().unwrap().len(), 0);
     let by = &j["solver"]["steps_by_status"];
     assert!(by["model_singular"].is_null(), "{by}");

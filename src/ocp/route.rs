@@ -127,6 +127,92 @@ pub struct RouteReport {
     pub search_expansions: usize,
 }
 
+/// The gap between two plates that is tightest against what the system needs to pass it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Opening {
+    /// Free distance between the two plates' facing faces (m).
+    pub gap_m: f64,
+    /// What the system needs across it, with the margin on both sides (m).
+    pub need_m: f64,
+    /// Whether the gap is a height (plates apart in `z`) rather than a width.
+    pub vertical: bool,
+    /// The two plates.
+    pub between: [String; 2],
+}
+
+impl Opening {
+    /// "the tightest opening is ..., the system needs ...", in the user's words.
+    pub fn sentence(&self) -> String {
+        let what = if self.vertical {
+            "the box, the shortest cable and the load's ball one above the other"
+        } else {
+            "the box's width"
+        };
+        format!(
+            "the tightest opening is {:.3} m {} between `{}` and `{}`, and the system needs {:.3} m ({what}, with the margin on both sides)",
+            self.gap_m,
+            if self.vertical { "tall" } else { "wide" },
+            self.between[0],
+            self.between[1],
+            self.need_m
+        )
+    }
+}
+
+/// Of every two plates (where they are at the start) that face each other across a gap along
+/// one axis and overlap along the other two, the gap that falls shortest of what the system
+/// needs across it: in `z` the stack of box, shortest cable and ball (`h/2 + L_min + r`), across
+/// `x` or `y` the box's narrower side, each with the margin twice. `None` where every gap is wide
+/// enough: then the plates block the way some other way, and no opening is named.
+pub fn tightest_opening(w: &World) -> Option<Opening> {
+    let vs = &w.spec.vehicle;
+    let m = w.spec.mpc.planning_margin();
+    let stack = 0.5 * vs.body_size[2] + Route::shortest_cable(w) + vs.load_radius + 2.0 * m;
+    let width = vs.body_size[0].min(vs.body_size[1]) + 2.0 * m;
+    let boxes: Vec<([f64; 3], [f64; 3])> = w
+        .plates
+        .iter()
+        .map(|p| {
+            let (c, h) = (p.center(0.0), p.half_extents());
+            (
+                std::array::from_fn(|i| c[i] - h[i]),
+                std::array::from_fn(|i| c[i] + h[i]),
+            )
+        })
+        .collect();
+    let mut best: Option<Opening> = None;
+    for a in 0..boxes.len() {
+        for b in a + 1..boxes.len() {
+            let ((alo, ahi), (blo, bhi)) = (boxes[a], boxes[b]);
+            for ax in 0..3 {
+                let gap = (blo[ax] - ahi[ax]).max(alo[ax] - bhi[ax]);
+                let facing = (0..3)
+                    .filter(|&i| i != ax)
+                    .all(|i| ahi[i].min(bhi[i]) - alo[i].max(blo[i]) > 0.0);
+                if gap <= 0.0 || !facing {
+                    continue;
+                }
+                let need = if ax == 2 { stack } else { width };
+                if gap >= need {
+                    continue;
+                }
+                let worse = best
+                    .as_ref()
+                    .is_none_or(|o| gap - need < o.gap_m - o.need_m);
+                if worse {
+                    best = Some(Opening {
+                        gap_m: gap,
+                        need_m: need,
+                        vertical: ax == 2,
+                        between: [w.plates[a].name.clone(), w.plates[b].name.clone()],
+                    });
+                }
+            }
+        }
+    }
+    best
+}
+
 /// Cruise speed of the route's clock (m/s of the clock's distance).
 const CRUISE: f64 = 1.0;
 /// Cruise speed the clock may take to end the pass before the flight does (m/s).
@@ -655,6 +741,13 @@ impl Route {
             report.method = r.method;
             report.length_m = r.load_path_length();
             report.poses = r.points.len();
+        } else if let Some(o) = tightest_opening(w) {
+            let why = report.reason.take().unwrap_or_default();
+            report.reason = Some(format!(
+                "{why}{}{}",
+                if why.is_empty() { "" } else { "; " },
+                o.sentence()
+            ));
         }
         report.planning_ms = t0.elapsed().as_secs_f64() * 1e3;
         (route, Some(report))
@@ -1196,6 +1289,35 @@ mod tests {
         assert!(rep.reason.unwrap().contains("blocked short of the goal"));
         // the search ran out of poses, not of its budget
         assert!(rep.search_expansions > 1000 && rep.search_expansions < MAX_EXPANSIONS);
+    }
+
+    #[test]
+    fn the_tightest_opening_is_the_gap_shortest_of_the_system_s_need() {
+        let tunnel = |ceiling: f64| {
+            World::from_str(
+                &format!(
+                    "name = \"t\"\n[mpc]\nobstacle_method = \"constraints\"\n\
+                     [[obstacles.plates]]\nname = \"floor\"\nnormal = \"z\"\nat = 1.2\nx = [2, 4]\ny = [-0.5, 0.5]\n\
+                     [[obstacles.plates]]\nname = \"roof\"\nnormal = \"z\"\nat = {ceiling}\nx = [2, 4]\ny = [-0.5, 0.5]\n\
+                     [[obstacles.plates]]\nname = \"far\"\nnormal = \"z\"\nat = 1.3\nx = [8, 9]\ny = [-0.5, 0.5]\n"
+                ),
+                "t",
+            )
+            .unwrap()
+        };
+        // 1 cm plates 0.2 m apart: 0.19 m free; the stack needs 0.05 + 0.13 + 0.05 + 2 x 0.02
+        let o = tightest_opening(&tunnel(1.4)).unwrap();
+        assert!(
+            (o.gap_m - 0.19).abs() < 1e-9 && (o.need_m - 0.27).abs() < 1e-9,
+            "{o:?}"
+        );
+        assert!(o.vertical && o.between == ["floor".to_string(), "roof".to_string()]);
+        assert!(
+            o.sentence()
+                .contains("0.190 m tall between `floor` and `roof`")
+        );
+        // a gap that fits names nothing (the plate far away overlaps neither in x)
+        assert_eq!(tightest_opening(&tunnel(1.6)), None);
     }
 
     #[test]

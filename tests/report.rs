@@ -27,7 +27,15 @@ fn the_mcap_file_reads_back_with_the_run_in_it() {
     let root = tmp("mcap");
     let out = root.join("run");
     let world = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/two-tunnels.toml");
+    let unix_ns = || {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as u64
+    };
+    let before = unix_ns();
     run_world(&world, &out);
+    let after = unix_ns();
     let bytes = std::fs::read(out.join("flight.mcap")).unwrap();
     let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
     let rows: Vec<Vec<String>> = csv
@@ -49,13 +57,25 @@ fn the_mcap_file_reads_back_with_the_run_in_it() {
             other => panic!("unexpected channel {other:?}"),
         }
     }
-    // one message per control step on each channel, at the step's simulated time
+    // one message per control step on each channel, at the step's simulated time after the
+    // run's wall-clock start (not at 1970: a viewer shows the day of the run)
     assert_eq!(states.len(), rows.len() - 1);
     assert_eq!(scenes.len(), states.len());
+    let t_first: f64 = rows[1][col("t")].parse().unwrap();
+    let start = states[0].0 - (t_first * 1e9).round() as u64;
+    assert!(
+        (before..=after).contains(&start),
+        "start {start} ns, the run between {before} and {after}"
+    );
+    assert_eq!(mcap_start(&bytes), start, "the metadata names the start");
     for (k, (t, s)) in states.iter().enumerate() {
         let row = &rows[k + 1];
         let tc: f64 = row[col("t")].parse().unwrap();
-        assert_eq!(*t, (tc * 1e9).round() as u64, "step {k}");
+        assert_eq!(*t - start, (tc * 1e9).round() as u64, "step {k}");
+        assert_eq!(scenes[k].0, *t, "step {k}");
+        let stamp = &scenes[k].1["entities"][0]["timestamp"];
+        let ns = stamp["sec"].as_u64().unwrap() * 1_000_000_000 + stamp["nsec"].as_u64().unwrap();
+        assert_eq!(ns, *t, "step {k}: the entities' timestamp is the log time");
         let x: f64 = row[col("xL")].parse().unwrap();
         assert!((s["load_position_m"][0].as_f64().unwrap() - x).abs() < 1e-6);
     }
@@ -524,6 +544,26 @@ fn laid_out_width(chrome: &Path, page: &Path, profile: &Path) -> (u64, u64) {
     (a.parse().unwrap(), b.parse().unwrap())
 }
 
+/// The smallest text of the page's inline SVG figures as drawn at a phone's width (px: its
+/// font size times the figure's scale), and that text; text not laid out (in a closed
+/// `<details>`) is not counted.
+fn smallest_figure_text(chrome: &Path, page: &Path, profile: &Path) -> (f64, String) {
+    let copy = page.with_file_name(".text.html");
+    let mut html = std::fs::read_to_string(page).unwrap();
+    html += "<script>let w=[1e9,'none'];for(const t of document.querySelectorAll('svg text')){const m=t.getScreenCTM(),r=t.getBoundingClientRect();if(!m||(r.width==0&&r.height==0)||!t.textContent.trim())continue;const px=parseFloat(getComputedStyle(t).fontSize)*Math.hypot(m.a,m.b);if(px<w[0])w=[px,t.textContent.trim().slice(0,40)]}document.body.setAttribute('data-text',w[0].toFixed(2)+' '+w[1])</script>";
+    std::fs::write(&copy, html).unwrap();
+    let (dom, _) = render(chrome, &copy, "", profile);
+    std::fs::remove_file(&copy).unwrap();
+    let v = dom
+        .split("data-text=\"")
+        .nth(1)
+        .and_then(|s| s.split('"').next())
+        .unwrap_or_else(|| panic!("no text size: {}", &dom[..dom.len().min(300)]))
+        .to_string();
+    let (px, text) = v.split_once(' ').unwrap();
+    (px.parse().unwrap(), text.replace("&amp;", "&"))
+}
+
 #[test]
 fn no_page_scrolls_sideways_at_a_phones_width() {
     let Some(chrome) = chromium() else {
@@ -555,11 +595,22 @@ fn no_page_scrolls_sideways_at_a_phones_width() {
         .unwrap()
         .path()
         .join("report.html");
-    // the world's TOML and the versions wrap in their box instead of widening the page
+    let fa = root.join("falsify");
+    let o = common::falsify(&fixture("falsify-delay.toml"), &fa, &["--jobs", "2"]);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // the world's TOML and the versions wrap in their box instead of widening the page; the
+    // figures' text stays at least 9 px (they were drawn at 3-4 px)
     for page in [
         out.join("report.html"),
         sw.join("report.html"),
         run_of_sweep,
+        fa.join("report.html"),
+        fa.join("runs/minimal/report.html"),
     ] {
         let (w, window) = laid_out_width(&chrome, &page, &root.join("profile"));
         assert!(
@@ -567,6 +618,8 @@ fn no_page_scrolls_sideways_at_a_phones_width() {
             "{}: {w} px wide in a {window} px window",
             page.display()
         );
+        let (px, text) = smallest_figure_text(&chrome, &page, &root.join("profile"));
+        assert!(px >= 9.0, "{}: `{text}` drawn at {px} px", page.display());
     }
     std::fs::remove_dir_all(&root).unwrap();
 }
@@ -605,8 +658,46 @@ fn a_pass_that_flew_over_a_tunnel_says_so() {
     std::fs::remove_dir_all(&root).unwrap();
 }
 
+/// The run's wall-clock start that `flight.mcap` keeps in its metadata (ns since 1970).
+fn mcap_start(bytes: &[u8]) -> u64 {
+    let summary = mcap::Summary::read(bytes).unwrap().unwrap();
+    let index = &summary.metadata_indexes[0];
+    let md = mcap::read::metadata(bytes, index).unwrap();
+    assert_eq!(md.name, "quadpulley");
+    md.metadata["start_unix_ns"].parse().unwrap()
+}
+
+/// `foxglove-sdk`'s own `foxglove.SceneUpdate` schema, kept in `tests/schemas/` (see its
+/// README for the commit), as a validator.
+fn scene_update_schema() -> jsonschema::Validator {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/schemas/foxglove.SceneUpdate.json");
+    let schema: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    assert_eq!(schema["title"], "foxglove.SceneUpdate");
+    jsonschema::validator_for(&schema).unwrap()
+}
+
 #[test]
-fn every_scene_entity_has_every_field_and_the_collisions_are_marked_and_labelled() {
+fn the_foxglove_schema_check_sees_a_missing_field() {
+    // the file of a year ago, before the schema made every field required, would fail it
+    let v = scene_update_schema();
+    let entity = |texts: bool| {
+        let mut e = serde_json::json!({"timestamp": {"sec": 1, "nsec": 0}, "frame_id": "world",
+            "id": "x", "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": false, "metadata": [],
+            "arrows": [], "cubes": [], "spheres": [], "cylinders": [], "lines": [],
+            "triangles": [], "texts": [], "models": []});
+        if !texts {
+            e.as_object_mut().unwrap().remove("texts");
+        }
+        serde_json::json!({"deletions": [], "entities": [e]})
+    };
+    assert!(v.is_valid(&entity(true)));
+    assert!(!v.is_valid(&entity(false)));
+}
+
+#[test]
+fn every_mcap_message_is_valid_against_the_foxglove_sdk_schema_and_collisions_are_labelled() {
     let root = tmp("mcap-fields");
     let out = root.join("run");
     run_world(
@@ -614,59 +705,49 @@ fn every_scene_entity_has_every_field_and_the_collisions_are_marked_and_labelled
         &out,
     );
     let bytes = std::fs::read(out.join("flight.mcap")).unwrap();
+    let scene_schema = scene_update_schema();
     let mut labelled = Vec::new();
+    let mut checked = [0usize; 2];
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
         if m.channel.topic != "/scene" {
+            // our own channel against the schema the file declares for it
+            let declared: serde_json::Value =
+                serde_json::from_slice(&m.channel.schema.as_ref().unwrap().data).unwrap();
+            let state = jsonschema::validator_for(&declared).unwrap();
+            if let Err(e) = state.validate(&v) {
+                panic!("{} at {} ns: {e}", m.channel.topic, m.log_time);
+            }
+            checked[1] += 1;
             continue;
         }
-        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        let errors: Vec<String> = scene_schema
+            .iter_errors(&v)
+            .take(5)
+            .map(|e| format!("{e} at {}", e.instance_path()))
+            .collect();
+        assert!(errors.is_empty(), "/scene at {} ns: {errors:?}", m.log_time);
+        checked[0] += 1;
         for e in v["entities"].as_array().unwrap() {
-            // the current foxglove-sdk SceneEntity makes every field required
-            for k in [
-                "timestamp",
-                "frame_id",
-                "id",
-                "lifetime",
-                "frame_locked",
-                "metadata",
-                "arrows",
-                "cubes",
-                "spheres",
-                "cylinders",
-                "lines",
-                "triangles",
-                "texts",
-                "models",
-            ] {
-                assert!(!e[k].is_null(), "entity {} has no {k}", e["id"]);
-            }
             if e["id"] == "collisions" {
                 for t in e["texts"].as_array().unwrap() {
-                    for k in [
-                        "pose",
-                        "billboard",
-                        "font_size",
-                        "scale_invariant",
-                        "color",
-                        "text",
-                    ] {
-                        assert!(!t[k].is_null(), "text has no {k}");
-                    }
                     labelled.push((m.log_time, t["text"].as_str().unwrap().to_string()));
                 }
             }
         }
     }
+    assert!(checked[0] > 100 && checked[0] == checked[1], "{checked:?}");
     // the cable's cut through the second ceiling (t = 1.57-1.99 s) is labelled while it lasts
     let cut: Vec<_> = labelled
         .iter()
         .filter(|(_, t)| t.starts_with("cable in second-ceiling"))
         .collect();
     assert!(cut.len() >= 8, "{labelled:?}");
+    let start: u64 = mcap_start(&bytes);
     assert!(
         cut.iter()
-            .all(|(ns, _)| (1.5e9..2.1e9).contains(&(*ns as f64))),
+            .all(|(ns, _)| (1.5e9..2.1e9).contains(&((*ns - start) as f64))),
         "{cut:?}"
     );
     std::fs::remove_dir_all(&root).unwrap();
@@ -685,9 +766,56 @@ fn the_falsify_page_gives_robustness_its_unit_and_shows_the_failing_flight() {
     );
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(html.contains("(robustness in "), "the unit is said");
-    assert!(html.contains("<img src=\"runs/minimal/side_view.svg\""));
+    assert!(html.contains("<img class=shot src=\"runs/minimal/side_view.svg\""));
     assert!(out.join("runs/minimal/side_view.svg").is_file());
     // the versions can wrap (in code): a JSON line does not widen the page on a phone
     assert!(html.contains("<p>versions: <code>{"));
+    // the found worlds' pages link back to the falsification's
+    assert!(out.join("runs/minimal/report.html").is_file());
+    for found in ["worst", "minimal"] {
+        // (a run that broke has no page)
+        let Ok(page) = std::fs::read_to_string(out.join("runs").join(found).join("report.html"))
+        else {
+            continue;
+        };
+        assert!(
+            page.contains("<a href=\"../../report.html\">&larr; falsify delay</a>"),
+            "{found}"
+        );
+    }
+    // the shrink explained: on the page, and each try on the terminal with its own robustness
+    // (kept or dropped), not as a "lowest robustness" that goes up and down
+    assert!(html.contains("<h2>Shrink</h2>"), "{html}");
+    let err = String::from_utf8_lossy(&o.stderr);
+    let tries: Vec<&str> = err
+        .lines()
+        .filter(|l| l.starts_with("[shrink] try "))
+        .collect();
+    assert!(!tries.is_empty(), "{err}");
+    for t in &tries {
+        assert!(t.contains(" of at most 12: robustness "), "{t}");
+        assert!(
+            t.ends_with("still fails: kept") || t.ends_with("does not fail: dropped"),
+            "{t}"
+        );
+        // a failing try is below 0, one that does not fail at or above it
+        let kept = t.ends_with("kept");
+        let v: f64 = t
+            .split("robustness ")
+            .nth(1)
+            .unwrap()
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap();
+        assert_eq!(kept, v < 0.0, "{t}");
+    }
+    assert!(!err.contains("[shrink] 1 evaluations"), "{err}");
+    let kept_rows = html.matches("yes: still fails").count();
+    assert_eq!(
+        kept_rows,
+        tries.iter().filter(|t| t.ends_with("kept")).count()
+    );
     std::fs::remove_dir_all(&root).unwrap();
 }

@@ -567,3 +567,72 @@ fn run_exits_0_on_an_expected_failure_and_1_when_it_passes() {
     assert_eq!(o.status.code(), Some(2), "{e}");
     assert!(e.contains("expect") && e.contains("fail"), "{e}");
 }
+
+#[test]
+fn plan_prints_string_parameters_plain_as_set_takes_them() {
+    // `world="paper-fig2"` read as JSON text, not as the value a person types
+    let sweep = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/sweeps/planner-comparison.toml");
+    let o = bin().arg("plan").arg(&sweep).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8(o.stdout).unwrap();
+    assert!(text.contains("obstacle_method=potential"), "{text}");
+    assert!(!text.contains('"'), "{text}");
+}
+
+#[test]
+fn the_sweep_end_is_coloured_when_asked_and_plain_with_no_color_or_in_a_pipe() {
+    let dir = tmp("colour");
+    let sweep = |out: &str, env: &[(&str, &str)]| {
+        let mut c = bin();
+        c.arg("sweep")
+            .arg(fixture("sweep-failing.toml"))
+            .arg("--out")
+            .arg(dir.join(out))
+            .env_remove("NO_COLOR")
+            .env_remove("CLICOLOR_FORCE");
+        for (k, v) in env {
+            c.env(k, v);
+        }
+        let o = c.output().unwrap();
+        assert_eq!(o.status.code(), Some(1), "the gate fails");
+        (
+            String::from_utf8(o.stdout).unwrap(),
+            String::from_utf8(o.stderr).unwrap(),
+        )
+    };
+    // a pipe: plain
+    let (plain, err) = sweep("a", &[]);
+    assert!(
+        !plain.contains('\x1b') && !err.contains('\x1b'),
+        "{plain}{err}"
+    );
+    // CLICOLOR_FORCE (as a terminal would): the gate, the failures and the failed run in red
+    let (col, err) = sweep("b", &[("CLICOLOR_FORCE", "1")]);
+    let gate = col.lines().find(|l| l.starts_with("  gate ")).unwrap();
+    assert!(gate.starts_with("  gate \x1b[1;31mFAIL"), "{gate:?}");
+    assert!(col.contains("\x1b[1;31mfailed goal\x1b[0m"), "{col:?}");
+    assert!(col.contains("[\x1b[1;31mfail\x1b[0m]"), "{col:?}");
+    // and the progress lines' verdicts
+    assert!(err.contains("\x1b[1;32mpass\x1b[0m"), "{err:?}");
+    // the same text without the colours
+    let strip = |s: &str| {
+        s.replace("\x1b[1;31m", "")
+            .replace("\x1b[1;32m", "")
+            .replace("\x1b[33m", "")
+            .replace("\x1b[0m", "")
+    };
+    let words = |s: &str| {
+        s.lines()
+            .filter(|l| !l.starts_with("sweep ") && !l.contains("report: "))
+            .map(str::to_string)
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(words(&strip(&col)), words(&plain));
+    // NO_COLOR wins over CLICOLOR_FORCE
+    let (none, err) = sweep("c", &[("CLICOLOR_FORCE", "1"), ("NO_COLOR", "1")]);
+    assert!(
+        !none.contains('\x1b') && !err.contains('\x1b'),
+        "{none}{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -80,8 +80,33 @@ pub fn run(a: FalsifyArgs) -> Result<bool, CliError> {
         );
     }
     let start = std::time::Instant::now();
-    let mut progress = |phase: &str, n: usize, best: f64| {
-        errln!("[{phase}] {n} evaluations, lowest robustness {best:.4}");
+    let objective = problem.spec.objective;
+    let shrink_budget = problem.spec.shrink_budget;
+    let mut shrinking = false;
+    let mut progress = |phase: &str, n: usize, value: f64| {
+        if phase != "shrink" {
+            errln!(
+                "[{phase}] {n} evaluations, lowest robustness so far {}",
+                objective.show(value)
+            );
+            return;
+        }
+        // each try's own robustness, not a running minimum: it goes up and down
+        if !shrinking {
+            shrinking = true;
+            errln!(
+                "[shrink] toward the nominal world: each try sets a parameter back (or halfway back); one that still fails is kept, one that does not is dropped"
+            );
+        }
+        errln!(
+            "[shrink] try {n} of at most {shrink_budget}: robustness {}, {}",
+            objective.show(value),
+            if value < 0.0 {
+                "still fails: kept"
+            } else {
+                "does not fail: dropped"
+            }
+        );
     };
     let out = falsify::falsify(&problem, &ev, jobs, &mut progress).map_err(|e| {
         CliError::Io(format!(

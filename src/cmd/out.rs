@@ -17,15 +17,45 @@ pub fn emit(text: &str) -> Result<(), CliError> {
     }
 }
 
+/// Whether a stream (`tty`: whether it is a terminal) takes colour: `NO_COLOR` set (not empty)
+/// says never; `CLICOLOR_FORCE` set (not empty, not `0`) says even in a pipe; else a terminal.
+pub fn colour_on(tty: bool) -> bool {
+    let set = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty());
+    if set("NO_COLOR").is_some() {
+        return false;
+    }
+    set("CLICOLOR_FORCE").is_some_and(|v| v != "0") || tty
+}
+
+/// Whether standard output takes colour ([`colour_on`]).
+pub fn stdout_colour() -> bool {
+    colour_on(std::io::IsTerminal::is_terminal(&std::io::stdout()))
+}
+
+/// `text` in the SGR colour `code` (`"1;31"` bold red) when `on`.
+pub fn paint(text: &str, code: &str, on: bool) -> String {
+    if on {
+        format!("\x1b[{code}m{text}\x1b[0m")
+    } else {
+        text.to_string()
+    }
+}
+
+/// Bold green.
+pub const GREEN: &str = "1;32";
+/// Bold red.
+pub const RED: &str = "1;31";
+/// Yellow.
+pub const YELLOW: &str = "33";
+
 /// The verdict line in green or red on a terminal (not with `NO_COLOR` set, nor in a pipe).
 pub fn coloured(text: &str, passed: bool) -> String {
-    let tty = std::io::IsTerminal::is_terminal(&std::io::stdout());
-    if !tty || std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty()) {
+    let (first, rest) = text.split_once('\n').unwrap_or((text, ""));
+    let code = if passed { GREEN } else { RED };
+    if !stdout_colour() {
         return text.to_string();
     }
-    let (first, rest) = text.split_once('\n').unwrap_or((text, ""));
-    let code = if passed { "1;32" } else { "1;31" };
-    format!("\x1b[{code}m{first}\x1b[0m\n{rest}")
+    format!("{}\n{rest}", paint(first, code, true))
 }
 
 /// `Ok(false)` when standard output was closed (stop quietly), an error for other failures.

@@ -31,7 +31,7 @@ pub fn run(a: PlanArgs) -> Result<(), CliError> {
                 r.id,
                 r.params
                     .iter()
-                    .map(|(k, v)| format!("{k}={v}"))
+                    .map(|(k, v)| format!("{k}={}", quadpulley::report::summary::param_text(v)))
                     .collect::<Vec<_>>()
                     .join("  ")
             );

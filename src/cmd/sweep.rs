@@ -1,6 +1,6 @@
 //! `quadpulley sweep`: a sweep, or one shard of it (`--shard K/N`, `--shard-from-env`).
 
-use super::out::{errln, outln};
+use super::out::{GREEN, RED, YELLOW, colour_on, errln, outln, paint, stdout_colour};
 use crate::CliError;
 use quadpulley::report;
 use std::path::PathBuf;
@@ -99,16 +99,23 @@ pub fn run(a: SweepArgs) -> Result<bool, CliError> {
         b.set_position(partial.done.len() as u64);
         b
     });
+    // the bar is on a terminal; plain progress lines take colour only where stderr is one
+    let err_colour = colour_on(std::io::IsTerminal::is_terminal(&std::io::stderr()));
+    let verdict = move |v: &str| paint(v, verdict_colour(v), err_colour);
     let progress = |done: usize, total: usize, s: &exec::RunSummary| match &bar {
         Some(b) => {
             b.set_position(done as u64);
             b.set_message(format!(
                 "last: {} {}",
                 report::summary::run_words(s),
-                s.verdict
+                verdict(&s.verdict)
             ));
         }
-        None => errln!("[{done}/{total}] {} {}", exec::run_label(s), s.verdict),
+        None => errln!(
+            "[{done}/{total}] {} {}",
+            exec::run_label(s),
+            verdict(&s.verdict)
+        ),
     };
     let fresh = exec::run_all(
         &plan,
@@ -165,16 +172,24 @@ pub fn run(a: SweepArgs) -> Result<bool, CliError> {
     );
     // the gate in one sentence (how many failed, against what threshold), then the failures
     // by check and which runs failed
+    let on = stdout_colour();
     outln!(
         "  gate {}",
-        report::summary::gate_sentence(&summaries, &info.gate, ok)
+        paint(
+            &report::summary::gate_sentence(&summaries, &info.gate, ok),
+            if ok { GREEN } else { RED },
+            on
+        )
     );
     let by_check = report::summary::failures_by_check(&summaries);
     for (check, count) in &by_check {
         if *check == "error" {
-            outln!("  broke (error): {count} run(s)");
+            outln!("  {}: {count} run(s)", paint("broke (error)", RED, on));
         } else {
-            outln!("  failed {check}: {count} run(s)");
+            outln!(
+                "  {}: {count} run(s)",
+                paint(&format!("failed {check}"), RED, on)
+            );
         }
     }
     let mut failed: Vec<&exec::RunSummary> = summaries
@@ -197,18 +212,30 @@ pub fn run(a: SweepArgs) -> Result<bool, CliError> {
             } else {
                 s.failed_checks.join(", ")
             },
-            s.verdict
+            paint(&s.verdict, RED, on)
         );
     }
     let xfail: Vec<&exec::RunSummary> = summaries.iter().filter(|s| s.verdict == "xfail").collect();
     if !xfail.is_empty() {
-        outln!("  failed as expected (expect = \"fail\"):");
+        outln!(
+            "  {}",
+            paint("failed as expected (expect = \"fail\"):", YELLOW, on)
+        );
     }
     for s in &xfail {
         outln!("    {} {}", s.id, report::summary::run_words(s));
     }
     outln!("  report: {}", a.out.join("report.html").display());
     Ok(ok)
+}
+
+/// The colour of a run's verdict.
+fn verdict_colour(v: &str) -> &'static str {
+    match v {
+        "pass" => GREEN,
+        "xfail" => YELLOW,
+        _ => RED,
+    }
 }
 
 /// Parses `K/N` (1-based).

@@ -164,6 +164,36 @@ pub fn describe(dims: &[Dimension], e: &Evaluation) -> String {
     }
 }
 
+/// What the shrink did, in words and per try: why its robustness goes up and down.
+fn shrink_section(info: &FalsifyInfo, evals: &[Evaluation]) -> String {
+    let tries: Vec<&Evaluation> = evals.iter().filter(|e| e.phase == "shrink").collect();
+    let Some(m) = info.minimal.filter(|_| !tries.is_empty()) else {
+        return String::new();
+    };
+    let kept = tries.iter().filter(|e| e.falsifies()).count();
+    let mut h = format!(
+        "<h2>Shrink</h2><p>The shrink starts from the search's lowest failing run and moves it toward the nominal world, to find the smallest change that still fails: first it sets each parameter back to its nominal value, then it bisects each that must stay off it. A try that still fails is kept, and the next try starts from it; one that does not fail is dropped. So the tries' robustness (the lines <code>[shrink] try N</code> on the terminal) goes up and down: up for a try that went too far back and passes, down for one that still fails. The kept tries are nearer the nominal world and usually fail by less. Here {kept} of {} tries were kept, and the last kept one (the starting run, if none was) is the minimal failing world (evaluation {}).</p>",
+        tries.len(),
+        evals[m].index
+    );
+    h += "<div class=scroll><table><tr><th>try</th><th>evaluation</th><th>robustness</th><th>kept</th></tr>";
+    for (k, e) in tries.iter().enumerate() {
+        h += &format!(
+            "<tr class=\"{}\"><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            if e.falsifies() { "failrow" } else { "" },
+            k + 1,
+            e.index,
+            info.objective.show(e.robustness),
+            if e.falsifies() {
+                "yes: still fails"
+            } else {
+                "no: does not fail"
+            }
+        );
+    }
+    h + "</table></div>"
+}
+
 /// Best robustness so far against evaluations, for each phase given, as SVG.
 pub fn convergence_svg(series: &[(&str, &[f64])], budget: usize) -> Result<String, String> {
     use plotters::prelude::*;
@@ -366,13 +396,31 @@ pub fn page(info: &FalsifyInfo, evals: &[Evaluation], convergence: &str) -> Stri
             info.objective.show(e.robustness),
             esc(&e.reasons.join("; "))
         );
-        // the failing flight itself, its side view linked to its page (a crash has no run)
-        if !e.margins.is_empty() {
-            h += "<li><a href=\"runs/minimal/report.html\"><img src=\"runs/minimal/side_view.svg\" alt=\"side view of the minimal failing run\" style=\"max-width:100%\"></a></li>";
-        }
     }
-    h += "</ul><h2>Convergence</h2>";
-    h += convergence;
+    h += "</ul>";
+    // the failing flight itself (else the closest to failing), its side view linked to its
+    // page (a crash has no run to draw)
+    let pictured = info
+        .minimal
+        .map(|m| ("minimal", m, "the minimal failing run"))
+        .unwrap_or((
+            "worst",
+            info.worst,
+            if falsified {
+                "the worst run"
+            } else {
+                "the run closest to failing"
+            },
+        ));
+    if !evals[pictured.1].margins.is_empty() {
+        h += &format!(
+            "<figure class=fig><a href=\"runs/{0}/report.html\"><img class=shot src=\"runs/{0}/side_view.svg\" alt=\"side view of {1}\" style=\"max-width:100%\"></a><figcaption>side view of {1} (evaluation {2}); its page has the replay</figcaption></figure>",
+            pictured.0, pictured.2, evals[pictured.1].index
+        );
+    }
+    h += &shrink_section(info, evals);
+    h += "<h2>Convergence</h2>";
+    h += &format!("<div class=fig>{convergence}</div>");
     h += "<details><summary>Every evaluation</summary><table><tr><th>#</th><th>phase</th><th>batch</th><th>robustness</th><th>verdict</th><th>failed checks</th>";
     for d in &info.dimensions {
         h += &format!("<th><code>{}</code></th>", esc(&d.label));

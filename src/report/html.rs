@@ -24,7 +24,7 @@ td.l:last-child{min-width:14em}.legend{font-size:12px;margin:4px 0}.sw{display:i
 details summary{cursor:pointer;color:#06c}\
 pre{white-space:pre-wrap;overflow-wrap:anywhere;max-width:100%;background:#f7f7f7;padding:6px;font-size:12px}\
 code{overflow-wrap:anywhere}#rp-time{white-space:nowrap;display:inline-block;min-width:6.5em}\
-@media (max-width:640px){body{margin:10px}.fig{overflow-x:auto}.fig svg{min-width:600px}}";
+@media (max-width:640px){body{margin:10px}.fig{overflow-x:auto}.fig svg{min-width:calc(var(--w,790px)*0.76)}.fig img.shot{min-width:760px}}";
 
 /// What a collision's depth is, said above the collisions (a cable's depth exceeds a plate's
 /// thickness).
@@ -67,10 +67,13 @@ fn responsive(body: &str) -> String {
                 })
                 .and_then(|v| v.parse::<f64>().ok())
         };
-        if !tag.contains("viewBox")
-            && let (Some(w), Some(h)) = (num("width"), num("height"))
-        {
-            let ins = format!(" viewBox=\"0 0 {w} {h}\"");
+        if let (Some(w), Some(h)) = (num("width"), num("height")) {
+            // its own width for the phone's rule: drawn at no less than 0.76 of it in a
+            // scrolling `.fig` box, its 12 px text stays above 9 px
+            let mut ins = format!(" style=\"--w:{w}px\"");
+            if !tag.contains("viewBox") {
+                ins += &format!(" viewBox=\"0 0 {w} {h}\"");
+            }
             out.insert_str(start + 4, &ins);
         }
         from = start + 4;

@@ -12,6 +12,11 @@
 //!   the MPC held (the load's and the quadrotor's paths), in frame `world` (z up, metres).
 //! - `/state`, `quadpulley.State`: time, load position and velocity, cable length, attitude
 //!   (rad), inputs, the true clearance per body (m) and the planner's step time (ms).
+//!
+//! Time: a message's log time (and its entities' timestamps) is the run's wall-clock start
+//! ([`RunResult::started_unix_ns`]) plus the step's simulated time, so a viewer shows the day
+//! the run was made, not 1970; `t_s` in `/state` stays the simulated time, and the metadata
+//! record `quadpulley` holds the start as `start_unix_ns`.
 
 use crate::model::{idx, quadrotor_position, rotation};
 use crate::sim::RunResult;
@@ -30,8 +35,12 @@ fn v3(p: [f64; 3]) -> Value {
     json!({"x": p[0], "y": p[1], "z": p[2]})
 }
 
-fn time(t: f64) -> Value {
-    let ns = (t.max(0.0) * 1e9).round() as u64;
+/// The log time of simulated time `t` of run `r` (ns since the Unix epoch).
+pub fn log_time(r: &RunResult, t: f64) -> u64 {
+    r.started_unix_ns + (t.max(0.0) * 1e9).round() as u64
+}
+
+fn time(ns: u64) -> Value {
     json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
 }
 
@@ -49,7 +58,7 @@ const IDENTITY: [f64; 4] = [0.0, 0.0, 0.0, 1.0];
 pub fn scene(world: &World, r: &RunResult, i: usize) -> Value {
     let s = &r.samples[i];
     let x = &s.x;
-    let stamp = time(s.t);
+    let stamp = time(log_time(r, s.t));
     let entity = |id: &str, extra: Value| {
         // every field, as the current foxglove-sdk schema requires: the empty arrays too
         let mut e = json!({"timestamp": stamp, "frame_id": "world", "id": id,
@@ -174,6 +183,7 @@ pub fn write(world: &World, r: &RunResult) -> Result<Vec<u8>, String> {
         let mut md = BTreeMap::new();
         md.insert("world".to_string(), world.spec.name.clone());
         md.insert("seed".to_string(), world.spec.simulation.seed.to_string());
+        md.insert("start_unix_ns".to_string(), r.started_unix_ns.to_string());
         md.insert(
             "versions".to_string(),
             crate::provenance::versions().to_string(),
@@ -185,7 +195,7 @@ pub fn write(world: &World, r: &RunResult) -> Result<Vec<u8>, String> {
         })
         .map_err(e)?;
         for i in 0..r.samples.len() {
-            let ns = (r.samples[i].t.max(0.0) * 1e9).round() as u64;
+            let ns = log_time(r, r.samples[i].t);
             for (ch, msg) in [(scene_ch, scene(world, r, i)), (state_ch, state(r, i))] {
                 let bytes = serde_json::to_vec(&msg).map_err(|x| x.to_string())?;
                 w.write_to_known_channel(

@@ -384,6 +384,18 @@ pub fn write_outputs(
     r: &RunResult,
     rep: &Report,
 ) -> std::io::Result<()> {
+    write_outputs_in(dir, world, r, rep, None)
+}
+
+/// [`write_outputs`] of a run that belongs to another page (a falsification's found world):
+/// its page links back to it ([`html::RunContext`]).
+pub fn write_outputs_in(
+    dir: &Path,
+    world: &World,
+    r: &RunResult,
+    rep: &Report,
+    ctx: Option<&html::RunContext>,
+) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
     let csv = trajectory_csv(r).map_err(std::io::Error::other)?;
     write_atomic(&dir.join("trajectory.csv"), &csv)?;
@@ -405,7 +417,7 @@ pub fn write_outputs(
     )?;
     write_atomic(
         &dir.join("report.html"),
-        html::run_page(world, r, rep, &figs, None).as_bytes(),
+        html::run_page(world, r, rep, &figs, ctx).as_bytes(),
     )?;
     let mut text = serde_json::to_string_pretty(&rep.json).map_err(std::io::Error::other)?;
     text.push('\n');

@@ -300,6 +300,9 @@ pub struct RunResult {
     pub audit_wall_s: f64,
     /// Wall time of the whole loop (s).
     pub total_wall_s: f64,
+    /// When the loop started, on the wall clock (ns since the Unix epoch; `flight.mcap`'s
+    /// time origin).
+    pub started_unix_ns: u64,
     /// The control period `mpc.dt` (ms): each step's deadline.
     pub period_ms: f64,
     /// The disturbance estimate at the end (`None` with `mpc.disturbance_estimation` off).
@@ -363,6 +366,9 @@ pub fn simulate(world: &World) -> RunResult {
 /// Runs the closed loop of a world to `t_final`.
 pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
     let t_start = Instant::now();
+    let started_unix_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
     let dt = world.spec.mpc.dt;
     let h = plant.step_size();
     let steps = (world.spec.simulation.t_final / dt).round() as usize;
@@ -510,6 +516,7 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         plant_wall_s: plant_wall,
         audit_wall_s: audit.wall_s,
         total_wall_s: t_start.elapsed().as_secs_f64(),
+        started_unix_ns,
         period_ms: dt * 1e3,
         force_estimate: estimator.map(|e| e.estimator.estimate()),
         estimator_wall_s: estimator_wall,

@@ -82,7 +82,12 @@ pub fn write_outputs(
                 if rep.passed { "pass" } else { "fail" }
             ));
         }
-        report::write_outputs(&dir.join("runs").join(label), &w, &r, &rep)
+        let back = report::html::RunContext {
+            back: "../../report.html".into(),
+            label: format!("falsify {}", problem.name),
+            command: format!("quadpulley run {file} (in the falsification's folder)"),
+        };
+        report::write_outputs_in(&dir.join("runs").join(label), &w, &r, &rep, Some(&back))
             .map_err(|e| io(&format!("runs/{label}"), e))?;
     }
     let finding = match out.minimal {

@@ -804,7 +804,7 @@ fn the_falsify_page_gives_robustness_its_unit_and_shows_the_failing_flight() {
             .split("robustness ")
             .nth(1)
             .unwrap()
-            .split_whitespace()
+            .split([' ', ','])
             .next()
             .unwrap()
             .parse()

@@ -235,7 +235,7 @@ pub fn convergence_svg(series: &[(&str, &[f64])], budget: usize) -> Result<Strin
             .y_max_light_lines(0)
             .x_desc("evaluations")
             .y_desc("robustness (negative: fails)")
-            .label_style(("sans-serif", 13))
+            .label_style(("sans-serif", 15))
             .y_label_formatter(&super::plot::tick)
             .x_label_formatter(&|v| format!("{v:.0}"))
             .draw()
@@ -259,7 +259,7 @@ pub fn convergence_svg(series: &[(&str, &[f64])], budget: usize) -> Result<Strin
             .configure_series_labels()
             .background_style(WHITE.mix(0.9))
             .border_style(BLACK.mix(0.3))
-            .label_font(("sans-serif", 13))
+            .label_font(("sans-serif", 15))
             .draw()
             .map_err(|e| err(&e))?;
         root.present().map_err(|e| err(&e))?;

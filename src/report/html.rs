@@ -713,11 +713,20 @@ fn check_maps(
                         .unwrap_or_else(|| "pass".into())),
                     cx + cw / 2.0,
                     cy + ch / 2.0 + 4.0,
-                    v.map_or("err".into(), |v| if v.abs() >= 100.0 {
-                        format!("{v:.0}")
-                    } else {
-                        format!("{v:.1}")
-                    }),
+                    // no value: a run that broke, or one with nothing to measure (no plates)
+                    v.map_or(
+                        if worst.verdict == "error" {
+                            "err"
+                        } else {
+                            "none"
+                        }
+                        .into(),
+                        |v| if v.abs() >= 100.0 {
+                            format!("{v:.0}")
+                        } else {
+                            format!("{v:.1}")
+                        }
+                    ),
                     pass,
                     cell.len(),
                     id = esc(&worst.id)
@@ -1012,5 +1021,16 @@ mod tests {
         assert_eq!(cols.len(), 2, "{labels:?}");
         assert!(cols.iter().all(|l| !l.2));
         assert!(cols[1].0 - cols[0].0 >= LABEL_EM * 1.0 + 6.0);
+    }
+
+    #[test]
+    fn a_map_cell_without_a_value_says_none_and_err_only_for_a_run_that_broke() {
+        // a world without plates has no clearance: its passing runs read "err" before
+        let mut broke = summary("b", "potential");
+        broke.verdict = "error".into();
+        let runs = vec![summary("a", "potential"), broke];
+        let svg = check_maps(&info(), &runs, "clearance", &|_| None, "mm", true);
+        assert!(svg.contains(">none 1/1</text>"), "{svg}");
+        assert!(svg.contains(">err 0/1</text>"), "{svg}");
     }
 }

@@ -91,10 +91,12 @@ impl Taken {
     }
 }
 
-/// The box of `text` at `font_px` drawn from its top left corner `(x, y)`, as plotters places
-/// text (sans-serif: about 0.6 of the size a character).
+/// The box of `text` at plotters' size `font_px` drawn from its top left corner `(x, y)`, as
+/// plotters places text: its SVG writes the size over 1.24 as `font-size` (so 15 is 12.1 px),
+/// and a sans-serif character is about 0.6 of that wide; the height is kept at `font_px`.
 fn text_box(text: &str, font_px: i32, x: i32, y: i32) -> [i32; 4] {
-    let w = (0.6 * font_px as f64 * text.chars().count() as f64).ceil() as i32;
+    let em = font_px as f64 / 1.24;
+    let w = (0.6 * em * text.chars().count() as f64).ceil() as i32;
     [x, y, x + w, y + font_px]
 }
 
@@ -368,7 +370,7 @@ fn plan_view(
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(err)?;
         c.configure_mesh()
-            .label_style(("sans-serif", 13))
+            .label_style(("sans-serif", 15))
             .max_light_lines(1)
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
@@ -416,7 +418,7 @@ fn plan_view(
             .iter()
             .filter(|b| r.collisions.iter().any(|k| k.body == **b))
             .count() as i32;
-        let (lw, lh) = (190, 20 * legend_entries + 10);
+        let (lw, lh) = (210, 22 * legend_entries + 10);
         let corners = [
             (
                 SeriesLabelPosition::UpperRight,
@@ -547,7 +549,7 @@ fn plan_view(
             let (x, y) = to_px(p);
             // a tick whose label would cover another (they stack where the load slows down
             // at the goal) is left out
-            let bx = text_box(&label, 12, x + 4, y + 2);
+            let bx = text_box(&label, 15, x + 4, y + 2);
             if inside(p, frame) && taken.free(bx) {
                 taken.0.push(bx);
                 c.draw_series([Circle::new(p, 3, BLACK.filled())])
@@ -555,7 +557,7 @@ fn plan_view(
                 root.draw(&Text::new(
                     label,
                     (bx[0], bx[1]),
-                    ("sans-serif", 12).into_font().color(&BLACK.mix(0.8)),
+                    ("sans-serif", 15).into_font().color(&BLACK.mix(0.8)),
                 ))
                 .map_err(err)?;
             }
@@ -585,22 +587,23 @@ fn plan_view(
             );
             // beside the witness, moved by whole lines off any other label and the legend
             let (x, y) = to_px(a);
-            if let Some(bx) = taken.place(text_box(&label, 13, x + 6, y - 18), x, area) {
+            if let Some(bx) = taken.place(text_box(&label, 15, x + 6, y - 18), x, area) {
                 // on a light ground, readable over a plate's edge or a path
                 root.draw(&Rectangle::new(
-                    [(bx[0] - 2, bx[1] - 1), (bx[2] - 8, bx[3] - 1)],
+                    [(bx[0] - 2, bx[1] - 1), (bx[2] + 2, bx[3] - 1)],
                     WHITE.mix(0.75).filled(),
                 ))
                 .map_err(err)?;
                 root.draw(&Text::new(
                     label,
                     (bx[0], bx[1]),
-                    ("sans-serif", 13).into_font().color(&col),
+                    ("sans-serif", 15).into_font().color(&col),
                 ))
                 .map_err(err)?;
             }
         }
         c.configure_series_labels()
+            .label_font(("sans-serif", 15))
             .position(legend_at)
             .border_style(BLACK)
             .background_style(WHITE.mix(0.9))
@@ -686,7 +689,7 @@ fn clearance_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
             .build_cartesian_2d(0.0..t1, (lo - 20.0)..(cap + 20.0))
             .map_err(err)?;
         c.configure_mesh()
-            .label_style(("sans-serif", 13))
+            .label_style(("sans-serif", 15))
             .max_light_lines(1)
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
@@ -714,6 +717,7 @@ fn clearance_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
                 });
         }
         c.configure_series_labels()
+            .label_font(("sans-serif", 15))
             .border_style(BLACK)
             .background_style(WHITE.mix(0.9))
             .draw()
@@ -772,7 +776,7 @@ fn mismatch_fig(r: &RunResult) -> Result<Figure, String> {
                 .build_cartesian_2d(0.0..t1, (lo..hi).log_scale())
                 .map_err(err)?;
             c.configure_mesh()
-                .label_style(("sans-serif", 13))
+                .label_style(("sans-serif", 15))
                 .x_label_formatter(&tick)
                 .y_label_formatter(&tick)
                 .y_max_light_lines(0)
@@ -805,7 +809,7 @@ fn mismatch_fig(r: &RunResult) -> Result<Figure, String> {
             .build_cartesian_2d(0.0..t1, (lo..hi).log_scale())
             .map_err(err)?;
         c.configure_mesh()
-            .label_style(("sans-serif", 13))
+            .label_style(("sans-serif", 15))
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
             .y_max_light_lines(0)
@@ -826,6 +830,7 @@ fn mismatch_fig(r: &RunResult) -> Result<Figure, String> {
                 });
         }
         c.configure_series_labels()
+            .label_font(("sans-serif", 15))
             .border_style(BLACK)
             .background_style(WHITE.mix(0.9))
             .draw()
@@ -854,7 +859,7 @@ fn cable_length_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
             .build_cartesian_2d(0.0..t1, (lo - 0.05)..(hi + 0.05))
             .map_err(err)?;
         c.configure_mesh()
-            .label_style(("sans-serif", 13))
+            .label_style(("sans-serif", 15))
             .max_light_lines(1)
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
@@ -915,7 +920,7 @@ fn inputs_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
                 .build_cartesian_2d(0.0..t1, y0..y1)
                 .map_err(err)?;
             c.configure_mesh()
-                .label_style(("sans-serif", 13))
+                .label_style(("sans-serif", 15))
                 .max_light_lines(1)
                 .x_label_formatter(&tick)
                 .y_label_formatter(&tick)
@@ -982,7 +987,7 @@ fn attitude_fig(r: &RunResult) -> Result<Figure, String> {
                 .y_label_formatter(&tick)
                 .x_max_light_lines(1)
                 .y_max_light_lines(1)
-                .label_style(("sans-serif", 13))
+                .label_style(("sans-serif", 15))
                 .draw()
                 .map_err(err)?;
             if k == 0 {
@@ -1000,7 +1005,7 @@ fn attitude_fig(r: &RunResult) -> Result<Figure, String> {
             c.configure_series_labels()
                 .border_style(BLACK.mix(0.4))
                 .background_style(WHITE.mix(0.9))
-                .label_font(("sans-serif", 13))
+                .label_font(("sans-serif", 15))
                 .draw()
                 .map_err(err)?;
         }
@@ -1034,7 +1039,7 @@ fn solve_time_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
             .y_label_formatter(&tick)
             .x_max_light_lines(1)
             .y_max_light_lines(1)
-            .label_style(("sans-serif", 13))
+            .label_style(("sans-serif", 15))
             .x_desc("t (s)")
             .y_desc("time (ms)")
             .draw()
@@ -1056,7 +1061,7 @@ fn solve_time_fig(world: &World, r: &RunResult) -> Result<Figure, String> {
         c.configure_series_labels()
             .border_style(BLACK.mix(0.4))
             .background_style(WHITE.mix(0.9))
-            .label_font(("sans-serif", 13))
+            .label_font(("sans-serif", 15))
             .draw()
             .map_err(err)?;
         root.present().map_err(err)?;
@@ -1243,6 +1248,30 @@ mod tests {
                 })?
             })
             .collect()
+    }
+
+    #[test]
+    fn labels_wanted_at_one_place_are_placed_apart_inside_the_area_or_left_out() {
+        // where the load slows down at the goal, every label wants the same spot
+        let area = [0, 0, 300, 60];
+        let mut taken = Taken::default();
+        let want = text_box("cable 77 mm at 1.87 s", 15, 100, 20);
+        let placed: Vec<[i32; 4]> = (0..6)
+            .filter_map(|_| taken.place(want, 100, area))
+            .collect();
+        assert!(placed.len() >= 2, "{placed:?}");
+        assert!(placed.len() < 6, "the area holds no six: {placed:?}");
+        for (i, a) in placed.iter().enumerate() {
+            assert!(a[0] >= 0 && a[1] >= 0 && a[2] <= 300 && a[3] <= 60, "{a:?}");
+            for b in &placed[i + 1..] {
+                assert!(
+                    a[2] <= b[0] || b[2] <= a[0] || a[3] <= b[1] || b[3] <= a[1],
+                    "{a:?} {b:?}"
+                );
+            }
+        }
+        // the first keeps its place
+        assert_eq!(placed[0], want);
     }
 
     #[test]

@@ -189,7 +189,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "horizon": world.spec.mpc.horizon,
             "dt_s": world.spec.mpc.dt,
         },
-        "plant": { "engine": r.plant_engine, "step_s": r.plant_step, "seed": world.spec.simulation.seed },
+        "plant": { "engine": r.plant_engine, "step_s": r.plant_step, "seed": world.spec.simulation.seed, "vehicle": r.plant_report },
         "goal": {
             "final_load_error_m": err,
             "final_load_position_m": &r.final_state[..3],
@@ -314,6 +314,7 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
             "constraint_slack",
             "qp_cold_restarts",
             "deadline_missed",
+            "rotor_saturation_n",
         ]
         .iter()
         .map(|s| s.to_string()),
@@ -367,6 +368,7 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
         row.push(format!("{:.3e}", s.info.max_slack));
         row.push(s.info.qp_cold_restarts.to_string());
         row.push(u8::from(s.info.time_ms > r.period_ms).to_string());
+        row.push(format!("{:.6}", s.saturation_n));
         if estimated {
             let e = s.force_estimate.unwrap_or_default().to_array();
             row.extend(e.iter().map(|v| format!("{v:.6}")));

@@ -9,11 +9,13 @@
 //! ([`clearance`]) and the true geometry with parry ([`audit`]). Each control step it compares
 //! the model's predictions with what happened ([`mismatch`]).
 
+pub mod air;
 pub mod audit;
 pub mod clearance;
 pub mod disturbance;
 pub mod mismatch;
 pub mod rapier;
+pub mod rotors;
 
 use crate::model::estimate::{DisturbanceEstimator, ForceEstimate, MeasurementNoise};
 use crate::model::{self, Input, ModelError, Params, State, idx};
@@ -65,6 +67,15 @@ pub trait Plant {
     fn tension(&self) -> f64;
     /// Advances one physics step holding `u`, with external forces `ext`.
     fn advance(&mut self, u: &Input, ext: &ExternalForces) -> Result<(), ModelError>;
+    /// The largest rotor saturation since the last call (N, summed over the rotors).
+    fn take_saturation(&mut self) -> f64 {
+        0.0
+    }
+    /// What the plant measured of itself over the run (saturation, slack intervals) for the
+    /// report; `null` for a plant without rotors and rope.
+    fn report(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
 }
 
 /// The analytic model as the plant, the external forces applied as the model's force parameters
@@ -167,6 +178,8 @@ pub struct Sample {
     pub plan: PlanPath,
     /// The disturbance estimate the planner used at `t` (`None` with estimation off).
     pub force_estimate: Option<ForceEstimate>,
+    /// The largest rotor saturation over the interval (N, summed over the rotors).
+    pub saturation_n: f64,
 }
 
 /// Nodes of the plan kept per sample (besides the first and the last).
@@ -306,6 +319,8 @@ pub struct RunResult {
     pub force_estimate: Option<ForceEstimate>,
     /// Wall time of the disturbance estimator (s; part of the planner's and the steps' times).
     pub estimator_wall_s: f64,
+    /// The plant's own report ([`Plant::report`]).
+    pub plant_report: serde_json::Value,
 }
 
 impl RunResult {
@@ -343,13 +358,7 @@ pub fn plant(world: &World) -> Box<dyn Plant> {
     let x0 = world.spec.initial.state();
     match s.plant {
         PlantKind::Model => Box::new(AnalyticPlant::new(world.plant_params(), x0, s.step)),
-        PlantKind::Rapier => Box::new(rapier::RapierPlant::new(
-            world.plant_params(),
-            &x0,
-            world.spec.plant_vehicle.attachment_offset,
-            s.step,
-            [world.spec.cable.length_min, world.spec.cable.length_max],
-        )),
+        PlantKind::Rapier => Box::new(rapier::RapierPlant::of_world(world, &x0)),
     }
 }
 
@@ -472,6 +481,7 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
             min_tension_n: interval_tension,
             plan,
             force_estimate,
+            saturation_n: plant.take_saturation(),
         });
         if let Some(error) = failed {
             outcome = RunOutcome::PlantFailed {
@@ -513,6 +523,7 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         period_ms: dt * 1e3,
         force_estimate: estimator.map(|e| e.estimator.estimate()),
         estimator_wall_s: estimator_wall,
+        plant_report: plant.report(),
     }
 }
 

@@ -11,28 +11,132 @@
 //! to zero (rapier's default 0.1 per dof dissipates the swing). The bodies carry no colliders:
 //! contacts do not push back; the clearance audit measures the true geometry with parry instead.
 //!
+//! **What the planner does not know** (`[plant_vehicle]`, each ideal by default, and the ideal
+//! path applies the command as before, bit for bit): the rotors, mixer and motors of
+//! [`super::rotors`] between the command and the wrench on the body; air drag ([`super::air`]) on
+//! the quadrotor and the load; and `cable = "rope"`, a cable that pulls but does not push:
+//! quadrotor and load are then two free bodies joined by rapier's rope joint (an impulse joint,
+//! distance at most the cable length) from the attachment point to the load, and the reel is
+//! the project's own: `(I_p / r^2) L'' = T + tau / r` integrated with the tension of the step
+//! before (stable while `I_p / r^2` outweighs the load; validation asks it), stopped at the
+//! cable-length bounds, its length the rope's limit. While the rope pulls the load by no more than
+//! rounding ([`SLACK_TENSION_N`]) the cable is slack: the tension is 0, and the plant logs the interval (start, duration, the largest
+//! gap below the cable length) and the peak tension of the re-tension after it.
+//!
 //! The cable tension is the force the cable exerts on the load, from the load's acceleration over
 //! the step: `T = -p . (m_L (a_L + g e3) - F_ext)`; `T <= 0` is a slack cable, where the
 //! taut-cable model no longer holds. (The reel's balance `T = (I_p / r^2) L'' - tau / r` would
 //! read the cable-length stop's impulse as tension.)
 
+use super::air::Drag;
+use super::rotors::Actuators;
 use super::{Bodies, ExternalForces, Plant};
 use crate::model::{self, Input, ModelError, Params, State, idx};
+use crate::world::{CableModel, PlantVehicleSpec, World};
 use rapier3d_f64::glamx::{DMat3, DQuat};
 use rapier3d_f64::prelude::*;
+use serde::Serialize;
 
-/// A rapier multibody plant.
+/// A rapier plant: the multibody of the model, or the rope cable.
 pub struct RapierPlant {
     world: PhysicsWorld,
     quad: RigidBodyHandle,
-    link: RigidBodyHandle,
     load: RigidBodyHandle,
+    cable: Cable,
     prm: Params,
     offset: [f64; 3],
     t: f64,
     h: f64,
     tension: f64,
     last: State,
+    actuators: Actuators,
+    drag_quad: Drag,
+    drag_load: Drag,
+    slack: SlackLog,
+}
+
+/// How the cable is built.
+enum Cable {
+    /// The multibody chain; the link between its joints.
+    Rod { link: RigidBodyHandle },
+    /// The rope joint and the reel.
+    Rope {
+        joint: ImpulseJointHandle,
+        /// Reeled-out length (m) and its rate (m/s).
+        len: f64,
+        len_dot: f64,
+        /// The cable-length bounds (m).
+        bounds: [f64; 2],
+        /// The reel's reflected inertia `I_p / r^2` (kg).
+        inertia: f64,
+    },
+}
+
+/// A rope's tension at or below this is slack (N): the load's acceleration recovers gravity and
+/// the external forces to about 1e-13 N when the rope is slack.
+pub const SLACK_TENSION_N: f64 = 1e-9;
+
+/// How long after a re-tension its peak tension is looked for (s).
+pub const RETENSION_WINDOW_S: f64 = 0.05;
+
+/// One interval of slack rope.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct SlackInterval {
+    /// Start (s).
+    pub start_s: f64,
+    /// Duration (s).
+    pub duration_s: f64,
+    /// The largest distance of the load below the cable length (m).
+    pub max_gap_m: f64,
+    /// The largest tension within [`RETENSION_WINDOW_S`] of the re-tension (N); `None` when
+    /// the run ended slack.
+    pub retension_peak_n: Option<f64>,
+}
+
+/// The slack intervals of a rope.
+#[derive(Default)]
+struct SlackLog {
+    done: Vec<SlackInterval>,
+    open: Option<SlackInterval>,
+    /// The interval whose re-tension peak is being measured, and when it ended.
+    after: Option<(SlackInterval, f64)>,
+}
+
+impl SlackLog {
+    fn observe(&mut self, t: f64, h: f64, slack: bool, gap: f64, tension: f64) {
+        if let Some((mut e, end)) = self.after.take() {
+            if !slack && t - end <= RETENSION_WINDOW_S + 1e-12 {
+                let p = e.retension_peak_n.get_or_insert(tension);
+                *p = p.max(tension);
+                self.after = Some((e, end));
+            } else {
+                if e.retension_peak_n.is_none() {
+                    e.retension_peak_n = Some(0.0);
+                }
+                self.done.push(e);
+            }
+        }
+        if slack {
+            let e = self.open.get_or_insert(SlackInterval {
+                start_s: t - h,
+                duration_s: 0.0,
+                max_gap_m: 0.0,
+                retension_peak_n: None,
+            });
+            e.duration_s = t - e.start_s;
+            e.max_gap_m = e.max_gap_m.max(gap);
+        } else if let Some(mut e) = self.open.take() {
+            e.retension_peak_n = Some(tension);
+            self.after = Some((e, t - h));
+        }
+    }
+
+    fn all(&self) -> Vec<SlackInterval> {
+        let mut v = self.done.clone();
+        v.extend(self.after.iter().map(|(e, _)| e.clone()));
+        v.extend(self.open.clone());
+        v
+    }
 }
 
 fn v(a: [f64; 3]) -> Vector {
@@ -52,8 +156,37 @@ const LOAD_INERTIA: f64 = 1e-9;
 
 impl RapierPlant {
     /// A plant at rest in state `x0` (velocities must be zero), with parameters `prm`, the cable
-    /// attached at `offset` (body frame), physics step `h` and cable-length bounds `l_bounds`.
+    /// attached at `offset` (body frame), physics step `h` and cable-length bounds `l_bounds`;
+    /// ideal otherwise.
     pub fn new(prm: Params, x0: &State, offset: [f64; 3], h: f64, l_bounds: [f64; 2]) -> Self {
+        let pv = PlantVehicleSpec {
+            attachment_offset: offset,
+            ..Default::default()
+        };
+        Self::with_vehicle(prm, x0, &pv, h, l_bounds)
+    }
+
+    /// The plant of a world, at rest in `x0`.
+    pub fn of_world(world: &World, x0: &State) -> Self {
+        Self::with_vehicle(
+            world.plant_params(),
+            x0,
+            &world.spec.plant_vehicle,
+            world.spec.simulation.step,
+            [world.spec.cable.length_min, world.spec.cable.length_max],
+        )
+    }
+
+    /// A plant at rest in `x0` with the rotors, motors, drag and cable of `pv` (its masses and
+    /// inertias are taken from `prm`).
+    pub fn with_vehicle(
+        prm: Params,
+        x0: &State,
+        pv: &PlantVehicleSpec,
+        h: f64,
+        l_bounds: [f64; 2],
+    ) -> Self {
+        let offset = pv.attachment_offset;
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -prm.g);
         world.integration_parameters.dt = h;
@@ -102,6 +235,79 @@ impl RapierPlant {
                 ))
                 .can_sleep(false),
         );
+        let hover = prm.hover_input();
+        let actuators = Actuators::new(pv, [hover[0], hover[1], hover[2], hover[3]], h);
+        let cable = if pv.cable == CableModel::Rope {
+            // two free bodies: the link is not needed
+            world.remove_body(link);
+            let rope = RopeJointBuilder::new(l0)
+                .local_anchor1(v(offset))
+                .local_anchor2(Vector::ZERO)
+                .build();
+            let joint = world.insert_impulse_joint(quad, load, rope);
+            // the rope at its length exactly: no tolerated stretch (5 mm by default), and the
+            // correction of the reel's motion kept as the load's velocity (no unbiased pass)
+            let ip = &mut world.integration_parameters;
+            ip.normalized_allowed_linear_error = 0.0;
+            ip.normalized_max_corrective_velocity = f64::MAX;
+            ip.num_internal_stabilization_iterations = 0;
+            Cable::Rope {
+                joint,
+                len: l0,
+                len_dot: 0.0,
+                bounds: l_bounds,
+                inertia: prm.i_p / (prm.r * prm.r),
+            }
+        } else {
+            Self::rod(
+                &mut world,
+                [quad, link, load],
+                &prm,
+                offset,
+                l0,
+                l_bounds,
+                [link_rot, q_rot],
+            );
+            Cable::Rod { link }
+        };
+        let mut plant = RapierPlant {
+            world,
+            quad,
+            load,
+            cable,
+            prm,
+            offset,
+            t: 0.0,
+            h,
+            tension: 0.0,
+            last: *x0,
+            actuators,
+            drag_quad: Drag {
+                linear: pv.drag_quadrotor_linear_ns_per_m,
+                quadratic: pv.drag_quadrotor_quadratic_ns2_per_m2,
+            },
+            drag_load: Drag {
+                linear: pv.drag_load_linear_ns_per_m,
+                quadratic: pv.drag_load_quadratic_ns2_per_m2,
+            },
+            slack: SlackLog::default(),
+        };
+        plant.last = plant.read_state();
+        plant.tension = plant.prm.m_l * plant.prm.g;
+        plant
+    }
+
+    /// The multibody chain quadrotor -> spherical -> link -> prismatic -> load.
+    #[allow(clippy::too_many_arguments)]
+    fn rod(
+        world: &mut PhysicsWorld,
+        [quad, link, load]: [RigidBodyHandle; 3],
+        prm: &Params,
+        offset: [f64; 3],
+        l0: f64,
+        l_bounds: [f64; 2],
+        [link_rot, q_rot]: [DQuat; 2],
+    ) {
         // joint frames chosen so that zero joint coordinates reproduce the initial poses
         let spherical = SphericalJointBuilder::new()
             .local_frame1(Pose::from_parts(v(offset), DQuat::IDENTITY))
@@ -127,26 +333,16 @@ impl RapierPlant {
         mb.damping_mut().fill(0.0);
         let dof = mb.link(id.id).expect("load link").assembly_id();
         mb.armature_mut()[dof] = prm.i_p / (prm.r * prm.r);
-        let mut plant = RapierPlant {
-            world,
-            quad,
-            link,
-            load,
-            prm,
-            offset,
-            t: 0.0,
-            h,
-            tension: 0.0,
-            last: *x0,
-        };
-        plant.last = plant.read_state();
-        plant.tension = plant.prm.m_l * plant.prm.g;
-        plant
     }
 
-    /// Linear and angular velocity of a link, from the multibody's generalized velocities (the
-    /// rigid bodies' own velocity fields lag one step behind for multibody links).
+    /// Linear and angular velocity of a body: a link's from the multibody's generalized
+    /// velocities (the rigid bodies' own velocity fields lag one step behind for multibody
+    /// links), a free body's its own.
     fn link_velocity(&self, body: RigidBodyHandle) -> (Vector, Vector) {
+        if let Cable::Rope { .. } = self.cable {
+            let rb = &self.world.bodies[body];
+            return (rb.linvel(), rb.angvel());
+        }
         let id = self
             .world
             .multibody_joints
@@ -208,10 +404,30 @@ impl RapierPlant {
 
 impl Plant for RapierPlant {
     fn engine(&self) -> String {
-        format!(
-            "rapier3d-f64 {} (multibody: free quadrotor, spherical joint, prismatic winch with armature I_p/r^2)",
-            crate::provenance::dep_version("rapier3d-f64")
-        )
+        let version = crate::provenance::dep_version("rapier3d-f64");
+        match self.cable {
+            Cable::Rod { .. } => format!(
+                "rapier3d-f64 {version} (multibody: free quadrotor, spherical joint, prismatic winch with armature I_p/r^2)"
+            ),
+            Cable::Rope { .. } => format!(
+                "rapier3d-f64 {version} (free quadrotor and load, rope joint, reel I_p/r^2 integrated by the plant)"
+            ),
+        }
+    }
+    fn take_saturation(&mut self) -> f64 {
+        self.actuators.take_interval()
+    }
+    fn report(&self) -> serde_json::Value {
+        let rope = matches!(self.cable, Cable::Rope { .. });
+        if self.actuators.is_ideal() && !rope {
+            return serde_json::Value::Null;
+        }
+        serde_json::json!({
+            "saturation": self.actuators.saturation,
+            "cable": if rope { "rope" } else { "rod" },
+            "slack_intervals": rope.then(|| self.slack.all()),
+            "peak_retension_n": rope.then(|| self.slack.all().iter().filter_map(|e| e.retension_peak_n).fold(0.0, f64::max)),
+        })
     }
     fn step_size(&self) -> f64 {
         self.h
@@ -249,25 +465,69 @@ impl Plant for RapierPlant {
         }
         let x = self.last;
         let p = v([x[idx::P], x[idx::P + 1], x[idx::P + 2]]);
-        let (f, tau) = (u[0], u[4]);
+        let w = self
+            .actuators
+            .apply(&[u[0], u[1], u[2], u[3]], self.t, self.h);
+        let (f, tau) = (w[0], u[4]);
         let winch = p * (tau / self.prm.r);
+        // drag at the velocities at the start of the step (the load's is the state's)
+        let mut f_quad = v(ext.quad);
+        if !self.drag_quad.is_none() {
+            f_quad += v(self.drag_quad.force(a3(self.link_velocity(self.quad).0)));
+        }
+        let mut f_load = ext.load;
+        if !self.drag_load.is_none() {
+            let d = self
+                .drag_load
+                .force([x[idx::V_L], x[idx::V_L + 1], x[idx::V_L + 2]]);
+            for i in 0..3 {
+                f_load[i] += d[i];
+            }
+        }
         {
             let q = &mut self.world.bodies[self.quad];
             let rot = *q.rotation();
             q.reset_forces(false);
             q.reset_torques(false);
-            q.add_force(rot * Vector::Z * f + v(ext.quad), false);
-            q.add_torque(rot * Vector::new(u[1] - tau, u[2], u[3]), false);
+            q.add_force(rot * Vector::Z * f + f_quad, false);
+            q.add_torque(rot * Vector::new(w[1] - tau, w[2], w[3]), false);
         }
-        {
-            let l = &mut self.world.bodies[self.link];
-            l.reset_forces(false);
-            l.add_force(-winch, false);
-        }
-        {
-            let l = &mut self.world.bodies[self.load];
-            l.reset_forces(false);
-            l.add_force(winch + v(ext.load), false);
+        match &mut self.cable {
+            Cable::Rod { link } => {
+                let l = &mut self.world.bodies[*link];
+                l.reset_forces(false);
+                l.add_force(-winch, false);
+                let l = &mut self.world.bodies[self.load];
+                l.reset_forces(false);
+                l.add_force(winch + v(f_load), false);
+            }
+            Cable::Rope {
+                joint,
+                len,
+                len_dot,
+                bounds,
+                inertia,
+            } => {
+                // the reel, with the rope's tension of the step before; held at its stops
+                *len_dot += self.h * (self.tension + tau / self.prm.r) / *inertia;
+                *len += self.h * *len_dot;
+                if *len >= bounds[1] {
+                    *len = bounds[1];
+                    *len_dot = len_dot.min(0.0);
+                } else if *len <= bounds[0] {
+                    *len = bounds[0];
+                    *len_dot = len_dot.max(0.0);
+                }
+                let j = self
+                    .world
+                    .impulse_joints
+                    .get_mut(*joint, false)
+                    .expect("the rope");
+                j.data.set_limits(JointAxis::LinX, [0.0, *len]);
+                let l = &mut self.world.bodies[self.load];
+                l.reset_forces(false);
+                l.add_force(v(f_load), false);
+            }
         }
         self.world.step();
         self.t += self.h;
@@ -286,7 +546,16 @@ impl Plant for RapierPlant {
         for i in 0..3 {
             let a = (next[idx::V_L + i] - x[idx::V_L + i]) / self.h
                 + if i == 2 { self.prm.g } else { 0.0 };
-            t -= pn[i] * (self.prm.m_l * a - ext.load[i]);
+            t -= pn[i] * (self.prm.m_l * a - f_load[i]);
+        }
+        if let Cable::Rope { len, .. } = &self.cable {
+            // the plant's truth: a rope that pulled less than rounding was slack
+            let slack = t <= SLACK_TENSION_N;
+            if slack {
+                t = 0.0;
+            }
+            self.slack
+                .observe(self.t, self.h, slack, len - next[idx::L], t);
         }
         self.tension = t;
         self.last = next;
@@ -383,5 +652,52 @@ mod tests {
                 xa[i]
             );
         }
+    }
+}
+
+#[cfg(test)]
+mod rope_tests {
+    use super::*;
+    use crate::sim::AnalyticPlant;
+
+    fn rope_plant(bounds: [f64; 2]) -> (Params, RapierPlant) {
+        let prm = Params::paper();
+        let x0 = model::hanging_state([0.0, 0.0, 1.0], 1.0);
+        let pv = PlantVehicleSpec {
+            cable: CableModel::Rope,
+            ..Default::default()
+        };
+        let p = RapierPlant::with_vehicle(prm.clone(), &x0, &pv, 1e-3, bounds);
+        (prm, p)
+    }
+
+    #[test]
+    fn a_taut_rope_flies_as_the_analytic_model() {
+        let (prm, mut p) = rope_plant([0.0, 2.0]);
+        let mut a = AnalyticPlant::new(prm.clone(), p.measure(), 1e-3);
+        // the aggressive input of the rod's test, 0.4 s: the reel runs in at up to 0.8 m/s
+        let u = [23.0, 0.02, 0.03, 0.001, -0.06];
+        let mut worst: f64 = 0.0;
+        for k in 0..400 {
+            p.advance(&u, &ExternalForces::default()).unwrap();
+            a.advance(&u, &ExternalForces::default()).unwrap();
+            let (xp, xa) = (p.measure(), a.measure());
+            worst = worst.max((0..3).map(|i| (xp[i] - xa[i]).powi(2)).sum::<f64>().sqrt());
+            if k > 0 {
+                // the tension the model computes from the reel, the plant from the load
+                assert!(
+                    (p.tension() - a.tension()).abs() < 2e-3 * a.tension(),
+                    "step {k}: {} vs {}",
+                    p.tension(),
+                    a.tension()
+                );
+            }
+        }
+        // the reel is one step behind the rope: about L' h of length
+        assert!(
+            worst < 1.5e-3,
+            "load position differs by {worst} m over 0.4 s"
+        );
+        assert!(p.slack.all().is_empty());
     }
 }

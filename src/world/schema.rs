@@ -503,6 +503,62 @@ pub struct PlantVehicleSpec {
     pub pulley_radius: Option<f64>,
     /// Cable attachment point in the body frame, from the centre of mass (m). Rapier plant only.
     pub attachment_offset: [f64; 3],
+    // What the planner's model leaves out (rapier plant only; each absent or zero is the
+    // ideal, and absent from the resolved world so that older worlds keep their plan IDs).
+    /// First-order time constant of the motors' thrust (s); 0: thrust follows the command.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub motor_time_constant_s: f64,
+    /// Arm length of the four rotors in an X layout (m, centre of mass to rotor axis); unset:
+    /// no mixer, the commanded thrust and moments act as such.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rotor_arm_length_m: Option<f64>,
+    /// A rotor's drag torque over its thrust (m, `k_M / k_F`); needed with rotors.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rotor_yaw_moment_per_thrust_m: Option<f64>,
+    /// Smallest thrust of one rotor (N); unset: no lower limit.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rotor_thrust_min_n: Option<f64>,
+    /// Largest thrust of one rotor (N); unset: no upper limit.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rotor_thrust_max_n: Option<f64>,
+    /// Linear drag on the quadrotor (N s/m): `F = -(k1 + k2 |v|) v`, still air.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub drag_quadrotor_linear_ns_per_m: f64,
+    /// Quadratic drag on the quadrotor (N s^2/m^2).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub drag_quadrotor_quadratic_ns2_per_m2: f64,
+    /// Linear drag on the load (N s/m).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub drag_load_linear_ns_per_m: f64,
+    /// Quadratic drag on the load (N s^2/m^2).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub drag_load_quadratic_ns2_per_m2: f64,
+    /// The cable: `"rod"` (default: the model's, it pulls and pushes) or `"rope"` (it pulls
+    /// only, and goes slack).
+    #[serde(skip_serializing_if = "CableModel::is_rod")]
+    pub cable: CableModel,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+/// How the rapier plant models the cable.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum CableModel {
+    /// A rigid link on the winch's prismatic joint (the planner's model): it can push.
+    #[default]
+    Rod,
+    /// A rope between the attachment point and the load, its length the winch's: it pulls
+    /// only; while it is slack the load flies on its own.
+    Rope,
+}
+
+impl CableModel {
+    fn is_rod(&self) -> bool {
+        *self == CableModel::Rod
+    }
 }
 
 /// A push: a constant force on one body over an interval.

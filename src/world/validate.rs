@@ -534,6 +534,7 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
     if s.plant == PlantKind::Model && pv.attachment_offset != [0.0; 3] {
         return Err(("plant_vehicle.attachment_offset".into(), "needs simulation.plant = \"rapier\" (the analytic model attaches the cable at the centre of mass)".into()));
     }
+    plant_realism(w, pv)?;
 
     let d = &w.disturbances;
     let n = " N";
@@ -789,6 +790,121 @@ pub(super) fn check_start_clear(w: &World) -> Result<(), Invalid> {
                 ));
             }
         }
+    }
+    Ok(())
+}
+
+/// The plant's rotors, motors, drag and cable model: ranges, what needs what, and that each is
+/// only asked of the rapier plant.
+fn plant_realism(w: &WorldFile, pv: &PlantVehicleSpec) -> Result<(), Invalid> {
+    use limits::*;
+    let f = |n: &str| format!("plant_vehicle.{n}");
+    within(
+        &f("motor_time_constant_s"),
+        pv.motor_time_constant_s,
+        0.0,
+        DT_S[1],
+        " s",
+    )?;
+    if let Some(a) = pv.rotor_arm_length_m {
+        within(&f("rotor_arm_length_m"), a, MIN_SIZE_M, MAX_SIZE_M, " m")?;
+    }
+    if let Some(c) = pv.rotor_yaw_moment_per_thrust_m {
+        within(&f("rotor_yaw_moment_per_thrust_m"), c, 1e-6, 1.0, " m")?;
+    }
+    for (n, v) in [
+        ("rotor_thrust_min_n", pv.rotor_thrust_min_n),
+        ("rotor_thrust_max_n", pv.rotor_thrust_max_n),
+    ] {
+        if let Some(v) = v {
+            within(&f(n), v, -MAX_FORCE_N, MAX_FORCE_N, " N")?;
+        }
+    }
+    if let (Some(lo), Some(hi)) = (pv.rotor_thrust_min_n, pv.rotor_thrust_max_n)
+        && lo >= hi
+    {
+        return Err((
+            f("rotor_thrust_max_n"),
+            format!("must be above plant_vehicle.rotor_thrust_min_n ({lo} N), got {hi} N"),
+        ));
+    }
+    let rotors = pv.rotor_arm_length_m.is_some();
+    for (n, set) in [
+        (
+            "rotor_yaw_moment_per_thrust_m",
+            pv.rotor_yaw_moment_per_thrust_m.is_some(),
+        ),
+        ("rotor_thrust_min_n", pv.rotor_thrust_min_n.is_some()),
+        ("rotor_thrust_max_n", pv.rotor_thrust_max_n.is_some()),
+    ] {
+        if set && !rotors {
+            return Err((
+                f(n),
+                "needs plant_vehicle.rotor_arm_length_m (the rotors' layout)".into(),
+            ));
+        }
+    }
+    if rotors && pv.rotor_yaw_moment_per_thrust_m.is_none() {
+        return Err((
+            f("rotor_yaw_moment_per_thrust_m"),
+            "is needed with plant_vehicle.rotor_arm_length_m (the rotors' yaw moment)".into(),
+        ));
+    }
+    for (n, v) in [
+        (
+            "drag_quadrotor_linear_ns_per_m",
+            pv.drag_quadrotor_linear_ns_per_m,
+        ),
+        (
+            "drag_quadrotor_quadratic_ns2_per_m2",
+            pv.drag_quadrotor_quadratic_ns2_per_m2,
+        ),
+        ("drag_load_linear_ns_per_m", pv.drag_load_linear_ns_per_m),
+        (
+            "drag_load_quadratic_ns2_per_m2",
+            pv.drag_load_quadratic_ns2_per_m2,
+        ),
+    ] {
+        within(&f(n), v, 0.0, MAX_FORCE_N, "")?;
+    }
+    if pv.cable == CableModel::Rope {
+        // the reel is coupled to the rope one step late: stable while it outweighs the load
+        let p = w.vehicle.params();
+        let i_p = pv.pulley_inertia.unwrap_or(p.i_p);
+        let r = pv.pulley_radius.unwrap_or(p.r);
+        let m_l = pv.mass_load.unwrap_or(p.m_l);
+        if i_p / (r * r) <= m_l {
+            return Err((
+                f("cable"),
+                format!(
+                    "\"rope\" needs the reel's inertia over its radius squared (I_p / r^2 = {:.4} kg) above the load's mass ({m_l} kg)",
+                    i_p / (r * r)
+                ),
+            ));
+        }
+    }
+    let ideal = pv.motor_time_constant_s == 0.0
+        && !rotors
+        && [
+            pv.drag_quadrotor_linear_ns_per_m,
+            pv.drag_quadrotor_quadratic_ns2_per_m2,
+            pv.drag_load_linear_ns_per_m,
+            pv.drag_load_quadratic_ns2_per_m2,
+        ] == [0.0; 4]
+        && pv.cable == CableModel::Rod;
+    if !ideal && w.simulation.plant == PlantKind::Model {
+        return Err((
+            f(if pv.cable == CableModel::Rope {
+                "cable"
+            } else if rotors {
+                "rotor_arm_length_m"
+            } else if pv.motor_time_constant_s != 0.0 {
+                "motor_time_constant_s"
+            } else {
+                "drag_quadrotor_linear_ns_per_m"
+            }),
+            "needs simulation.plant = \"rapier\" (the analytic model is the planner's own: ideal motors, no air, a rigid cable)".into(),
+        ));
     }
     Ok(())
 }

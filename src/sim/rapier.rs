@@ -683,8 +683,9 @@ mod rope_tests {
             a.advance(&u, &ExternalForces::default()).unwrap();
             let (xp, xa) = (p.measure(), a.measure());
             worst = worst.max((0..3).map(|i| (xp[i] - xa[i]).powi(2)).sum::<f64>().sqrt());
-            if k > 0 {
-                // the tension the model computes from the reel, the plant from the load
+            if k >= 10 {
+                // the tension the model computes from the reel, the plant from the load, once
+                // the reel's one-step lag has settled (it shrinks by m_L r^2 / I_p = 0.3 a step)
                 assert!(
                     (p.tension() - a.tension()).abs() < 2e-3 * a.tension(),
                     "step {k}: {} vs {}",
@@ -699,5 +700,43 @@ mod rope_tests {
             "load position differs by {worst} m over 0.4 s"
         );
         assert!(p.slack.all().is_empty());
+    }
+
+    #[test]
+    fn the_rod_and_the_rope_agree_on_an_attachment_5_cm_below_the_centre_of_mass() {
+        // two formulations of the same offset physics (reduced coordinates, and free bodies on
+        // an impulse joint): the offset's torque on the quadrotor is in both alike
+        let prm = Params::paper();
+        let x0 = model::hanging_state([0.0, 0.0, 1.0], 1.0);
+        let mut pv = PlantVehicleSpec {
+            attachment_offset: [0.0, 0.0, -0.05],
+            ..Default::default()
+        };
+        let mut rod = RapierPlant::with_vehicle(prm.clone(), &x0, &pv, 1e-3, [0.0, 2.0]);
+        pv.cable = CableModel::Rope;
+        let mut rope = RapierPlant::with_vehicle(prm.clone(), &x0, &pv, 1e-3, [0.0, 2.0]);
+        let mut u = prm.hover_input();
+        u[0] += 1.0;
+        u[2] = 0.02;
+        for _ in 0..400 {
+            rod.advance(&u, &ExternalForces::default()).unwrap();
+            rope.advance(&u, &ExternalForces::default()).unwrap();
+        }
+        let (a, b) = (rod.measure(), rope.measure());
+        // the pitch moment has tilted the quadrotor and swung the load
+        assert!(
+            a[idx::PHI + 1].abs() > 0.05 && a[idx::P].abs() > 1e-3,
+            "{a:?}"
+        );
+        for i in 0..3 {
+            assert!((a[i] - b[i]).abs() < 1e-3, "load {i}: {} vs {}", a[i], b[i]);
+            let j = idx::PHI + i;
+            assert!(
+                (a[j] - b[j]).abs() < 1e-3,
+                "attitude {i}: {} vs {}",
+                a[j],
+                b[j]
+            );
+        }
     }
 }

@@ -5,9 +5,10 @@
 //! `a (cos t_i, sin t_i, 0)`, `t_i = 45 deg + i 90 deg`, and spins so that its drag torque on the
 //! body is `s_i c T_i` about `z`, `s = (+1, -1, +1, -1)` (diagonal rotors turn the same way);
 //! `c = k_M / k_F` (m). So `f = sum T_i`, `M_x = sum y_i T_i`, `M_y = -sum x_i T_i`,
-//! `M_z = c sum s_i T_i`. The mixer inverts that exactly (the matrix is invertible for `a, c > 0`),
-//! clamps each rotor's thrust to its limits (the amount cut is the saturation, summed over the
-//! rotors, in N) and the motors follow the clamped command with `T' = (T_cmd - T) / tau`,
+//! `M_z = c sum s_i T_i`. The mixer inverts that exactly (the matrix is invertible for `a, c > 0`)
+//! and, where a rotor would leave its limits, keeps roll and pitch first, moving the collective
+//! thrust, then as much yaw as fits ([`Mixer::desaturate`]; the thrust changed is the saturation,
+//! summed over the rotors, in N) and the motors follow the clamped command with `T' = (T_cmd - T) / tau`,
 //! integrated exactly over a step held constant: `T += (T_cmd - T) (1 - exp(-h / tau))`, and
 //! the force over the step is the closed form's mean over it.
 //! Without rotors the same lag acts on the four wrench channels themselves; with neither, the
@@ -49,6 +50,45 @@ impl Mixer {
             let [x, y] = self.pos[i];
             w[0] / 4.0 + w[1] * y / d2 - w[2] * x / d2 + w[3] * self.spin[i] / (4.0 * self.c)
         })
+    }
+
+    /// Rotor thrusts within the limits for the wrench `w`, as flight controllers mix (PX4's
+    /// mixer does this): roll and pitch first, the collective thrust moved to make room for
+    /// them, then as much of the yaw moment as fits; what still does not fit is clamped.
+    pub fn desaturate(&self, w: &[f64; 4]) -> [f64; 4] {
+        let [lo, hi] = self.limits;
+        let raw = self.thrusts(w);
+        if raw.iter().all(|t| (lo..=hi).contains(t)) {
+            return raw;
+        }
+        let rp = self.thrusts(&[w[0], w[1], w[2], 0.0]);
+        let (min, max) = rp
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| {
+                (a.min(*t), b.max(*t))
+            });
+        let shift = if max - min > hi - lo {
+            // not even roll and pitch fit: centre them in the range
+            (lo + hi) / 2.0 - (min + max) / 2.0
+        } else if max > hi {
+            hi - max
+        } else if min < lo {
+            lo - min
+        } else {
+            0.0
+        };
+        let base = rp.map(|t| t + shift);
+        // the largest fraction of the yaw's share that keeps every rotor in range
+        let yaw: [f64; 4] = std::array::from_fn(|i| raw[i] - rp[i]);
+        let mut k: f64 = 1.0;
+        for i in 0..4 {
+            if yaw[i] > 0.0 {
+                k = k.min(((hi - base[i]) / yaw[i]).max(0.0));
+            } else if yaw[i] < 0.0 {
+                k = k.min(((lo - base[i]) / yaw[i]).max(0.0));
+            }
+        }
+        std::array::from_fn(|i| (base[i] + k * yaw[i]).clamp(lo, hi))
     }
 
     /// The wrench `[f, M_x, M_y, M_z]` of rotor thrusts `t`.
@@ -145,7 +185,7 @@ impl Actuators {
             None => *w,
             Some(m) => {
                 let raw = m.thrusts(w);
-                let clamped = raw.map(|t| t.clamp(m.limits[0], m.limits[1]));
+                let clamped = m.desaturate(w);
                 let cut: f64 = raw.iter().zip(&clamped).map(|(a, b)| (a - b).abs()).sum();
                 if cut > 0.0 {
                     let s = &mut self.saturation;
@@ -210,6 +250,20 @@ mod tests {
         assert!((a.saturation.max_n - 6.0).abs() < 1e-12);
         assert!((a.take_interval() - 6.0).abs() < 1e-12);
         assert_eq!(a.take_interval(), 0.0);
+    }
+
+    #[test]
+    fn a_saturated_mixer_keeps_roll_and_pitch_and_gives_up_thrust_and_yaw_first() {
+        let m = Mixer::x(0.25, 0.016, [0.0, 8.0]);
+        // full thrust asked with a roll moment and a yaw moment
+        let t = m.desaturate(&[32.0, 0.5, 0.0, 0.1]);
+        assert!(t.iter().all(|t| (0.0..=8.0).contains(t)), "{t:?}");
+        let w = m.wrench(&t);
+        assert!((w[1] - 0.5).abs() < 1e-12, "roll kept: {w:?}");
+        assert!(
+            w[0] < 32.0 && w[3].abs() < 0.1,
+            "thrust and yaw given up: {w:?}"
+        );
     }
 
     #[test]

@@ -314,11 +314,15 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
             "constraint_slack",
             "qp_cold_restarts",
             "deadline_missed",
-            "rotor_saturation_n",
         ]
         .iter()
         .map(|s| s.to_string()),
     );
+    // a plant with rotors or a rope (its own report) adds the rotors' saturation
+    let realistic = !r.plant_report.is_null();
+    if realistic {
+        head.push("rotor_saturation_n".into());
+    }
     let estimated = r.force_estimate.is_some();
     if estimated {
         head.extend(
@@ -368,7 +372,9 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
         row.push(format!("{:.3e}", s.info.max_slack));
         row.push(s.info.qp_cold_restarts.to_string());
         row.push(u8::from(s.info.time_ms > r.period_ms).to_string());
-        row.push(format!("{:.6}", s.saturation_n));
+        if realistic {
+            row.push(format!("{:.6}", s.saturation_n));
+        }
         if estimated {
             let e = s.force_estimate.unwrap_or_default().to_array();
             row.extend(e.iter().map(|v| format!("{v:.6}")));

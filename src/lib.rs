@@ -5,12 +5,14 @@
 //! The data flows through one module per stage, each using only the ones before it (checked by
 //! `tests/layout.rs`): [`model`] (eqs. 1-6, RK4: the math, which knows no files) -> [`world`]
 //! (scenario files, which build the model's parameters) -> [`ocp`] (multiple-shooting cost and
-//! constraints) -> [`solver`] (Gauss-Newton SQP, QP backends) -> [`sim`] (plant, closed loop,
+//! constraints) -> [`solver`] (Gauss-Newton SQP, QP backends) -> [`controller`] (who flies: the
+//! built-in planner or a child process over JSON lines) -> [`sim`] (plant, closed loop,
 //! clearance) -> [`report`] (report.json, CSV, plots, output folders) -> [`sweep`] (sweeps,
 //! shards, margins, falsification) -> [`bench`]; [`provenance`] (versions, stable hashes) below
 //! them all.
 
 pub mod bench;
+pub mod controller;
 pub mod model;
 pub mod ocp;
 pub mod provenance;

@@ -42,6 +42,9 @@ enum Command {
     Falsify(cmd::falsify::FalsifyArgs),
     /// Validate a world or sweep file without running it.
     Check(cmd::check::CheckArgs),
+    /// Serve the built-in planner over the controller protocol (JSON lines on stdin and
+    /// stdout), for `--controller 'quadpulley controller'`.
+    Controller(cmd::controller::ControllerArgs),
 }
 
 #[derive(Debug)]
@@ -134,6 +137,7 @@ fn dispatch(cli: Cli) -> Result<u8, CliError> {
         Command::Falsify(a) => cmd::falsify::run(a).map(verdict),
         Command::Merge(a) => cmd::merge::run(a).map(verdict),
         Command::Check(a) => cmd::check::run(a).map(|_| 0),
+        Command::Controller(a) => cmd::controller::run(a).map(|_| 0),
     }
 }
 

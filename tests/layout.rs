@@ -1,17 +1,18 @@
 //! The arrows of the data flow point one way: a stage uses the stages below it, never one
-//! above (model -> world -> ocp -> solver -> sim -> report -> sweep -> bench; the model is the
+//! above (model -> world -> ocp -> solver -> controller -> sim -> report -> sweep -> bench; the model is the
 //! math and knows no files, the world files build its parameters), so a reader
 //! finds the owner of a concept from the file tree and a type two stages share lives in the
 //! lower one.
 
 use std::path::Path;
 
-const STAGES: [&str; 9] = [
+const STAGES: [&str; 10] = [
     "provenance",
     "model",
     "world",
     "ocp",
     "solver",
+    "controller",
     "sim",
     "report",
     "sweep",

@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod check;
+pub mod controller;
 pub mod falsify;
 pub mod margin;
 pub mod merge;
@@ -15,6 +16,39 @@ pub mod sweep;
 use crate::CliError;
 use quadpulley::world::World;
 use std::path::PathBuf;
+
+/// Puts the command line's `--controller 'CMD ARGS'` (split as a POSIX shell does) into the
+/// world, run in the current folder; the world's own `timeout_s` and `late` are kept.
+pub fn with_controller(w: &mut World, command: Option<&str>) -> Result<(), CliError> {
+    let Some(c) = command else {
+        return Ok(());
+    };
+    let bad = |why: &str| CliError::Input(format!("--controller {c:?}: {why}"));
+    let words = shlex::split(c).ok_or_else(|| bad("unbalanced quotes or a trailing backslash"))?;
+    if words.is_empty() {
+        return Err(bad("no command"));
+    }
+    if words.len() > quadpulley::world::limits::MAX_COMMAND_ARGS {
+        return Err(bad(&format!(
+            "more than {} words",
+            quadpulley::world::limits::MAX_COMMAND_ARGS
+        )));
+    }
+    let cwd = std::env::current_dir()
+        .map_err(|e| CliError::Io(format!("cannot read the current folder: {e}")))?;
+    let spec = w
+        .spec
+        .controller
+        .get_or_insert_with(|| quadpulley::world::ControllerSpec {
+            command: Vec::new(),
+            timeout_s: 10.0,
+            late: Default::default(),
+            cwd: None,
+        });
+    spec.command = words;
+    spec.cwd = Some(cwd);
+    Ok(())
+}
 
 /// The world of a file, or the built-in world when none is given.
 pub fn load_world(path: Option<&PathBuf>) -> Result<World, CliError> {

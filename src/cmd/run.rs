@@ -32,6 +32,10 @@ pub struct RunArgs {
     /// value in TOML syntax, e.g. mpc.obstacle_method=constraints); repeatable.
     #[arg(long = "set", value_name = "PATH=VALUE")]
     sets: Vec<String>,
+    /// Fly this controller instead of the built-in planner: a command line (split as a shell
+    /// does, run in the current folder) speaking the controller protocol (see the README).
+    #[arg(long, value_name = "CMD")]
+    controller: Option<String>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -52,6 +56,7 @@ pub fn run(a: RunArgs) -> Result<bool, CliError> {
         plant,
         quiet,
         sets,
+        controller,
     } = a;
     let from_sweep = from_sweep.zip(id);
     let sets = &sets[..];
@@ -78,7 +83,8 @@ pub fn run(a: RunArgs) -> Result<bool, CliError> {
         |p| quadpulley::world::read_input(p).unwrap_or_default(),
     );
     let w = World::from_spec(w.spec, &text, &w.source).map_err(CliError::World)?;
-    let w = quadpulley::sweep::with_overrides(&w, sets).map_err(CliError::World)?;
+    let mut w = quadpulley::sweep::with_overrides(&w, sets).map_err(CliError::World)?;
+    super::with_controller(&mut w, controller.as_deref())?;
     let dir = out.unwrap_or_else(|| PathBuf::from("out").join(&w.spec.name));
     let inputs: Vec<&std::path::Path> = world
         .iter()
@@ -87,8 +93,24 @@ pub fn run(a: RunArgs) -> Result<bool, CliError> {
         .collect();
     report::output::check_target(&dir, "run", &inputs).map_err(CliError::Io)?;
     let stage = report::output::Staging::new(&dir, "run", None).map_err(CliError::Io)?;
-    let result = sim::simulate(&w);
+    // an external controller starts before the run (exit 2 if it cannot), its stderr logged
+    // into the outputs, and is told the verdict at the end
+    let mut ext = match &w.spec.controller {
+        Some(_) => Some(
+            quadpulley::controller::external::External::start(&w, Some(stage.path()))
+                .map_err(CliError::Input)?,
+        ),
+        None => None,
+    };
+    let result = match ext.as_mut() {
+        Some(e) => sim::run_with(&w, sim::plant(&w).as_mut(), e),
+        None => sim::simulate(&w),
+    };
     let rep = report::build(&w, &result);
+    if let Some(mut e) = ext {
+        use quadpulley::controller::Controller;
+        e.finish(&serde_json::json!({ "outcome": result.outcome, "verdict": rep.verdict.as_str() }));
+    }
     report::write_outputs(stage.path(), &w, &result, &rep)
         .map_err(|e| CliError::Io(format!("{}: cannot write the outputs: {e}", dir.display())))?;
     stage.commit(&[]).map_err(CliError::Io)?;
@@ -99,9 +121,9 @@ pub fn run(a: RunArgs) -> Result<bool, CliError> {
         ))?;
         outln!("outputs in {}", dir.display());
     }
-    if let sim::RunOutcome::PlantFailed { t_s, error } = &result.outcome {
+    if let Some(why) = result.outcome.failure() {
         return Err(CliError::Numerical(format!(
-            "the plant failed at t = {t_s:.3} s: {error} (report written to {})",
+            "{why} (report written to {})",
             dir.display()
         )));
     }

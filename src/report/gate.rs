@@ -42,6 +42,13 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
             threshold: Some(world.spec.simulation.t_final),
             message: format!("the plant failed at t = {t_s:.3} s: {error}"),
         },
+        RunOutcome::ControllerFailed { t_s, .. } => Check {
+            name: "run_completed",
+            passed: false,
+            value: Some(*t_s),
+            threshold: Some(world.spec.simulation.t_final),
+            message: r.outcome.failure().unwrap_or_default(),
+        },
     });
     let true_min = r.true_clearance();
     out.push(match true_min {
@@ -340,7 +347,7 @@ pub fn margins(world: &World, r: &RunResult, checks: &[Check]) -> Vec<Margin> {
     let g = &world.spec.gate;
     let passed = |name: &str| checks.iter().find(|c| c.name == name).map(|c| c.passed);
     let mut out = Vec::new();
-    if let RunOutcome::PlantFailed { .. } = r.outcome {
+    if r.outcome != RunOutcome::Completed {
         out.push(Margin {
             check: "run_completed".into(),
             value: BROKEN,

@@ -143,7 +143,7 @@ pub fn run_page(
     b += &format!(
         "<h1>quadpulley collision audit: {}</h1>\n<p class=planner>planner: {}</p>\n",
         esc(&world.spec.name),
-        esc(&super::planner_label(world))
+        esc(&super::planner_name(world, r))
     );
     b += &format!(
         "<div class=\"banner {}\"><span class=\"{verdict}\">{}</span></div>\n<p>{}</p>\n",
@@ -368,7 +368,7 @@ pub fn run_page(
         &format!(
             "quadpulley: {} ({})",
             world.spec.name,
-            super::planner_label(world)
+            super::planner_name(world, r)
         ),
         &b,
     )

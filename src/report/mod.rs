@@ -15,7 +15,7 @@ pub use crate::provenance::{dep_version, versions};
 pub mod plot;
 
 use crate::model::{NU, NX, idx};
-use crate::sim::{RunOutcome, RunResult};
+use crate::sim::RunResult;
 use crate::world::World;
 use gate::Check;
 use serde::Serialize;
@@ -218,6 +218,12 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "max_moment_nm": r.samples.iter().map(|s| s.u[1].abs().max(s.u[2].abs())).fold(0.0, f64::max),
             "max_body_rate_radps": r.samples.iter().map(|s| (0..3).map(|i| s.x[idx::BODY_RATES + i].abs()).fold(0.0, f64::max)).fold(0.0, f64::max),
         },
+        "controller": world.spec.controller.as_ref().map(|c| json!({
+            "command": c.command,
+            "name": r.controller,
+            "late": c.late,
+            "timeout_s": c.timeout_s,
+        })),
         "planner": {
             "route": r.route,
             "went_over": went_over(world, r),
@@ -233,7 +239,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "qp_failures": qp_failures,
             "fallback_steps": r.fallback_steps,
             "obstacle_method": world.spec.mpc.obstacle_method,
-            "planner": planner_label(world),
+            "planner": planner_name(world, r),
             "constraint_violations": {
                 "steps": r.samples.iter().filter(|s| s.info.max_slack > gate::SLACK_TOLERANCE).count(),
                 "max_slack": r.samples.iter().map(|s| s.info.max_slack).fold(0.0, f64::max),
@@ -581,6 +587,14 @@ pub fn planner_label(world: &World) -> String {
     format!("{method}, {qp} QP, {mode}")
 }
 
+/// Who flew the run: the external controller (its command, name and version), or the
+/// built-in planner's [`planner_label`].
+pub fn planner_name(world: &World, r: &RunResult) -> String {
+    r.controller
+        .clone()
+        .unwrap_or_else(|| planner_label(world))
+}
+
 /// The route's outcome in a sentence (terminal and run page).
 pub fn route_line(rt: &crate::ocp::route::RouteReport, fallback_steps: usize) -> String {
     let mut s = if rt.found {
@@ -650,7 +664,7 @@ pub fn went_over(world: &World, r: &RunResult) -> Vec<String> {
 pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
     let s = &rep.json["solver"]["step_ms"];
     let mut out = headline(world, r, rep) + "\n";
-    out += &format!("planner {}\n", planner_label(world));
+    out += &format!("planner {}\n", planner_name(world, r));
     out += &format!(
         "world {} ({} s, {} control steps, {} / {}, plant {})\n",
         world.spec.name,
@@ -741,8 +755,8 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
             v(&e.load_n)
         );
     }
-    if let RunOutcome::PlantFailed { t_s, error } = &r.outcome {
-        out += &format!("  plant failed at t = {t_s:.3} s: {error}\n");
+    if let Some(why) = r.outcome.failure() {
+        out += &format!("  {why}\n");
     }
     out += &format!("verdict: {}\n", rep.verdict.word());
     for c in &rep.checks {

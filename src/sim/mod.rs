@@ -15,10 +15,10 @@ pub mod disturbance;
 pub mod mismatch;
 pub mod rapier;
 
-use crate::model::estimate::{DisturbanceEstimator, ForceEstimate, MeasurementNoise};
+use crate::controller::{Builtin, Controller};
+use crate::model::estimate::ForceEstimate;
 use crate::model::{self, Input, ModelError, Params, State, idx};
-use crate::ocp::Ocp;
-use crate::solver::{self, Mpc, StepInfo, StepStatus};
+use crate::solver::{Mpc, StepInfo};
 use crate::world::{PlantKind, World};
 use audit::{Audit, BodyMin, Collision};
 use clearance::{ClearanceMin, PointClearance};
@@ -232,6 +232,30 @@ pub enum RunOutcome {
         /// Why.
         error: ModelError,
     },
+    /// The controller failed: it did not start, crashed, hung, or wrote what is not a reply.
+    ControllerFailed {
+        /// Control step (0-based).
+        step: usize,
+        /// Time of the step (s).
+        t_s: f64,
+        /// What happened, with what it wrote.
+        error: String,
+    },
+}
+
+impl RunOutcome {
+    /// Why the run stopped early, in a sentence (`None`: it completed).
+    pub fn failure(&self) -> Option<String> {
+        match self {
+            RunOutcome::Completed => None,
+            RunOutcome::PlantFailed { t_s, error } => {
+                Some(format!("the plant failed at t = {t_s:.3} s: {error}"))
+            }
+            RunOutcome::ControllerFailed { step, t_s, error } => Some(format!(
+                "the controller failed at step {step} (t = {t_s:.3} s): {error}"
+            )),
+        }
+    }
 }
 
 /// Cable statistics.
@@ -287,6 +311,9 @@ pub struct RunResult {
     pub plant_step: f64,
     /// QP backend.
     pub qp_backend: String,
+    /// The external controller that flew (command, name and version); `None`: the built-in
+    /// planner.
+    pub controller: Option<String>,
     /// Wall time of the planner (s).
     pub planner_wall_s: f64,
     /// What the route's planning before the flight found (constrained planner with plates).
@@ -324,17 +351,9 @@ impl RunResult {
     }
 }
 
-/// A controller set up from a world.
+/// The built-in planner set up from a world.
 pub fn controller(world: &World) -> Mpc {
-    let ocp = Ocp::from_world(world);
-    let u_init = ocp.u_des;
-    Mpc::new(
-        ocp,
-        solver::settings(world),
-        solver::backend(world.spec.mpc.qp),
-        &world.spec.initial.state(),
-        &u_init,
-    )
+    crate::controller::server::planner(world)
 }
 
 /// The plant a world asks for.
@@ -353,15 +372,44 @@ pub fn plant(world: &World) -> Box<dyn Plant> {
     }
 }
 
-/// The world's closed loop with its own planner and plant ([`controller`], [`plant`]).
+/// The world's closed loop with its own planner and plant ([`controller`], [`plant`]), or its
+/// `[controller]` (stderr to ours; one that does not start is a run failed at step 0).
 pub fn simulate(world: &World) -> RunResult {
-    let mut mpc = controller(world);
-    let mut plant = plant(world);
-    run(world, plant.as_mut(), &mut mpc)
+    simulate_in(world, None)
 }
 
-/// Runs the closed loop of a world to `t_final`.
+/// [`simulate`], an external controller's stderr to `log_dir/controller.log` where given.
+pub fn simulate_in(world: &World, log_dir: Option<&std::path::Path>) -> RunResult {
+    let mut plant = plant(world);
+    if world.spec.controller.is_none() {
+        let mut mpc = controller(world);
+        return run(world, plant.as_mut(), &mut mpc);
+    }
+    match crate::controller::external::External::start(world, log_dir) {
+        Ok(mut ext) => {
+            let r = run_with(world, plant.as_mut(), &mut ext);
+            ext.finish(&serde_json::json!({ "outcome": r.outcome, "verdict": null }));
+            r
+        }
+        Err(message) => run_with(
+            world,
+            plant.as_mut(),
+            &mut crate::controller::NotStarted(message),
+        ),
+    }
+}
+
+/// Runs the closed loop of a world to `t_final` with its built-in planner `mpc`.
 pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
+    let h = plant.step_size();
+    run_with(world, plant, &mut Builtin::new(world, mpc, h))
+}
+
+/// Runs the closed loop of a world to `t_final` with any [`Controller`]. A reply later than
+/// the period is a deadline miss: counted, and where the controller
+/// [holds late replies](Controller::holds_late_replies) the previous input is flown instead.
+/// A controller failure ends the run ([`RunOutcome::ControllerFailed`]).
+pub fn run_with(world: &World, plant: &mut dyn Plant, ctl: &mut dyn Controller) -> RunResult {
     let t_start = Instant::now();
     let dt = world.spec.mpc.dt;
     let h = plant.step_size();
@@ -376,8 +424,12 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
     let mut samples = Vec::with_capacity(steps);
     let mut outcome = RunOutcome::Completed;
     let (mut planner_wall, mut plant_wall, mut estimator_wall) = (0.0, 0.0, 0.0);
-    let (mut fallback_steps, mut broken_run) = (0usize, 0usize);
-    let mut estimator = estimator(world, mpc, h);
+    let mut fallback_steps = 0usize;
+    let mut last_estimate = None;
+    let hold = ctl.holds_late_replies();
+    let period_ms = dt * 1e3;
+    // what is held before the first reply: the planner's hover
+    let mut u_prev = world.params().hover_input();
     let x0 = plant.measure();
     sensor.record(&x0);
     audit.observe(0.0, &plant.bodies(), h);
@@ -394,37 +446,36 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         let x_true = plant.measure();
         let x_hat = sensor.measure();
         let t0 = Instant::now();
-        // offset-free MPC: the estimate into the planner's model and rest target (its time
-        // is part of the step's)
-        let force_estimate = estimator.as_mut().map(|e| e.step(&mut mpc.ocp, &x_hat));
-        let t_est = t0.elapsed().as_secs_f64();
-        estimator_wall += t_est;
-        let (u, mut info) = mpc.step(t, &x_hat);
-        info.time_ms += t_est * 1e3;
+        let reply = ctl.step(i, t, &x_hat, &u_prev);
         planner_wall += t0.elapsed().as_secs_f64();
-        // where the QP or the model breaks down: the last feasible plan's next input (what
-        // the step returns then, from the shifted plan) once, then the hover controller
-        let u = if matches!(
-            info.status,
-            StepStatus::QpFailed | StepStatus::ModelSingular
-        ) {
-            fallback_steps += 1;
-            broken_run += 1;
-            if broken_run == 1 {
-                u
-            } else {
-                mpc.safe_input(&x_hat)
+        let reply = match reply {
+            Ok(r) => r,
+            Err(f) => {
+                outcome = RunOutcome::ControllerFailed {
+                    step: f.step,
+                    t_s: f.t_s,
+                    error: f.message,
+                };
+                break 'outer;
             }
-        } else {
-            broken_run = 0;
-            u
         };
-        if let Some(e) = estimator.as_mut() {
-            e.estimator.push_input(&u);
+        estimator_wall += reply.estimator_s;
+        fallback_steps += usize::from(reply.fallback);
+        let info = reply.info;
+        // a late reply on a vehicle: the previous input stays on, the reply is dropped
+        let u = if hold && info.time_ms > period_ms {
+            u_prev
+        } else {
+            reply.u
+        };
+        u_prev = u;
+        let force_estimate = reply.force_estimate;
+        if force_estimate.is_some() {
+            last_estimate = force_estimate;
         }
         let (mm, hm) = mismatch.control_step(i, &x_true, &u);
-        mismatch.plan(i, mpc.plan().0);
-        let plan = PlanPath::of(mpc.plan().0);
+        mismatch.plan(i, ctl.plan());
+        let plan = PlanPath::of(ctl.plan());
         let mut interval_tension = f64::INFINITY;
         let mut failed = None;
         for _ in 0..sub {
@@ -503,60 +554,18 @@ pub fn run(world: &World, plant: &mut dyn Plant, mpc: &mut Mpc) -> RunResult {
         },
         plant_engine: plant.engine(),
         plant_step: h,
-        qp_backend: mpc.backend_name().into(),
+        qp_backend: ctl.qp_backend(),
+        controller: ctl.name(),
         planner_wall_s: planner_wall,
-        route: mpc.ocp.route_report.clone(),
+        route: ctl.route(),
         fallback_steps,
         plant_wall_s: plant_wall,
         audit_wall_s: audit.wall_s,
         total_wall_s: t_start.elapsed().as_secs_f64(),
-        period_ms: dt * 1e3,
-        force_estimate: estimator.map(|e| e.estimator.estimate()),
+        period_ms,
+        force_estimate: last_estimate,
         estimator_wall_s: estimator_wall,
     }
-}
-
-/// The estimator of a run and the planner's target without forces.
-struct Offset {
-    estimator: DisturbanceEstimator,
-    x_des: State,
-    u_des: Input,
-}
-
-impl Offset {
-    /// Updates the estimate from `y` and writes it into the planner's model and target.
-    fn step(&mut self, ocp: &mut Ocp, y: &State) -> ForceEstimate {
-        self.estimator.update(y);
-        self.estimator.write_forces(&mut ocp.params);
-        (ocp.x_des, ocp.u_des) =
-            model::estimate::shift_target(&ocp.params, &self.x_des, &self.u_des);
-        self.estimator.estimate()
-    }
-}
-
-/// The world's disturbance estimator, where `mpc.disturbance_estimation` is on.
-fn estimator(world: &World, mpc: &Mpc, h: f64) -> Option<Offset> {
-    let m = &world.spec.mpc;
-    if !m.disturbance_estimation() {
-        return None;
-    }
-    let s = &world.spec.sensor;
-    let noise = MeasurementNoise {
-        velocity_mps: s.velocity_std_mps,
-        rate_radps: s.rate_std_radps,
-        length_rate_mps: s.length_rate_std_mps,
-    };
-    Some(Offset {
-        estimator: DisturbanceEstimator::new(
-            &mpc.ocp.params,
-            m.dt,
-            s.delay_steps as f64 * h,
-            noise,
-            &mpc.ocp.u_des,
-        ),
-        x_des: mpc.ocp.x_des,
-        u_des: mpc.ocp.u_des,
-    })
 }
 
 #[cfg(test)]

@@ -67,11 +67,12 @@ pub fn run_one(plan: &Plan, run: &PlannedRun, dir: &Path) -> Result<RunSummary, 
         }
         Ok((r, rep, pages)) => {
             let mut s = base(rep.verdict.as_str(), Vec::new());
-            if let sim::RunOutcome::PlantFailed { t_s, error } = &r.outcome {
+            if let Some(why) = r.outcome.failure() {
                 s.verdict = "error".into();
-                s.reasons.push(format!(
-                    "numerical failure: the plant failed at t = {t_s:.3} s: {error}"
-                ));
+                s.reasons.push(match r.outcome {
+                    sim::RunOutcome::PlantFailed { .. } => format!("numerical failure: {why}"),
+                    _ => why,
+                });
             }
             if let Some(e) = pages {
                 return Err(format!("run {}: cannot write its pages: {e}", run.id));

@@ -622,7 +622,8 @@ pub struct GateSpec {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_constraint_violations: Option<usize>,
     /// Most control steps whose planner time exceeds the control period `mpc.dt` (a missed
-    /// deadline); unset: not checked (timings are machine-bound).
+    /// deadline; an external controller's reply time, measured by the tool); unset: not
+    /// checked (timings are machine-bound).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_deadline_misses: Option<usize>,
 }
@@ -639,6 +640,42 @@ impl Default for GateSpec {
             max_deadline_misses: None,
         }
     }
+}
+
+/// An external controller flown in the planner's place (`[controller]`): a child process that
+/// speaks the JSON-lines protocol of `crate::controller::external`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSpec {
+    /// The program and its arguments; run in the world file's folder, so relative paths are
+    /// the world file's.
+    pub command: Vec<String>,
+    /// Longest wait for any one reply (s) before the controller counts as hung (default 10).
+    #[serde(default = "controller_timeout")]
+    pub timeout_s: f64,
+    /// What a reply later than `mpc.dt` does: `"hold"` (default, as on a vehicle: the previous
+    /// input is held over the interval and the late reply dropped) or `"use"` (counted as a
+    /// miss, but flown: the run no longer depends on the machine's speed).
+    #[serde(default)]
+    pub late: LateReply,
+    /// Where the command runs, where not the world file's folder (`--controller`: ours).
+    #[serde(skip)]
+    pub cwd: Option<std::path::PathBuf>,
+}
+
+fn controller_timeout() -> f64 {
+    10.0
+}
+
+/// What a late reply of an external controller does (`controller.late`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LateReply {
+    /// The previous input is held over the interval; the late reply is dropped.
+    #[default]
+    Hold,
+    /// The late reply is flown (still counted as a deadline miss).
+    Use,
 }
 
 /// The verdict a world is expected to get.
@@ -704,4 +741,7 @@ pub struct WorldFile {
     /// Pass/fail thresholds.
     #[serde(default)]
     pub gate: GateSpec,
+    /// An external controller instead of the built-in planner (unset: the built-in one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller: Option<ControllerSpec>,
 }

@@ -25,6 +25,8 @@ pub mod limits {
     pub const MAX_PLATES: usize = 256;
     /// Most pushes in one world.
     pub const MAX_PUSHES: usize = 256;
+    /// Most items of `controller.command` (the program and its arguments).
+    pub const MAX_COMMAND_ARGS: usize = 256;
 
     // The ranges where the model and parry's queries are sound (parry's EPA panics on boxes
     // of 1e200 m). Every shipped world lies well inside them.
@@ -492,6 +494,29 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
     )?;
     if let Some(ms) = g.max_step_ms {
         positive("gate.max_step_ms", ms)?;
+    }
+    if let Some(c) = &w.controller {
+        if c.command.is_empty() || c.command.len() > limits::MAX_COMMAND_ARGS {
+            return Err((
+                "controller.command".into(),
+                format!(
+                    "must be a list of 1 to {} strings, the program first, got {} items",
+                    limits::MAX_COMMAND_ARGS,
+                    c.command.len()
+                ),
+            ));
+        }
+        if let Some(a) = c
+            .command
+            .iter()
+            .find(|a| a.is_empty() || a.len() > 4096 || a.contains('\0'))
+        {
+            return Err((
+                "controller.command".into(),
+                format!("each item must be 1 to 4096 characters without NUL, got {a:?}"),
+            ));
+        }
+        within("controller.timeout_s", c.timeout_s, 1e-3, 3600.0, " s")?;
     }
     within("cable.radius", c.radius, 0.0, MAX_SIZE_M, M)?;
 

@@ -59,9 +59,8 @@ impl Problem {
             Ok((r, rep, margins)) => {
                 e.robustness = self.score(&margins, rep.passed);
                 e.verdict =
-                    if let crate::sim::RunOutcome::PlantFailed { t_s, error } = &r.outcome {
-                        e.reasons
-                            .push(format!("the plant failed at t = {t_s:.3} s: {error}"));
+                    if let Some(why) = r.outcome.failure() {
+                        e.reasons.push(why);
                         "error"
                     } else if rep.passed {
                         "pass"

@@ -109,7 +109,9 @@ pub fn run(a: RunArgs) -> Result<bool, CliError> {
     let rep = report::build(&w, &result);
     if let Some(mut e) = ext {
         use quadpulley::controller::Controller;
-        e.finish(&serde_json::json!({ "outcome": result.outcome, "verdict": rep.verdict.as_str() }));
+        e.finish(
+            &serde_json::json!({ "outcome": result.outcome, "verdict": rep.verdict.as_str() }),
+        );
     }
     report::write_outputs(stage.path(), &w, &result, &rep)
         .map_err(|e| CliError::Io(format!("{}: cannot write the outputs: {e}", dir.display())))?;

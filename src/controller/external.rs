@@ -48,6 +48,10 @@ pub struct External {
     pub log: Option<PathBuf>,
     plan: Vec<State>,
     finished: bool,
+    /// When the last message was handed over: a reply's time runs from there (a wait
+    /// started later would miss the time this thread was not scheduled).
+    sent_at: Instant,
+    overheads_ms: Vec<f64>,
 }
 
 impl External {
@@ -74,13 +78,13 @@ impl External {
             PathBuf::from(&command[0])
         };
         let log = log_dir.map(|d| d.join(LOG_FILE));
-        let stderr = match &log {
-            Some(p) => Stdio::from(
-                std::fs::File::create(p)
-                    .map_err(|e| format!("{}: cannot write the controller's log: {e}", p.display()))?,
-            ),
-            None => Stdio::inherit(),
-        };
+        let stderr =
+            match &log {
+                Some(p) => Stdio::from(std::fs::File::create(p).map_err(|e| {
+                    format!("{}: cannot write the controller's log: {e}", p.display())
+                })?),
+                None => Stdio::inherit(),
+            };
         let mut cmd = Command::new(&program);
         cmd.args(&command[1..])
             .current_dir(&dir)
@@ -117,6 +121,8 @@ impl External {
             log,
             plan: Vec::new(),
             finished: false,
+            sent_at: Instant::now(),
+            overheads_ms: Vec::new(),
         };
         let hello = json!({
             "type": "hello",
@@ -159,16 +165,17 @@ impl External {
     fn send(&mut self, msg: &serde_json::Value) {
         let mut line = serde_json::to_vec(msg).expect("numbers and strings");
         line.push(b'\n');
+        self.sent_at = Instant::now();
         // a closed pipe shows as the reader's end of file
         if let Some(tx) = &self.to_child {
             let _ = tx.send(line);
         }
     }
 
-    /// The next non-blank line and its wait; an error names what happened, and whether the
-    /// child is gone.
+    /// The next non-blank line and its time since the last message sent; an error names what
+    /// happened, and whether the child is gone.
     fn receive(&mut self) -> Result<(Vec<u8>, Duration), (String, bool)> {
-        let start = Instant::now();
+        let start = self.sent_at;
         loop {
             let left = self.timeout.saturating_sub(start.elapsed());
             match self.from_child.recv_timeout(left) {
@@ -212,9 +219,9 @@ impl External {
     }
 
     fn see_log(&self) -> String {
-        self.log
-            .as_ref()
-            .map_or(String::new(), |p| format!("; its stderr is in {}", p.display()))
+        self.log.as_ref().map_or(String::new(), |p| {
+            format!("; its stderr is in {}", p.display())
+        })
     }
 
     /// Waits up to `grace` for the child to exit, then kills it; its exit status in words.
@@ -224,9 +231,7 @@ impl External {
         loop {
             match self.child.try_wait() {
                 Ok(Some(s)) => return status_words(s),
-                Ok(None) if start.elapsed() < grace => {
-                    std::thread::sleep(Duration::from_millis(5))
-                }
+                Ok(None) if start.elapsed() < grace => std::thread::sleep(Duration::from_millis(5)),
                 _ => {
                     self.kill();
                     return "still running: killed".into();
@@ -268,9 +273,13 @@ impl Controller for External {
             fail(format!("wrote {}: {e}", quote(&line)))
         })?;
         self.plan = r.plan;
+        let waited_ms = waited.as_secs_f64() * 1e3;
+        if let Some(s) = r.solve_ms {
+            self.overheads_ms.push(waited_ms - s);
+        }
         Ok(Reply {
             u: r.u,
-            info: r.solver.info(waited.as_secs_f64() * 1e3),
+            info: r.solver.info(waited_ms),
             force_estimate: r.estimate,
             estimator_s: 0.0,
             fallback: r.solver.fallback,
@@ -281,6 +290,9 @@ impl Controller for External {
     }
     fn holds_late_replies(&self) -> bool {
         self.late == LateReply::Hold
+    }
+    fn reply_overheads_ms(&self) -> &[f64] {
+        &self.overheads_ms
     }
     fn finish(&mut self, summary: &serde_json::Value) {
         if !self.finished {
@@ -294,7 +306,10 @@ impl Controller for External {
 
 /// A command as a person would type it.
 pub fn show(command: &[String]) -> String {
-    format!("`{}`", shlex::try_join(command.iter().map(String::as_str)).unwrap_or_else(|_| command.join(" ")))
+    format!(
+        "`{}`",
+        shlex::try_join(command.iter().map(String::as_str)).unwrap_or_else(|_| command.join(" "))
+    )
 }
 
 fn status_words(s: std::process::ExitStatus) -> String {

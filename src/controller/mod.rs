@@ -1,7 +1,7 @@
 //! The controller seam: what the closed loop asks of whoever flies the vehicle, once per
 //! control step. It sits between [`crate::solver`] and [`crate::sim`] because the built-in
 //! planner ([`Builtin`], our [`Mpc`] with its disturbance estimator and fallback) is one of its
-//! implementations and the closed loop ([`crate::sim::run_with`]) is its one caller: the loop
+//! implementations and the closed loop (`sim::run_with`) is its one caller: the loop
 //! knows a [`Controller`], not a solver.
 //!
 //! The other implementation is [`external::External`], a child process in any language that
@@ -62,6 +62,11 @@ pub trait Controller {
     /// planner, so that a run does not depend on the machine's speed).
     fn holds_late_replies(&self) -> bool {
         false
+    }
+    /// Per step, the reply's time less the controller's own `solve_ms`: what the protocol
+    /// costs (empty in process, or where the controller gives no solve time).
+    fn reply_overheads_ms(&self) -> &[f64] {
+        &[]
     }
     /// What the route search before the flight found.
     fn route(&self) -> Option<crate::ocp::route::RouteReport> {

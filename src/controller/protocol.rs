@@ -143,10 +143,7 @@ pub fn numbers<const N: usize>(v: &Value, what: &str) -> Result<[f64; N], String
         return Err(format!("{what} must be a list of {N} numbers"));
     };
     if a.len() != N {
-        return Err(format!(
-            "{what} has {} numbers, {N} are needed",
-            a.len()
-        ));
+        return Err(format!("{what} has {} numbers, {N} are needed", a.len()));
     }
     let mut out = [0.0; N];
     for (i, (o, x)) in out.iter_mut().zip(a).enumerate() {
@@ -169,7 +166,8 @@ pub fn step_reply(line: &[u8]) -> Result<StepReply, String> {
         }
     }
     let u = numbers::<NU>(
-        m.get("u").ok_or("no \"u\" (the 5 inputs f, Mx, My, Mz, tau)")?,
+        m.get("u")
+            .ok_or("no \"u\" (the 5 inputs f, Mx, My, Mz, tau)")?,
         "\"u\" (the inputs f, Mx, My, Mz, tau)",
     )?;
     let mut plan = Vec::new();
@@ -232,7 +230,9 @@ fn solver(v: &Value) -> Result<SolverReport, String> {
                         .iter()
                         .find(|(_, n)| *n == s)
                         .map(|(st, _)| *st)
-                        .ok_or_else(|| bad("one of ok, not_converged, qp_failed, model_singular"))?,
+                        .ok_or_else(|| {
+                            bad("one of ok, not_converged, qp_failed, model_singular")
+                        })?,
                 );
             }
             "qp_status" => {
@@ -248,14 +248,20 @@ fn solver(v: &Value) -> Result<SolverReport, String> {
                 );
             }
             "sqp_iterations" | "qp_iterations" | "qp_failures" | "qp_cold_restarts" => {
-                let i = SOLVER_FIELDS[2..6].iter().position(|f| f == k).expect("listed");
+                let i = SOLVER_FIELDS[2..6]
+                    .iter()
+                    .position(|f| f == k)
+                    .expect("listed");
                 r.counts[i] = x
                     .as_u64()
                     .filter(|n| *n <= 1 << 32)
                     .ok_or_else(|| bad("a whole number from 0 to 2^32"))?;
             }
             "max_slack" | "linearize_ms" | "qp_ms" => {
-                let i = SOLVER_FIELDS[6..9].iter().position(|f| f == k).expect("listed");
+                let i = SOLVER_FIELDS[6..9]
+                    .iter()
+                    .position(|f| f == k)
+                    .expect("listed");
                 r.values[i] = x
                     .as_f64()
                     .filter(|f| f.is_finite())
@@ -319,7 +325,12 @@ mod tests {
             let line = serde_json::to_vec(&serde_json::json!({ "u": u })).unwrap();
             let r = step_reply(&line).unwrap();
             for (a, b) in r.u.iter().zip(&u) {
-                assert_eq!(a.to_bits(), b.to_bits(), "{}", String::from_utf8_lossy(&line));
+                assert_eq!(
+                    a.to_bits(),
+                    b.to_bits(),
+                    "{}",
+                    String::from_utf8_lossy(&line)
+                );
             }
         }
         // many random ones
@@ -344,23 +355,39 @@ mod tests {
         assert!(e("hello").starts_with("not JSON"), "{}", e("hello"));
         assert_eq!(e("[1]"), "not a JSON object");
         assert!(e(r#"{"u":[1,2,3,4]}"#).contains("has 4 numbers, 5 are needed"));
-        assert!(e(r#"{"u":[1,2,3,4,null]}"#).contains("\"u\" (the inputs f, Mx, My, Mz, tau)[4] is null"));
+        assert!(
+            e(r#"{"u":[1,2,3,4,null]}"#)
+                .contains("\"u\" (the inputs f, Mx, My, Mz, tau)[4] is null")
+        );
         assert!(e(r#"{"u":[1,2,3,4,1e999]}"#).starts_with("not JSON"));
         assert!(e(r#"{"inputs":[1,2,3,4,5]}"#).contains("unknown field \"inputs\""));
         assert!(e(r#"{"u":[1,2,3,4,5],"solver":{"status":"great"}}"#).contains("one of ok"));
-        assert!(e(r#"{"u":[1,2,3,4,5],"plan":[[1]]}"#).contains("\"plan\"[0] has 1 numbers, 20 are needed"));
+        assert!(
+            e(r#"{"u":[1,2,3,4,5],"plan":[[1]]}"#)
+                .contains("\"plan\"[0] has 1 numbers, 20 are needed")
+        );
         let ok = step_reply(br#"{"u":[1,2,3,4,5],"solver":{"qp_iterations":7,"status":"qp_failed"},"debug":{"a":1}}"#).unwrap();
         assert_eq!(ok.solver.counts[1], 7);
         assert_eq!(ok.solver.info(1.5).status, StepStatus::QpFailed);
-        for m in [e("x"), e(r#"{"u":"a"}"#), e(r#"{"u":[1,2,3,4,5],"solve_ms":-1}"#)] {
-            assert!(!m.contains("f64") && !m.contains("usize") && !m.contains("struct"), "{m}");
+        for m in [
+            e("x"),
+            e(r#"{"u":"a"}"#),
+            e(r#"{"u":[1,2,3,4,5],"solve_ms":-1}"#),
+        ] {
+            assert!(
+                !m.contains("f64") && !m.contains("usize") && !m.contains("struct"),
+                "{m}"
+            );
         }
     }
 
     #[test]
     fn a_long_line_is_quoted_cut() {
         let q = quote(&vec![b'a'; 1000]);
-        assert!(q.starts_with("`aaaa") && q.ends_with("... (1000 bytes)`"), "{q}");
+        assert!(
+            q.starts_with("`aaaa") && q.ends_with("... (1000 bytes)`"),
+            "{q}"
+        );
         assert_eq!(quote(b"short\n"), "`short`");
     }
 }

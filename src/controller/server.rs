@@ -50,13 +50,17 @@ pub fn serve(
     };
     let m = protocol::object(&hello).map_err(|e| format!("hello {}: {e}", quote(&hello)))?;
     if m.get("type").and_then(Value::as_str) != Some("hello") {
-        return Err(format!("the first line must be a hello, got {}", quote(&hello)));
+        return Err(format!(
+            "the first line must be a hello, got {}",
+            quote(&hello)
+        ));
     }
     let world = match world {
         Some(w) => w,
         None => {
-            let spec: WorldFile = serde_json::from_value(m.get("world").cloned().unwrap_or_default())
-                .map_err(|e| format!("the hello's world: {e}"))?;
+            let spec: WorldFile =
+                serde_json::from_value(m.get("world").cloned().unwrap_or_default())
+                    .map_err(|e| format!("the hello's world: {e}"))?;
             World::from_spec_unplaced(spec, "", "<the hello's world>")
                 .map_err(|e| format!("the hello's world: {e}"))?
         }
@@ -94,14 +98,13 @@ pub fn serve(
             .get("t")
             .and_then(Value::as_f64)
             .ok_or_else(|| bad("no time \"t\"".into()))?;
-        let x = protocol::numbers::<NX>(m.get("x").unwrap_or(&Value::Null), "\"x\"").map_err(bad)?;
+        let x =
+            protocol::numbers::<NX>(m.get("x").unwrap_or(&Value::Null), "\"x\"").map_err(bad)?;
         let u_applied = match m.get("u_applied") {
             Some(v) => protocol::numbers::<NU>(v, "\"u_applied\"").map_err(bad)?,
             None => [0.0; NU],
         };
-        let r = ctl
-            .step(k, t, &x, &u_applied)
-            .map_err(|f| f.message)?;
+        let r = ctl.step(k, t, &x, &u_applied).map_err(|f| f.message)?;
         let plan = ctl.plan();
         let mut reply = json!({
             "u": r.u,

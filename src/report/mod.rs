@@ -223,6 +223,7 @@ pub fn build(world: &World, r: &RunResult) -> Report {
             "name": r.controller,
             "late": c.late,
             "timeout_s": c.timeout_s,
+            "reply_overhead_ms": (!r.reply_overhead_ms.is_empty()).then(|| Stats::of(&r.reply_overhead_ms)),
         })),
         "planner": {
             "route": r.route,
@@ -590,9 +591,7 @@ pub fn planner_label(world: &World) -> String {
 /// Who flew the run: the external controller (its command, name and version), or the
 /// built-in planner's [`planner_label`].
 pub fn planner_name(world: &World, r: &RunResult) -> String {
-    r.controller
-        .clone()
-        .unwrap_or_else(|| planner_label(world))
+    r.controller.clone().unwrap_or_else(|| planner_label(world))
 }
 
 /// The route's outcome in a sentence (terminal and run page).

@@ -314,6 +314,8 @@ pub struct RunResult {
     /// The external controller that flew (command, name and version); `None`: the built-in
     /// planner.
     pub controller: Option<String>,
+    /// Per step, an external controller's reply time less its own solve time (ms).
+    pub reply_overhead_ms: Vec<f64>,
     /// Wall time of the planner (s).
     pub planner_wall_s: f64,
     /// What the route's planning before the flight found (constrained planner with plates).
@@ -556,6 +558,7 @@ pub fn run_with(world: &World, plant: &mut dyn Plant, ctl: &mut dyn Controller) 
         plant_step: h,
         qp_backend: ctl.qp_backend(),
         controller: ctl.name(),
+        reply_overhead_ms: ctl.reply_overheads_ms().to_vec(),
         planner_wall_s: planner_wall,
         route: ctl.route(),
         fallback_steps,

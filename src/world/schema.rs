@@ -643,7 +643,7 @@ impl Default for GateSpec {
 }
 
 /// An external controller flown in the planner's place (`[controller]`): a child process that
-/// speaks the JSON-lines protocol of `crate::controller::external`.
+/// speaks the JSON-lines protocol of the controller module (README: "Your own controller").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerSpec {

@@ -58,16 +58,15 @@ impl Problem {
             }
             Ok((r, rep, margins)) => {
                 e.robustness = self.score(&margins, rep.passed);
-                e.verdict =
-                    if let Some(why) = r.outcome.failure() {
-                        e.reasons.push(why);
-                        "error"
-                    } else if rep.passed {
-                        "pass"
-                    } else {
-                        "fail"
-                    }
-                    .into();
+                e.verdict = if let Some(why) = r.outcome.failure() {
+                    e.reasons.push(why);
+                    "error"
+                } else if rep.passed {
+                    "pass"
+                } else {
+                    "fail"
+                }
+                .into();
                 for c in rep.checks.iter().filter(|c| !c.passed) {
                     e.failed_checks.push(c.name.into());
                     e.reasons.push(c.message.clone());

@@ -4,8 +4,10 @@
 //! lines of at most [`MAX_LINE_BYTES`]), so that every wait is bounded by `controller.timeout_s`
 //! even when the child stops reading or writing. Each reply is timed from the moment its step
 //! is handed to the writer. The child is reaped on every path: on drop it gets its stdin closed
-//! and [`EXIT_GRACE`] to exit, then a kill; on Linux it also dies with the thread that started
-//! it (`PR_SET_PDEATHSIG`), so an interrupt (Ctrl-C) or a kill of quadpulley takes it along.
+//! and [`EXIT_GRACE`] to exit, then a kill of its process group (a shell's children too). On
+//! Linux it also dies with the thread that started it (`PR_SET_PDEATHSIG`), so an interrupt
+//! (Ctrl-C) or a kill of quadpulley takes it along (its own children then only if it passes
+//! the signal on: the group is its own, so a terminal's Ctrl-C reaches us, not it).
 
 use super::protocol::{self, MAX_LINE_BYTES, VERSION, quote};
 use super::{Controller, Failure, Reply};
@@ -242,6 +244,13 @@ impl External {
 
     fn kill(&mut self) {
         self.to_child = None;
+        #[cfg(target_os = "linux")]
+        if self.child.try_wait().is_ok_and(|s| s.is_none()) {
+            // SAFETY: a plain syscall; the group is the child's own (set before its exec)
+            unsafe {
+                libc::kill(-(self.child.id() as libc::pid_t), libc::SIGKILL);
+            }
+        }
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
@@ -378,7 +387,7 @@ fn die_with_parent(cmd: &mut Command) {
     // SAFETY: prctl is async-signal-safe, and the closure touches no memory of the parent.
     unsafe {
         cmd.pre_exec(|| {
-            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+            if libc::setpgid(0, 0) != 0 || libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
                 return Err(std::io::Error::last_os_error());
             }
             Ok(())

@@ -142,11 +142,18 @@ impl External {
             "plates": world.plates,
         });
         ext.send(&hello);
-        let line = ext
-            .receive()
-            .map_err(|(what, _)| format!("controller {shown}: no hello: {what}"))?;
-        let (name, version) = protocol::hello_reply(&line.0)
-            .map_err(|e| format!("controller {shown}: its hello {}: {e}", quote(&line.0)))?;
+        // the log is in a staging folder that a failed start removes: its end goes in the message
+        let line = ext.receive().map_err(|(what, _)| {
+            let what = what.split("; its stderr is in").next().unwrap_or_default();
+            format!("controller {shown}: no hello: {what}{}", ext.log_tail())
+        })?;
+        let (name, version) = protocol::hello_reply(&line.0).map_err(|e| {
+            format!(
+                "controller {shown}: its hello {}: {e}{}",
+                quote(&line.0),
+                ext.log_tail()
+            )
+        })?;
         ext.name = name;
         ext.version = version;
         Ok(ext)
@@ -218,6 +225,20 @@ impl External {
                 }
             }
         }
+    }
+
+    /// The last lines of the stderr log, for a message.
+    fn log_tail(&self) -> String {
+        let Some(text) = self.log.as_ref().and_then(|p| std::fs::read(p).ok()) else {
+            return String::new();
+        };
+        let text = String::from_utf8_lossy(&text);
+        let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+        if lines.is_empty() {
+            return String::new();
+        }
+        let tail = lines[lines.len().saturating_sub(3)..].join(" | ");
+        format!("; its stderr ended: {}", quote(tail.as_bytes()))
     }
 
     fn see_log(&self) -> String {

@@ -67,7 +67,11 @@ pub fn run_case(
     let mut plant = sim::plant(&w);
     let setup_ms = setup.elapsed().as_secs_f64() * 1e3;
     let start = std::time::Instant::now();
-    let r = sim::run(&w, plant.as_mut(), &mut mpc);
+    let r = if w.spec.controller.is_some() {
+        sim::simulate(&w)
+    } else {
+        sim::run(&w, plant.as_mut(), &mut mpc)
+    };
     let wall = start.elapsed().as_secs_f64();
     let rep = crate::report::build(&w, &r);
     let taken =

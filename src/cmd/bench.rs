@@ -38,6 +38,10 @@ pub struct BenchArgs {
     /// Override a field of the resolved world: PATH=VALUE; repeatable.
     #[arg(long = "set", value_name = "PATH=VALUE")]
     sets: Vec<String>,
+    /// Fly this controller instead of the built-in planner: a command line (split as a shell
+    /// does, run in the current folder) speaking the controller protocol (see the README).
+    #[arg(long, value_name = "CMD")]
+    controller: Option<String>,
 }
 
 pub fn run(a: BenchArgs) -> Result<(), CliError> {
@@ -52,10 +56,12 @@ pub fn run(a: BenchArgs) -> Result<(), CliError> {
         json,
         parallel_sensitivities,
         sets,
+        controller,
     } = a;
     let w = load_world(world.as_ref())?;
     let mut w = quadpulley::sweep::with_overrides(&w, &sets).map_err(CliError::World)?;
     w.spec.mpc.parallel_sensitivities |= parallel_sensitivities;
+    super::with_controller(&mut w, controller.as_deref())?;
     if horizons.contains(&0) {
         return Err(CliError::Input(
             "--horizons: every horizon must be at least 1".into(),

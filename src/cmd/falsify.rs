@@ -32,11 +32,17 @@ pub struct FalsifyArgs {
     /// mpc.obstacle_method=constraints); repeatable.
     #[arg(long = "set", value_name = "PATH=VALUE")]
     sets: Vec<String>,
+    /// Fly this controller instead of the built-in planner: a command line (split as a shell
+    /// does, run in the current folder) speaking the controller protocol (see the README).
+    #[arg(long, value_name = "CMD")]
+    controller: Option<String>,
 }
 
 pub fn run(a: FalsifyArgs) -> Result<bool, CliError> {
     use quadpulley::sweep::{exec, falsify};
-    let mut problem = falsify::load(&a.spec, &a.sets).map_err(CliError::World)?;
+    let mut sets = a.sets.clone();
+    sets.extend(super::controller_set(a.controller.as_deref())?);
+    let mut problem = falsify::load(&a.spec, &sets).map_err(CliError::World)?;
     if let Some(b) = a.budget {
         problem.set_budget(b).map_err(CliError::Input)?;
     }

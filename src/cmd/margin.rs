@@ -29,12 +29,17 @@ pub struct MarginArgs {
     /// Print the result as JSON.
     #[arg(long)]
     json: bool,
+    /// Fly this controller instead of the built-in planner: a command line (split as a shell
+    /// does, run in the current folder) speaking the controller protocol (see the README).
+    #[arg(long, value_name = "CMD")]
+    controller: Option<String>,
 }
 
 pub fn run(a: MarginArgs) -> Result<bool, CliError> {
     quadpulley::sweep::margin::check_flags(a.lo, a.hi, a.tol).map_err(CliError::Input)?;
     let w = load_world(a.world.as_ref())?;
-    let w = quadpulley::sweep::with_overrides(&w, &a.sets).map_err(CliError::World)?;
+    let mut w = quadpulley::sweep::with_overrides(&w, &a.sets).map_err(CliError::World)?;
+    super::with_controller(&mut w, a.controller.as_deref())?;
     // the world's own value, and the path checked, before any run
     let current = serde_json::to_value(&w.spec).ok().and_then(|v| {
         let mut cur = &v;

@@ -50,6 +50,18 @@ pub fn with_controller(w: &mut World, command: Option<&str>) -> Result<(), CliEr
     Ok(())
 }
 
+/// `--controller 'CMD ARGS'` as a `--set` override of the whole `[controller]` table (for the
+/// commands that build their worlds from overrides).
+pub fn controller_set(command: Option<&str>) -> Result<Option<String>, CliError> {
+    let mut w = World::default_world();
+    with_controller(&mut w, command)?;
+    Ok(w.spec.controller.map(|c| {
+        let words = toml::Value::Array(c.command.into_iter().map(toml::Value::String).collect());
+        let cwd = toml::Value::String(c.cwd.unwrap_or_default().display().to_string());
+        format!("controller={{command={words},cwd={cwd}}}")
+    }))
+}
+
 /// The world of a file, or the built-in world when none is given.
 pub fn load_world(path: Option<&PathBuf>) -> Result<World, CliError> {
     match path {

@@ -29,11 +29,18 @@ pub struct SweepArgs {
     /// Discard the runs of an interrupted sweep in `<out>.partial` instead of resuming them.
     #[arg(long)]
     restart: bool,
+    /// Fly this controller instead of the built-in planner: a command line (split as a shell
+    /// does, run in the current folder) speaking the controller protocol (see the README).
+    #[arg(long, value_name = "CMD")]
+    controller: Option<String>,
 }
 
 pub fn run(a: SweepArgs) -> Result<bool, CliError> {
     use quadpulley::sweep::exec;
-    let plan = quadpulley::sweep::plan_file(&a.sweep).map_err(CliError::World)?;
+    let mut plan = quadpulley::sweep::plan_file(&a.sweep).map_err(CliError::World)?;
+    for r in &mut plan.runs {
+        super::with_controller(&mut r.world, a.controller.as_deref())?;
+    }
     let (k, n) = match (&a.shard, a.shard_from_env) {
         (Some(s), _) => parse_shard(s)?,
         (None, true) => shard_from_env()?,
@@ -63,7 +70,11 @@ pub fn run(a: SweepArgs) -> Result<bool, CliError> {
         .map_err(CliError::Io)?;
     }
     report::output::check_target(&a.out, "sweep", &[a.sweep.as_path()]).map_err(CliError::Io)?;
-    let key = format!("plan {} shard {k}/{n}", plan.hash);
+    // an external controller's runs are not the built-in planner's: another key to resume
+    let key = match &a.controller {
+        Some(c) => format!("plan {} shard {k}/{n} controller {c}", plan.hash),
+        None => format!("plan {} shard {k}/{n}", plan.hash),
+    };
     let partial = exec::open_partial(&a.out, &key, &runs, a.restart).map_err(CliError::Io)?;
     let kept: std::collections::HashSet<&str> =
         partial.done.iter().map(|s| s.id.as_str()).collect();

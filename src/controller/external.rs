@@ -74,6 +74,12 @@ impl External {
                 .filter(|p| Path::new(&world.source).is_file() && !p.as_os_str().is_empty())
                 .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
         });
+        if !dir.is_dir() {
+            return Err(format!(
+                "controller {shown}: the folder to run it in, {}, is not a folder",
+                dir.display()
+            ));
+        }
         let program = if command[0].contains('/') {
             dir.join(&command[0])
         } else {
@@ -131,6 +137,9 @@ impl External {
             "protocol": VERSION,
             "tool": "quadpulley",
             "tool_version": env!("CARGO_PKG_VERSION"),
+            // for `quadpulley model --world FILE` (the model's right-hand side, RK4 steps)
+            "tool_path": std::env::current_exe().ok(),
+            "world_file": Path::new(&world.source).is_file().then(|| std::path::absolute(&world.source).ok()).flatten(),
             "seed": world.spec.simulation.seed,
             "dt": world.spec.mpc.dt,
             "t_final": world.spec.simulation.t_final,

@@ -658,8 +658,9 @@ pub struct ControllerSpec {
     /// miss, but flown: the run no longer depends on the machine's speed).
     #[serde(default)]
     pub late: LateReply,
-    /// Where the command runs, where not the world file's folder (`--controller`: ours).
-    #[serde(skip)]
+    /// The folder the command runs in (default: the world file's; `--controller` sets the
+    /// current one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cwd: Option<std::path::PathBuf>,
 }
 

@@ -363,3 +363,49 @@ fn the_python_lqr_client_flies_paper_fig2() {
     let err = j["goal"]["final_load_error_m"].as_f64().unwrap();
     assert!(err < 0.3, "final load error {err} m");
 }
+
+#[test]
+fn a_sweep_with_an_external_controller_flies_every_run_and_records_a_crash_as_an_error_line() {
+    let dir = tmp("sweep");
+    std::fs::create_dir_all(&dir).unwrap();
+    // the built-in planner through the protocol: the four runs are flown
+    let out = dir.join("ok");
+    let o = bin()
+        .args(["sweep", "--jobs", "2", "--out"])
+        .arg(&out)
+        .arg(common::fixture("sweep-small.toml"))
+        .arg("--controller")
+        .arg(format!("{BIN} controller"))
+        .output()
+        .unwrap();
+    assert!(o.status.code().is_some_and(|c| c <= 1), "{}", stderr(&o));
+    let lines = std::fs::read_to_string(out.join("runs.jsonl")).unwrap();
+    assert_eq!(lines.lines().count(), 4, "{lines}");
+    assert!(!lines.contains("\"error\""), "{lines}");
+    // one that crashes at step 2: every run an error line, the sweep to its end
+    let s = script(
+        &dir,
+        "  if [ $n -eq 2 ]; then exit 9; fi\n  echo \"$HOVER\"",
+    );
+    let out = dir.join("crash");
+    let o = bin()
+        .args(["sweep", "--jobs", "2", "--out"])
+        .arg(&out)
+        .arg(common::fixture("sweep-small.toml"))
+        .arg("--controller")
+        .arg(format!("sh {}", s.display()))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let lines = std::fs::read_to_string(out.join("runs.jsonl")).unwrap();
+    assert_eq!(lines.lines().count(), 4, "{lines}");
+    for l in lines.lines() {
+        let v: serde_json::Value = serde_json::from_str(l).unwrap();
+        assert_eq!(v["verdict"], "error", "{l}");
+        assert!(
+            v["reasons"][0].as_str().unwrap().contains("step 2")
+                && v["reasons"][0].as_str().unwrap().contains("exit status 9"),
+            "{l}"
+        );
+    }
+}

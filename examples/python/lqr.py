@@ -65,15 +65,16 @@ def hover_input(model, x, u):
     return u
 
 
-def lqr_gain(A, B, Q, R, iterations=600):
-    # a finite-horizon Riccati recursion run long: it needs no stabilizability of the
-    # redundant cable-direction coordinate (|p| = 1), where a DARE solver would
+def riccati(A, B, Q, R, iterations=600):
+    """The LQR gain K and cost-to-go P: a finite-horizon Riccati recursion run long, which
+    needs no stabilizability of the redundant cable-direction coordinate (|p| = 1), where a
+    DARE solver would."""
     P = Q.copy()
     for _ in range(iterations):
         K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
         P = Q + A.T @ P @ (A - B @ K)
         P = 0.5 * (P + P.T)
-    return K
+    return K, P
 
 
 class Lqr(Controller):
@@ -91,13 +92,14 @@ class Lqr(Controller):
         u0 = np.array([(v["mass_quadrotor"] + v["mass_load"]) * g, 0, 0, 0,
                        -v["mass_load"] * g * v["pulley_radius"]])
         self.u_hover = hover_input(model, self.xg, u0)
-        A, B = linearize(model, self.xg, self.u_hover)
+        self.A, self.B = A, B = linearize(model, self.xg, self.u_hover)
         q = np.ones(NX)
         q[0:3], q[18] = 20.0, 20.0        # load position, cable length
         q[9:12], q[19] = 2.0, 2.0         # their rates
         q[12:18] = 0.1                    # cable and body rates
         r = np.array([0.2, 20.0, 20.0, 20.0, 50.0])
-        self.K = lqr_gain(A, B, np.diag(q), np.diag(r))
+        self.q, self.r = q, r
+        self.K, self.P = riccati(A, B, np.diag(q), np.diag(r))
         b = w["mpc"].get("bounds", {})
         names = ["thrust", "moment_x", "moment_y", "moment_z", "pulley_torque"]
         self.lo = np.array([(b.get(n) or [-np.inf, np.inf])[0] for n in names])

@@ -196,6 +196,13 @@ fn a_controller_that_sleeps_past_the_period_misses_its_deadlines_holds_its_input
         .find(|c| c["name"] == "deadline_misses")
         .expect("the check is there");
     assert_eq!(check["passed"], false);
+    assert!(
+        check["message"]
+            .as_str()
+            .unwrap()
+            .contains("controller replies over the control period 40 ms"),
+        "{check}"
+    );
     let rows = csv(&out);
     let col = |h: &str| rows[0].iter().position(|x| x == h).unwrap();
     let (f, miss) = (col("f"), col("deadline_missed"));

@@ -219,7 +219,12 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
             value: Some(n as f64),
             threshold: Some(max as f64),
             message: format!(
-                "{n} planner steps over the control period {:.0} ms (at most {max} allowed)",
+                "{n} {} over the control period {:.0} ms (at most {max} allowed)",
+                if r.controller.is_some() {
+                    "controller replies"
+                } else {
+                    "planner steps"
+                },
                 r.period_ms
             ),
         });

@@ -71,7 +71,11 @@ pub fn run_case(
     let setup_ms = setup.elapsed().as_secs_f64() * 1e3;
     let route_ms = mpc.ocp.route_report.as_ref().map(|r| r.planning_ms);
     let start = std::time::Instant::now();
-    let r = sim::run(&w, plant.as_mut(), &mut mpc);
+    let r = if w.spec.controller.is_some() {
+        sim::simulate(&w)
+    } else {
+        sim::run(&w, plant.as_mut(), &mut mpc)
+    };
     let wall = start.elapsed().as_secs_f64();
     let mut c = case_of(&w, &r, wall);
     c.setup_ms = setup_ms;

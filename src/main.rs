@@ -4,7 +4,7 @@
 
 mod cmd;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 use cmd::out::errln;
 use quadpulley::world::WorldError;
 use std::process::ExitCode;
@@ -45,6 +45,12 @@ enum Command {
     /// Serve the built-in planner over the controller protocol (JSON lines on stdin and
     /// stdout), for `--controller 'quadpulley controller'`.
     Controller(cmd::controller::ControllerArgs),
+    /// Print the JSON Schema of a world, sweep or falsification file (for editors: taplo).
+    Schema(cmd::schema::SchemaArgs),
+    /// Print the completion script of a shell (bash, zsh, fish, elvish, powershell).
+    Completions(cmd::completions::CompletionsArgs),
+    /// Print the man page (roff), e.g. `quadpulley man > quadpulley.1`.
+    Man(cmd::completions::ManArgs),
 }
 
 #[derive(Debug)]
@@ -138,6 +144,9 @@ fn dispatch(cli: Cli) -> Result<u8, CliError> {
         Command::Merge(a) => cmd::merge::run(a).map(verdict),
         Command::Check(a) => cmd::check::run(a).map(|_| 0),
         Command::Controller(a) => cmd::controller::run(a).map(|_| 0),
+        Command::Schema(a) => cmd::schema::run(a).map(|_| 0),
+        Command::Completions(a) => cmd::completions::completions(a, Cli::command()).map(|_| 0),
+        Command::Man(a) => cmd::completions::man(a, Cli::command()).map(|_| 0),
     }
 }
 

@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod check;
+pub mod completions;
 pub mod controller;
 pub mod falsify;
 pub mod margin;
@@ -11,6 +12,7 @@ pub mod model;
 pub mod out;
 pub mod plan;
 pub mod run;
+pub mod schema;
 pub mod sweep;
 
 use crate::CliError;

@@ -246,7 +246,9 @@ pub fn evaluate(world: &World, r: &RunResult) -> Vec<Check> {
 }
 
 /// What a falsification minimizes: the gate as a whole, or one of its checks.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Objective {
     /// The smallest margin of every check of the gate: negative exactly when the gate fails.

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 /// How the sweep's verdict follows from its runs.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SweepGate {
     /// `"every"` (every run must pass) or `"pass_rate"`.
@@ -23,7 +23,7 @@ impl Default for SweepGate {
 }
 
 /// Gate modes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum GateMode {
     /// Every run passes.

@@ -35,7 +35,7 @@ use std::path::{Path, PathBuf};
 pub type SweepError = WorldError;
 
 /// An inclusive range of values.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RangeSpec {
     /// First value.
@@ -47,7 +47,7 @@ pub struct RangeSpec {
 }
 
 /// A bounded normal distribution (rejection-sampled).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NormalSpec {
     /// Mean.
@@ -61,7 +61,7 @@ pub struct NormalSpec {
 }
 
 /// One varied parameter.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ParamSpec {
     /// Label in tables (default: the first path).
@@ -76,6 +76,7 @@ pub struct ParamSpec {
     pub paths: Option<Vec<String>>,
     /// Grid values.
     #[serde(default)]
+    #[schemars(with = "Option<Vec<serde_json::Value>>")]
     pub values: Option<Vec<toml::Value>>,
     /// Grid range.
     #[serde(default)]
@@ -89,7 +90,7 @@ pub struct ParamSpec {
 }
 
 /// A sweep file.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SweepFile {
     /// Sweep name.
@@ -119,7 +120,7 @@ pub struct SweepFile {
 }
 
 /// One of a sweep's `bases`: a world's path, or a table with its expected verdict.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(untagged)]
 pub enum BaseEntry {
     /// A path relative to the sweep file, or `"builtin"`.
@@ -129,7 +130,7 @@ pub enum BaseEntry {
 }
 
 /// A base world with its expected verdict.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct BaseWith {
     /// A path relative to the sweep file, or `"builtin"`.

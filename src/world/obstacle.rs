@@ -29,7 +29,7 @@ pub fn pose_of(position: [f64; 3], r: &[[f64; 3]; 3]) -> Pose {
 }
 
 /// A coordinate axis of the inertial frame.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Axis {
     /// x

@@ -13,7 +13,7 @@ use crate::model::{Input, NU, NX, Params, State, idx};
 use serde::{Deserialize, Serialize};
 
 /// Planner's vehicle parameters (paper Table 2).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct VehicleSpec {
     /// Quadrotor mass (kg).
@@ -67,7 +67,7 @@ impl VehicleSpec {
 }
 
 /// Cable-length bounds (eq. 16).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct CableSpec {
     /// Lower bound (m).
@@ -89,7 +89,7 @@ impl Default for CableSpec {
 }
 
 /// How each control step solves the NLP.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum SolverMode {
     /// Real-time iteration: one QP per control step, full step (the paper's).
@@ -99,7 +99,7 @@ pub enum SolverMode {
 }
 
 /// Which QP backend solves the multiple-shooting QP.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum QpBackend {
     /// Clarabel's sparse interior-point method (the reference).
@@ -109,7 +109,7 @@ pub enum QpBackend {
 }
 
 /// The reference input `u_des` of eq. 12.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(untagged)]
 pub enum UDesSpec {
     /// `"hover"` (the true equilibrium, default) or `"paper"` (the paper's, `M_x = 0`).
@@ -119,7 +119,7 @@ pub enum UDesSpec {
 }
 
 /// Named choices of `u_des`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum UDesName {
     /// `[(m_Q + m_L) g, -m_L r g, 0, 0, -m_L r g]`.
@@ -129,7 +129,7 @@ pub enum UDesName {
 }
 
 /// Optional input bounds `[lo, hi]` (the paper has none).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct InputBoundsSpec {
     /// Thrust (N).
@@ -172,7 +172,7 @@ impl InputBoundsSpec {
 }
 
 /// Settings of the converged-SQP mode.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ConvergedSpec {
     /// Maximum SQP iterations per control step.
@@ -191,7 +191,7 @@ impl Default for ConvergedSpec {
 }
 
 /// MPC settings (paper sec. 3 and Table 2).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct MpcSpec {
     /// Number of shooting intervals `N`.
@@ -257,7 +257,7 @@ pub struct MpcSpec {
 }
 
 /// `[mpc.robust]`: the bound on the forces the plan is made robust to.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobustSpec {
     /// Largest unknown force on the quadrotor, `|F_Q|` (N), varying in any way.
@@ -279,7 +279,7 @@ impl Default for RobustSpec {
 }
 
 /// What the planner's cost tracks.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Reference {
     /// The goal state at every node (the paper's eq. 12).
@@ -298,7 +298,7 @@ impl MpcSpec {
 }
 
 /// How the planner avoids the plates.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum ObstacleMethod {
     /// The paper's potential over the cable points (eqs. 13-15).
@@ -402,7 +402,7 @@ impl Default for MpcSpec {
 }
 
 /// A state given by its named parts.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct StateSpec {
     /// Load position (m).
@@ -466,7 +466,7 @@ fn goal_default() -> StateSpec {
 }
 
 /// One plate as written in a world file.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PlateSpec {
     /// Name used in reports.
@@ -497,7 +497,7 @@ fn default_thickness() -> f64 {
 }
 
 /// Obstacles.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct ObstaclesSpec {
     /// Rectangular plates.
@@ -505,7 +505,7 @@ pub struct ObstaclesSpec {
 }
 
 /// Which plant the closed loop runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum PlantKind {
     /// The analytic model integrated with RK4 at `step`, projected.
@@ -516,7 +516,7 @@ pub enum PlantKind {
 
 /// The plant's own parameters where they differ from the planner's `[vehicle]` (model error on
 /// purpose). Unset fields take the planner's values.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlantVehicleSpec {
     /// Quadrotor mass (kg).
@@ -577,7 +577,9 @@ fn is_zero(v: &f64) -> bool {
 }
 
 /// How the rapier plant models the cable.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema, Default,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum CableModel {
     /// A rigid link on the winch's prismatic joint (the planner's model): it can push.
@@ -595,7 +597,7 @@ impl CableModel {
 }
 
 /// A push: a constant force on one body over an interval.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PushSpec {
     /// Start (s).
@@ -614,7 +616,7 @@ fn default_push_body() -> PushBody {
 }
 
 /// Which body a push acts on.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum PushBody {
     /// The quadrotor.
@@ -624,7 +626,7 @@ pub enum PushBody {
 }
 
 /// External disturbances on the plant (the planner does not know them).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct DisturbanceSpec {
     /// Constant wind force on the quadrotor (N, inertial frame).
@@ -645,7 +647,7 @@ impl DisturbanceSpec {
 }
 
 /// Sensor noise (standard deviations, seeded) and delay of the state given to the planner.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorSpec {
     /// Load position (m).
@@ -667,7 +669,7 @@ pub struct SensorSpec {
 }
 
 /// Closed-loop simulation settings.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimulationSpec {
     /// Final time (s).
@@ -692,7 +694,7 @@ impl Default for SimulationSpec {
 }
 
 /// Pass/fail thresholds.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct GateSpec {
     /// Smallest admissible clearance (m).
@@ -733,7 +735,7 @@ impl Default for GateSpec {
 
 /// An external controller flown in the planner's place (`[controller]`): a child process that
 /// speaks the JSON-lines protocol of the controller module (README: "Your own controller").
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerSpec {
     /// The program and its arguments; run in the world file's folder, so relative paths are
@@ -758,7 +760,9 @@ fn controller_timeout() -> f64 {
 }
 
 /// What a late reply of an external controller does (`controller.late`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum LateReply {
     /// The previous input is held over the interval; the late reply is dropped.
@@ -769,7 +773,9 @@ pub enum LateReply {
 }
 
 /// The verdict a world is expected to get.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Expect {
     /// The gate must pass (the default).
@@ -787,7 +793,7 @@ impl Expect {
 }
 
 /// A world file, with every default filled in once parsed (the resolved world).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct WorldFile {
     /// Scenario name (also the default output folder).

@@ -15,7 +15,9 @@ pub const MAX_EVALS: usize = 10_000;
 pub const MAX_SHRINK: usize = 1_000;
 
 /// When the search stops.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum StopRule {
     /// At the first batch with a failing run.
@@ -26,7 +28,7 @@ pub enum StopRule {
 }
 
 /// The `[falsify]` table of a spec.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct FalsifySpec {
     /// What to falsify.

@@ -10,6 +10,38 @@
 //! clearance) -> [`report`] (report.json, CSV, plots, output folders) -> [`sweep`] (sweeps,
 //! shards, margins, falsification) -> [`bench`]; [`provenance`] (versions, stable hashes) below
 //! them all.
+//!
+//! # Running a world from Rust
+//!
+//! A world is parsed and checked by [`world::World::from_str`] (or `from_path`), flown by
+//! [`sim::simulate`] on the world's plant, and judged by [`report::build`], whose
+//! [`report::Report`] holds the verdict and every check of the gate. Units are SI, the frame
+//! is inertial with z up (the conventions of the README's *World files*).
+//!
+//! ```
+//! use quadpulley::{report, sim, world::World};
+//!
+//! // a short hover on the analytic model's plant, no obstacles
+//! let w = World::from_str(
+//!     r#"
+//!     name = "hover"
+//!     mpc.horizon = 20
+//!     goal.load_position = [0.0, 0.0, 1.0]
+//!     simulation = { t_final = 0.4, plant = "model" }
+//!     "#,
+//!     "hover.toml",
+//! )
+//! .expect("a valid world");
+//! let result = sim::simulate(&w);
+//! let rep = report::build(&w, &result);
+//! assert_eq!(rep.verdict.as_str(), "pass");
+//! for c in &rep.checks {
+//!     println!("{}: {}", c.name, if c.passed { "ok" } else { "failed" });
+//! }
+//! ```
+//!
+//! `examples/run_world.rs` does the same with a world file: `cargo run --release --example
+//! run_world -- worlds/paper-fig2.toml`.
 
 pub mod bench;
 pub mod controller;

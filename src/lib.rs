@@ -8,7 +8,7 @@
 //! constraints) -> [`solver`] (Gauss-Newton SQP, QP backends) -> [`controller`] (who flies: the
 //! built-in planner or a child process over JSON lines) -> [`sim`] (plant, closed loop,
 //! clearance) -> [`report`] (report.json, CSV, plots, output folders) -> [`sweep`] (sweeps,
-//! shards, margins, falsification) -> [`bench`]; [`provenance`] (versions, stable hashes) below
+//! shards, margins, falsification) -> [`mod@bench`]; [`provenance`] (versions, stable hashes) below
 //! them all.
 //!
 //! # Running a world from Rust

@@ -149,9 +149,9 @@ impl Ocp {
     }
 
     /// Advances the route's clock after the control step at `t` from the measured state: it
-    /// runs with the flight's while the load is less than [`PACE_SLACK_M`] behind the route's
+    /// runs with the flight's while the load is less than `PACE_SLACK_M` behind the route's
     /// pose (in progress along the route), slows linearly beyond, and stops at
-    /// [`PACE_STOP_M`], so that the reference waits for a vehicle held back (by a push, a wind,
+    /// `PACE_STOP_M`, so that the reference waits for a vehicle held back (by a push, a wind,
     /// the rows) instead of pulling it across a corner. A vehicle ahead takes back lost time.
     pub fn pace(&mut self, t: f64, x_hat: &State) {
         let Some(r) = self.route.as_ref().filter(|_| self.tracks_route) else {

@@ -21,7 +21,7 @@
 //!    search rather than a sampling planner: it is complete on its lattice, so "no route" is a
 //!    statement about the lattice, not about luck, and it is deterministic.
 //! 3. **The fine line**, where neither has a way (a gap a few centimetres taller than the
-//!    system's stack): the line on a 1 cm grid ([`LineGrid::FINE`]).
+//!    system's stack): the line on a 1 cm grid (`LineGrid::FINE`).
 //!
 //! Moving plates are taken where they are when the flight gets there at a nominal speed
 //! (2 m/s along the route); a line route is then planned again on its own clock's times. No
@@ -1091,7 +1091,7 @@ impl Route {
         }
     }
 
-    /// Progress (arc length, m) reached at time `t` of the clock ([`Self::clock_at`]), mapped
+    /// Progress (arc length, m) reached at time `t` of the clock (`Self::clock_at`), mapped
     /// back to the route's progress.
     pub fn arc_at(&self, t: f64) -> f64 {
         let sigma = self.clock_at(t);

@@ -251,7 +251,7 @@ pub struct MpcSpec {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reference: Option<Reference>,
     /// Constraints: robust margins, the clearance rows tightened along the horizon by how far a
-    /// bounded unknown force can push the flight ([`crate::ocp::robust`]). Unset: off.
+    /// bounded unknown force can push the flight (the planner's `ocp::robust`). Unset: off.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub robust: Option<RobustSpec>,
 }

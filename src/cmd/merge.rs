@@ -1,6 +1,6 @@
 //! `quadpulley merge`: shard folders of one plan into one set of outputs.
 
-use super::out::outln;
+use super::out::{GREEN, RED, outln, paint, stdout_colour};
 use crate::CliError;
 use std::path::PathBuf;
 
@@ -20,13 +20,26 @@ pub struct MergeArgs {
 
 pub fn run(a: MergeArgs) -> Result<bool, CliError> {
     let MergeArgs { dirs, out, summary } = a;
-    let ok = quadpulley::sweep::merge::merge(&dirs, &out, summary.as_deref())
+    let m = quadpulley::sweep::merge::merge(&dirs, &out, summary.as_deref())
         .map_err(CliError::Input)?;
+    let on = stdout_colour();
     outln!(
         "merged {} shard(s) into {}: gate {}",
         dirs.len(),
         out.display(),
-        if ok { "PASS" } else { "FAIL" }
+        paint(
+            &quadpulley::report::summary::gate_sentence(&m.runs, &m.gate, m.ok),
+            if m.ok { GREEN } else { RED },
+            on
+        )
     );
-    Ok(ok)
+    for (check, count) in quadpulley::report::summary::failures_by_check(&m.runs) {
+        let what = if check == "error" {
+            "broke (error)".to_string()
+        } else {
+            format!("failed {check}")
+        };
+        outln!("  {}: {count} run(s)", paint(&what, RED, on));
+    }
+    Ok(m.ok)
 }

@@ -19,10 +19,19 @@ pub struct SweepArgs {
     /// Run shard K of N (1-based), e.g. 2/4.
     #[arg(long, conflicts_with = "shard_from_env")]
     shard: Option<String>,
-    /// Take the shard from Slurm (SLURM_ARRAY_TASK_ID, _MIN, _COUNT), a Kubernetes indexed
-    /// job (JOB_COMPLETION_INDEX with QUADPULLEY_SHARDS) or GitLab (CI_NODE_INDEX, CI_NODE_TOTAL).
+    /// Take the shard from Slurm (SLURM_ARRAY_TASK_ID, _MIN, _STEP, _COUNT, or
+    /// QUADPULLEY_SHARD_BASE/_STEP), a Kubernetes indexed Job (JOB_COMPLETION_INDEX) or GitLab
+    /// (CI_NODE_INDEX, CI_NODE_TOTAL).
     #[arg(long)]
     shard_from_env: bool,
+    /// The shard count with --shard-from-env (or QUADPULLEY_SHARDS): required where the
+    /// environment cannot tell it (a resubmitted task, a listed array, a Kubernetes Job).
+    #[arg(long, value_name = "N", requires = "shard_from_env")]
+    shards: Option<usize>,
+    /// Judge the gate on this shard's runs alone and exit 1 when it fails (by default a shard
+    /// exits 0 once its runs completed, and `merge` decides the gate).
+    #[arg(long)]
+    shard_gate: bool,
     /// Also append a Markdown summary to this file (for CI pages).
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -41,20 +50,22 @@ pub fn run(a: SweepArgs) -> Result<bool, CliError> {
     for r in &mut plan.runs {
         super::with_controller(&mut r.world, a.controller.as_deref())?;
     }
-    let (k, n) = match (&a.shard, a.shard_from_env) {
-        (Some(s), _) => parse_shard(s)?,
-        (None, true) => shard_from_env()?,
-        (None, false) => (1, 1),
+    use quadpulley::sweep::shard;
+    let env = |k: &str| std::env::var(k).ok();
+    let shard = match (&a.shard, a.shard_from_env) {
+        (Some(s), _) => shard::parse(s).map_err(CliError::Input)?,
+        (None, true) => shard::from_env(&env, a.shards).map_err(CliError::Input)?,
+        (None, false) => shard::Shard::whole(),
     };
-    if k > n || k == 0 {
-        return Err(CliError::Input(format!("shard {k}/{n} does not exist")));
-    }
+    let (k, n) = (shard.k, shard.n);
     let runs = exec::shard_runs(&plan, k, n);
     if runs.is_empty() {
-        return Err(CliError::Input(format!(
-            "shard {k}/{n} of a {}-run plan has no runs",
+        // an array larger than the sweep: this shard's share is empty, and that is no error
+        errln!(
+            "{}: no runs (the plan has {} runs for {n} shards); writing an empty shard",
+            shard.describe(),
             plan.runs.len()
-        )));
+        );
     }
     if let Some(p) = &a.summary {
         // not an input (the sweep, a base world), nor inside the outputs or the unfinished folder
@@ -75,7 +86,8 @@ pub fn run(a: SweepArgs) -> Result<bool, CliError> {
         Some(c) => format!("plan {} shard {k}/{n} controller {c}", plan.hash),
         None => format!("plan {} shard {k}/{n}", plan.hash),
     };
-    let partial = exec::open_partial(&a.out, &key, &runs, a.restart).map_err(CliError::Io)?;
+    let partial = exec::open_partial(&a.out, &key, &runs, a.restart)
+        .map_err(|e| CliError::Io(format!("{e} (this process computes {})", shard.describe())))?;
     let kept: std::collections::HashSet<&str> =
         partial.done.iter().map(|s| s.id.as_str()).collect();
     let todo: Vec<&quadpulley::sweep::PlannedRun> = runs
@@ -85,13 +97,14 @@ pub fn run(a: SweepArgs) -> Result<bool, CliError> {
         .collect();
     if !partial.done.is_empty() {
         errln!(
-            "resuming {}: {} of {} runs already done",
+            "resuming {} ({}): {} of {} runs already done",
             partial.stage.path().display(),
+            shard.describe(),
             partial.done.len(),
             runs.len()
         );
     }
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let cores = shard::cpus(&env);
     let jobs = match a.jobs {
         Some(0) => return Err(CliError::Input("--jobs must be at least 1".into())),
         Some(j) => j.min(cores),
@@ -164,6 +177,7 @@ pub fn run(a: SweepArgs) -> Result<bool, CliError> {
             a.out.display()
         ))
     })?;
+    let partial_done = partial.done.len();
     let exec::Partial { stage, .. } = partial;
     stage
         .commit(&[exec::PARTIAL, exec::LOCK])
@@ -173,25 +187,41 @@ pub fn run(a: SweepArgs) -> Result<bool, CliError> {
             .map_err(|e| CliError::Io(format!("--summary {}: cannot write: {e}", p.display())))?;
     }
     let wall = start.elapsed().as_secs_f64();
+    // the rate is that of the runs run here, not of those kept from an interrupted sweep
+    let ran = summaries.len() - partial_done;
     outln!(
-        "sweep {} shard {k}/{n}: {} runs in {:.1} s ({:.2} runs/s, {jobs} jobs); outputs in {}",
+        "sweep {} {}: {ran} runs in {:.1} s ({:.2} runs/s, {jobs} jobs){}; outputs in {}",
         plan.spec.name,
-        summaries.len(),
+        shard.describe(),
         wall,
-        summaries.len() as f64 / wall,
+        ran as f64 / wall,
+        if partial_done > 0 {
+            format!("; {partial_done} kept from the interrupted sweep")
+        } else {
+            String::new()
+        },
         a.out.display()
     );
     // the gate in one sentence (how many failed, against what threshold), then the failures
     // by check and which runs failed
     let on = stdout_colour();
-    outln!(
-        "  gate {}",
-        paint(
-            &report::summary::gate_sentence(&summaries, &info.gate, ok),
-            if ok { GREEN } else { RED },
-            on
-        )
-    );
+    // a shard's share alone does not judge the plan: the merge does, unless --shard-gate
+    let judged = !shard.partial() || a.shard_gate;
+    if judged {
+        outln!(
+            "  gate {}",
+            paint(
+                &report::summary::gate_sentence(&summaries, &info.gate, ok),
+                if ok { GREEN } else { RED },
+                on
+            )
+        );
+    } else {
+        outln!(
+            "  partial: the gate is decided by merge (this shard alone: {})",
+            report::summary::gate_sentence(&summaries, &info.gate, ok)
+        );
+    }
     let by_check = report::summary::failures_by_check(&summaries);
     for (check, count) in &by_check {
         if *check == "error" {
@@ -237,7 +267,7 @@ pub fn run(a: SweepArgs) -> Result<bool, CliError> {
         outln!("    {} {}", s.id, report::summary::run_words(s));
     }
     outln!("  report: {}", a.out.join("report.html").display());
-    Ok(ok)
+    Ok(ok || !judged)
 }
 
 /// The colour of a run's verdict.
@@ -247,38 +277,4 @@ fn verdict_colour(v: &str) -> &'static str {
         "xfail" => YELLOW,
         _ => RED,
     }
-}
-
-/// Parses `K/N` (1-based).
-fn parse_shard(s: &str) -> Result<(usize, usize), CliError> {
-    let bad = || CliError::Input(format!("--shard `{s}`: expected K/N with 1 <= K <= N"));
-    let (k, n) = s.split_once('/').ok_or_else(bad)?;
-    let (k, n): (usize, usize) = (
-        k.trim().parse().map_err(|_| bad())?,
-        n.trim().parse().map_err(|_| bad())?,
-    );
-    if k == 0 || n == 0 || k > n {
-        return Err(bad());
-    }
-    Ok((k, n))
-}
-
-/// The shard from a cluster's environment.
-fn shard_from_env() -> Result<(usize, usize), CliError> {
-    let var = |k: &str| {
-        std::env::var(k)
-            .ok()
-            .and_then(|v| v.trim().parse::<usize>().ok())
-    };
-    if let (Some(id), Some(count)) = (var("SLURM_ARRAY_TASK_ID"), var("SLURM_ARRAY_TASK_COUNT")) {
-        let min = var("SLURM_ARRAY_TASK_MIN").unwrap_or(0);
-        return Ok((id - min + 1, count));
-    }
-    if let (Some(idx), Some(n)) = (var("JOB_COMPLETION_INDEX"), var("QUADPULLEY_SHARDS")) {
-        return Ok((idx + 1, n));
-    }
-    if let (Some(idx), Some(n)) = (var("CI_NODE_INDEX"), var("CI_NODE_TOTAL")) {
-        return Ok((idx, n));
-    }
-    Err(CliError::Input("--shard-from-env: found none of SLURM_ARRAY_TASK_ID + SLURM_ARRAY_TASK_COUNT, JOB_COMPLETION_INDEX + QUADPULLEY_SHARDS, CI_NODE_INDEX + CI_NODE_TOTAL".into()))
 }

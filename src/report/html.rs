@@ -772,7 +772,13 @@ pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool) -> Strin
         "<div class=\"banner {}\"><span class=\"{}\">{}</span></div>\n",
         if ok { "bp" } else { "bf" },
         if ok { "pass" } else { "fail" },
-        esc(&super::summary::gate_sentence(summaries, &info.gate, ok))
+        esc(&(if info.shard[1] > 1 {
+            "partial: the gate is decided by merge; this shard alone: "
+        } else {
+            ""
+        }
+        .to_string()
+            + &super::summary::gate_sentence(summaries, &info.gate, ok)))
     );
     b += &format!(
         "<p>Gate: {}; an expected failure (a world with <code>expect = \"fail\"</code> that failed) counts as meeting its expectation. Plan {}, master seed {}, shard {} of {}.</p>\n",

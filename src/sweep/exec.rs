@@ -409,7 +409,17 @@ fn markdown(info: &ShardInfo, summaries: &[RunSummary], ok: bool) -> String {
     let mut s = format!(
         "## quadpulley sweep `{}`: {}\n\n{}; plan `{}`, seed {}.\n\n",
         info.sweep,
-        if ok { "PASS" } else { "FAIL" },
+        // a shard's share alone does not judge the plan
+        if info.shard[1] > 1 {
+            format!(
+                "shard {}/{}, partial: the gate is decided by merge",
+                info.shard[0], info.shard[1]
+            )
+        } else if ok {
+            "PASS".into()
+        } else {
+            "FAIL".into()
+        },
         crate::report::summary::gate_sentence(summaries, &info.gate, ok),
         info.plan_hash,
         info.seed

@@ -17,8 +17,8 @@ use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 /// Reads, checks and merges shard folders into `out` (a folder of its own, checked before any
-/// work, see [`check_target`]); returns the gate's verdict.
-pub fn merge(dirs: &[PathBuf], out: &Path, summary_md: Option<&Path>) -> Result<bool, String> {
+/// work, see [`check_target`]); returns the gate's verdict and the merged runs (plan order).
+pub fn merge(dirs: &[PathBuf], out: &Path, summary_md: Option<&Path>) -> Result<Merged, String> {
     if dirs.is_empty() {
         return Err("merge needs at least one shard folder".into());
     }
@@ -75,8 +75,24 @@ pub fn merge(dirs: &[PathBuf], out: &Path, summary_md: Option<&Path>) -> Result<
     let plan = &infos[0];
     let mut by_id: HashMap<&str, (&RunSummary, &PathBuf)> = HashMap::new();
     for (s, d) in &runs {
-        if by_id.insert(s.id.as_str(), (s, d)).is_some() {
-            return Err(format!("run {} is in more than one shard", s.id));
+        if let Some((_, first)) = by_id.insert(s.id.as_str(), (s, d)) {
+            let shard_of = |dir: &Path| {
+                infos
+                    .iter()
+                    .zip(dirs)
+                    .find(|(_, x)| x.as_path() == dir)
+                    .map_or(String::new(), |(i, _)| {
+                        format!("{}/{}", i.shard[0], i.shard[1])
+                    })
+            };
+            return Err(format!(
+                "run {} is in more than one shard: {} (shard {}) and {} (shard {}); shards of one plan must share one shard count",
+                s.id,
+                first.display(),
+                shard_of(first),
+                d.display(),
+                shard_of(d)
+            ));
         }
     }
     let missing: Vec<&String> = plan
@@ -135,7 +151,21 @@ pub fn merge(dirs: &[PathBuf], out: &Path, summary_md: Option<&Path>) -> Result<
         super::exec::write_markdown(p, &info, &merged)
             .map_err(|e| format!("--summary {}: cannot write: {e}", p.display()))?;
     }
-    Ok(ok)
+    Ok(Merged {
+        ok,
+        runs: merged,
+        gate: info.gate,
+    })
+}
+
+/// What a merge decided.
+pub struct Merged {
+    /// Whether the gate passed.
+    pub ok: bool,
+    /// The runs, in plan order.
+    pub runs: Vec<RunSummary>,
+    /// The sweep's gate.
+    pub gate: super::SweepGate,
 }
 
 /// Whether `id` has the form of a run ID: 16 lowercase hex digits (so a plain file name).

@@ -22,6 +22,7 @@ pub mod exec;
 pub mod falsify;
 pub mod margin;
 pub mod merge;
+pub mod shard;
 
 pub use crate::report::summary::{GateMode, SweepGate};
 use crate::sim::disturbance::stream_seed;

@@ -190,7 +190,7 @@ pub fn run(a: SweepArgs) -> Result<bool, CliError> {
     // the rate is that of the runs run here, not of those kept from an interrupted sweep
     let ran = summaries.len() - partial_done;
     outln!(
-        "sweep {} {}: {ran} runs in {:.1} s ({:.2} runs/s, {jobs} jobs){}; outputs in {}",
+        "sweep {}, {}: {ran} runs in {:.1} s ({:.2} runs/s, {jobs} jobs){}; outputs in {}",
         plan.spec.name,
         shard.describe(),
         wall,

@@ -24,7 +24,7 @@ impl Shard {
         Shard {
             k: 1,
             n: 1,
-            from: "no --shard".into(),
+            from: String::new(),
         }
     }
 
@@ -35,6 +35,9 @@ impl Shard {
 
     /// "shard 2/3 (from ...)".
     pub fn describe(&self) -> String {
+        if self.from.is_empty() {
+            return "the whole plan".into();
+        }
         format!("shard {}/{} (from {})", self.k, self.n, self.from)
     }
 }
@@ -405,6 +408,7 @@ mod tests {
             "shard 2/3 (from CI_NODE_INDEX=2, CI_NODE_TOTAL=3)"
         );
         assert!(gl("0", "3").is_err() && gl("4", "3").is_err());
+        assert_eq!(Shard::whole().describe(), "the whole plan");
         let both = env(&[
             ("CI_NODE_INDEX", "1"),
             ("CI_NODE_TOTAL", "2"),

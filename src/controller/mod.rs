@@ -217,27 +217,3 @@ impl Controller for NotStarted {
         &[]
     }
 }
-
-/// A step's info for a controller that reports no solver: status ok, no iterations, the
-/// measured time `time_ms`.
-pub fn plain_info(time_ms: f64) -> StepInfo {
-    StepInfo {
-        status: StepStatus::Ok,
-        qp_status: crate::solver::qp::QpStatus::Solved,
-        model_error: None,
-        sqp_iterations: 0,
-        qp_iterations: 0,
-        qp_failures: 0,
-        qp_cold_restarts: 0,
-        time_ms,
-        linearize_ms: 0.0,
-        qp_ms: 0.0,
-        preparation_ms: 0.0,
-        feedback_ms: 0.0,
-        cost: f64::NAN,
-        max_gap: f64::NAN,
-        max_slack: 0.0,
-        shift_held: false,
-        max_backoff: 0.0,
-    }
-}

@@ -86,7 +86,7 @@ pub struct SolverReport {
 impl SolverReport {
     /// The step's info with the measured reply time `time_ms`.
     pub fn info(&self, time_ms: f64) -> StepInfo {
-        let mut i = super::plain_info(time_ms);
+        let mut i = crate::solver::StepInfo::ok(time_ms);
         i.status = self.status.unwrap_or(StepStatus::Ok);
         i.qp_status = self.qp_status.unwrap_or(QpStatus::Solved);
         i.sqp_iterations = self.counts[0] as usize;

@@ -116,6 +116,32 @@ pub struct StepInfo {
     pub max_backoff: f64,
 }
 
+impl StepInfo {
+    /// A step that went well and took `time_ms`: no iterations, no failure (the start of every
+    /// step's info, and the info of a controller that reports no solver).
+    pub fn ok(time_ms: f64) -> Self {
+        StepInfo {
+            status: StepStatus::Ok,
+            qp_status: QpStatus::Solved,
+            model_error: None,
+            sqp_iterations: 0,
+            qp_iterations: 0,
+            qp_failures: 0,
+            qp_cold_restarts: 0,
+            time_ms,
+            linearize_ms: 0.0,
+            qp_ms: 0.0,
+            preparation_ms: 0.0,
+            feedback_ms: 0.0,
+            cost: f64::NAN,
+            max_gap: f64::NAN,
+            max_slack: 0.0,
+            shift_held: false,
+            max_backoff: 0.0,
+        }
+    }
+}
+
 /// All buffers of the SQP, allocated once.
 pub struct Workspace {
     /// Plan states `x_0..x_N`.
@@ -217,25 +243,7 @@ impl Mpc {
     /// ready for the next step.
     pub fn step(&mut self, t: f64, x_hat: &State) -> (Input, StepInfo) {
         let start = Instant::now();
-        let mut info = StepInfo {
-            status: StepStatus::Ok,
-            qp_status: QpStatus::Solved,
-            model_error: None,
-            sqp_iterations: 0,
-            qp_iterations: 0,
-            qp_failures: 0,
-            qp_cold_restarts: 0,
-            time_ms: 0.0,
-            linearize_ms: 0.0,
-            qp_ms: 0.0,
-            preparation_ms: 0.0,
-            feedback_ms: 0.0,
-            cost: f64::NAN,
-            max_gap: f64::NAN,
-            max_slack: 0.0,
-            shift_held: false,
-            max_backoff: 0.0,
-        };
+        let mut info = StepInfo::ok(0.0);
         match self.settings.mode {
             SolverMode::Rti if self.settings.converge_first_step && !self.started => {
                 self.converged(t, x_hat, &mut info)

@@ -10,6 +10,7 @@
 //! compared bit for bit with the in-process one.
 
 pub mod external;
+pub mod lag;
 pub mod protocol;
 pub mod server;
 
@@ -83,6 +84,7 @@ pub struct Builtin<'a> {
     /// The MPC.
     pub mpc: &'a mut Mpc,
     estimator: Option<Offset>,
+    motors: Option<lag::MotorLag>,
     broken_run: usize,
 }
 
@@ -90,9 +92,15 @@ impl<'a> Builtin<'a> {
     /// The planner `mpc` of `world`, whose plant steps `h` (s; the sensor's delay unit).
     pub fn new(world: &World, mpc: &'a mut Mpc, h: f64) -> Self {
         let estimator = estimator(world, mpc, h);
+        let m = &world.spec.mpc;
+        let motors = m.motor_time_constant_s.filter(|&tau| tau > 0.0).map(|tau| {
+            let o = &mpc.ocp;
+            lag::MotorLag::new(tau, m.dt, &o.u_des, &o.input_lo, &o.input_hi)
+        });
         Builtin {
             mpc,
             estimator,
+            motors,
             broken_run: 0,
         }
     }
@@ -133,8 +141,14 @@ impl Controller for Builtin<'_> {
             self.broken_run = 0;
             u
         };
+        // lagging motors: the command whose delivered mean is the plan's input; the
+        // estimator is told what is delivered
+        let (u, delivered) = match self.motors.as_mut() {
+            Some(m) => m.command(&u),
+            None => (u, u),
+        };
         if let Some(e) = self.estimator.as_mut() {
-            e.estimator.push_input(&u);
+            e.estimator.push_input(&delivered);
         }
         Ok(Reply {
             u,

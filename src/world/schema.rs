@@ -254,6 +254,12 @@ pub struct MpcSpec {
     /// bounded unknown force can push the flight (`src/ocp/robust.rs`). Unset: off.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub robust: Option<RobustSpec>,
+    /// The time constant of the vehicle's motors (s) that the planner compensates
+    /// (`src/controller/lag.rs`): each command is the one whose delivered mean over the control
+    /// period is the plan's input. Unset or 0: the inputs are taken as applied at once (the
+    /// paper's model).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub motor_time_constant_s: Option<f64>,
 }
 
 /// `[mpc.robust]`: the bound on the forces the plan is made robust to.
@@ -397,6 +403,7 @@ impl Default for MpcSpec {
             reference: None,
             disturbance_estimation: None,
             robust: None,
+            motor_time_constant_s: None,
         }
     }
 }

@@ -312,6 +312,9 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
         positive("mpc.robust.max_backoff_m", r.max_backoff_m)?;
         within("mpc.robust.max_backoff_m", r.max_backoff_m, 0.0, 1.0, " m")?;
     }
+    if let Some(tau) = m.motor_time_constant_s {
+        within("mpc.motor_time_constant_s", tau, 0.0, limits::DT_S[1], " s")?;
+    }
     if let Some(t) = m.bounds.tilt_rad
         && !(t > 0.0 && t < std::f64::consts::FRAC_PI_2)
     {

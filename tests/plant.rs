@@ -245,7 +245,10 @@ fn plant_options_are_checked_with_the_field_named() {
             "must be a number in [0, 10] s",
         ),
         ("plant_vehicle.cable=\"chain\"", "rope"),
-        ("mpc.motor_time_constant_s=-0.01", "mpc.motor_time_constant_s"),
+        (
+            "mpc.motor_time_constant_s=-0.01",
+            "mpc.motor_time_constant_s",
+        ),
         (
             "plant_vehicle.drag_load_linear_ns_per_m=\"x\"",
             "must be a number",

@@ -311,6 +311,15 @@ fn the_planner_that_flew_is_named_on_the_terminal_the_page_and_in_report_json() 
             &["--set", "mpc.obstacle_method=constraints"][..],
             "ours (constraints on the true shapes), riccati QP, rti",
         ),
+        (
+            &[
+                "--set",
+                "mpc.obstacle_method=constraints",
+                "--set",
+                "mpc.motor_time_constant_s=0.025",
+            ][..],
+            "ours (constraints on the true shapes), riccati QP, rti, motor lag 25.0 ms compensated",
+        ),
     ] {
         let out = root.join(seen.len().to_string());
         let o = bin()

@@ -615,7 +615,11 @@ pub fn planner_label(world: &World) -> String {
         SolverMode::Rti => "rti",
         SolverMode::Converged => "converged SQP",
     };
-    format!("{method}, {qp} QP, {mode}")
+    let mut label = format!("{method}, {qp} QP, {mode}");
+    if let Some(tau) = m.motor_time_constant_s.filter(|&t| t > 0.0) {
+        label += &format!(", motor lag {:.1} ms compensated", tau * 1e3);
+    }
+    label
 }
 
 /// Who flew the run: the external controller (its command, name and version), or the

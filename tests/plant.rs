@@ -271,18 +271,19 @@ fn plant_options_are_checked_with_the_field_named() {
 }
 
 /// `mpc.motor_time_constant_s`: the planner that sends the command whose delivered mean is its
-/// input passes the realistic world (X500 motors, 25 ms) that it fails without it.
+/// input passes the realistic world (X500 motors, 25 ms; the world compensates 18 ms) that it
+/// fails without it.
 #[test]
 fn the_planner_that_compensates_the_motors_lag_passes_the_realistic_world() {
-    let run = |tau: &str| {
-        let dir = tmp(&format!("lag-{tau}"));
+    let run = |sets: &[&str]| {
+        let dir = tmp(&format!("lag-{}", sets.len()));
         let o = bin()
             .arg("run")
             .arg(worlds("realistic-fig2.toml"))
             .args(["--out"])
             .arg(&dir)
             .args(["-q", "--set", "mpc.obstacle_method=constraints"])
-            .args(["--set", &format!("mpc.motor_time_constant_s={tau}")])
+            .args(sets)
             .output()
             .unwrap();
         let rep: serde_json::Value =
@@ -290,12 +291,16 @@ fn the_planner_that_compensates_the_motors_lag_passes_the_realistic_world() {
         let _ = std::fs::remove_dir_all(&dir);
         (o.status.code(), rep)
     };
-    let (code, rep) = run("0.025");
+    let (code, rep) = run(&[]);
     let clearance = rep["clearance"]["min_m"].as_f64().unwrap();
     assert_eq!(code, Some(0), "compensated: {}", rep["verdict"]);
     // the margin (20 mm) less 2 mm holds on the flown trajectory
     assert!(clearance >= 0.018, "compensated: {clearance} m");
-    assert_eq!(rep["world"]["mpc"]["motor_time_constant_s"], 0.025);
-    let (code, rep) = run("0.0");
+    assert_eq!(rep["world"]["mpc"]["motor_time_constant_s"], 0.018);
+    assert_eq!(
+        rep["world"]["plant_vehicle"]["motor_time_constant_s"],
+        0.025
+    );
+    let (code, rep) = run(&["--set", "mpc.motor_time_constant_s=0.0"]);
     assert_eq!(code, Some(1), "uncompensated passes: {}", rep["verdict"]);
 }

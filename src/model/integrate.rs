@@ -174,6 +174,16 @@ mod tests {
         });
     }
 
+    #[test]
+    fn sensitivities_match_finite_differences_with_an_attachment_offset() {
+        // the tension's moment couples the body rates to the whole translational solution
+        check_sensitivities(&Params {
+            force_load: [-0.3, 0.2, -0.6],
+            attachment_offset: [0.02, -0.01, -0.05],
+            ..Params::paper()
+        });
+    }
+
     fn check_sensitivities(prm: &Params) {
         let prm = prm.clone();
         let x = test_state();

@@ -43,6 +43,13 @@
 //! ```
 //! Zero forces (the default) leave every number as it was: the force terms are skipped.
 //!
+//! # Attachment offset
+//! With `Params::attachment_offset = d` (body frame; `mpc.attachment_offset`) the cable hangs
+//! from `x_A = x_Q + R d`, the state's `p` and `L` are measured from `x_A`, and the tension's
+//! moment `d x (T R^T p)` turns the body: the accelerations are then solved again exactly (the
+//! private `offset_terms`: one linear equation in the tension; checked by the energy balance in
+//! the tests). The plates' rows still place the box at `x_A` (5 cm off for a 5 cm offset).
+//!
 //! The model is singular at pitch = ±90° (Euler rates) and at `L <= 0` (eq. 4); both are
 //! reported as a [`ModelError`], never as a NaN.
 
@@ -173,6 +180,10 @@ pub struct Params {
     /// Constant external force on the load (N, I); a load-mass error `dm` is `-dm g e3`.
     #[serde(skip_serializing_if = "is_zero3")]
     pub force_load: [f64; 3],
+    /// Where the cable is attached, from the centre of mass (m, body frame; the planner's
+    /// `mpc.attachment_offset`). Zero by default (the paper's: at the centre of mass).
+    #[serde(skip_serializing_if = "is_zero3")]
+    pub attachment_offset: [f64; 3],
 }
 
 fn is_zero3(v: &[f64; 3]) -> bool {
@@ -191,6 +202,7 @@ impl Params {
             g: 9.81,
             force_quad: [0.0; 3],
             force_load: [0.0; 3],
+            attachment_offset: [0.0; 3],
         }
     }
 
@@ -330,16 +342,6 @@ pub fn dynamics_into<T: Scalar>(
         (-pxf[2] - w[2] * l_dot * (2.0 * prm.m_q)) / den_w,
     ];
 
-    // eq. 5, diagonal I_Q
-    let [ix, iy, iz] = prm.inertia;
-    let iom = [om[0] * ix, om[1] * iy, om[2] * iz];
-    let gyro = cross(&om, &iom);
-    let om_dot = [
-        (u[1] - tau - gyro[0]) / ix,
-        (u[2] - gyro[1]) / iy,
-        (u[3] - gyro[2]) / iz,
-    ];
-
     // eq. 6 by block elimination
     let m_t = prm.m_q + prm.m_l;
     let mut s = dot(&p, &thrust) - l * dot(&p_dot, &p_dot) * prm.m_q;
@@ -366,6 +368,20 @@ pub fn dynamics_into<T: Scalar>(
         }
     }
 
+    // eq. 5, diagonal I_Q
+    let [ix, iy, iz] = prm.inertia;
+    let iom = [om[0] * ix, om[1] * iy, om[2] * iz];
+    let gyro = cross(&om, &iom);
+    let mut om_dot = [
+        (u[1] - tau - gyro[0]) / ix,
+        (u[2] - gyro[1]) / iy,
+        (u[3] - gyro[2]) / iz,
+    ];
+    let (mut w_dot, mut l_ddot) = (w_dot, l_ddot);
+    if !is_zero3(&prm.attachment_offset) {
+        offset_terms(prm, x, u, &mut a, &mut w_dot, &mut om_dot, &mut l_ddot);
+    }
+
     // Euler rates, Phi' = W^-1 Omega
     let phi_dot = [
         om[0] + (om[1] * sr + om[2] * cr) * tp,
@@ -382,6 +398,86 @@ pub fn dynamics_into<T: Scalar>(
     out[18] = l_dot;
     out[19] = l_ddot;
     Ok(())
+}
+
+/// The cable attached at `d` (body) off the centre of mass: the accelerations of eqs. 4-6 again,
+/// exactly, with the tension's moment on the body and the attachment point's own acceleration.
+///
+/// With the tension `T`, `q = R^T p` and `e = R (Omega' x d + Omega x (Omega x d))` (the
+/// attachment point's acceleration relative to the centre of mass):
+/// ```text
+/// m_L a_L = -T p + F_L - m_L g e3        m_Q a_Q = f R e3 + T p + F_Q - m_Q g e3
+/// I_Q Omega' = M - tau e_p - Omega x I_Q Omega + d x (T q)       I_p / r L'' = tau + r T
+/// a_L = a_Q + e + L'' p + 2 Ldot p' + L p''            (x_L = x_Q + R d + L p)
+/// ```
+/// Along `p` the last line is one linear equation in `T` (`p . p'' = -|p'|^2`):
+/// `T (r^2 / I_p + 1 / m_L + 1 / m_Q + k) = p . (F_L / m_L - (f R e3 + F_Q) / m_Q) + L |p'|^2
+/// - r tau / I_p - (d x q) . Omega'_0 - q . (Omega x (Omega x d))`, with `Omega'_0` the rates'
+/// acceleration without the tension and `k = (d x q)^T I_Q^-1 (d x q)`; across `p` it gives
+/// `L omega' = p x (a_L - a_Q - e) - 2 Ldot omega`. With `d = 0` this is the block elimination
+/// of [`dynamics`] (a test holds them to 1e-12).
+fn offset_terms<T: Scalar>(
+    prm: &Params,
+    x: &State<T>,
+    u: &Input<T>,
+    a: &mut [T; 3],
+    w_dot: &mut [T; 3],
+    om_dot: &mut [T; 3],
+    l_ddot: &mut T,
+) {
+    let p = v3(x, idx::P);
+    let phi = v3(x, idx::PHI);
+    let w = v3(x, idx::OMEGA);
+    let om = v3(x, idx::BODY_RATES);
+    let (l, l_dot, f, tau) = (x[idx::L], x[idx::L_DOT], u[0], u[4]);
+    let d = prm.attachment_offset;
+    let (fq, fl) = (prm.force_quad, prm.force_load);
+    let (sr, cr) = phi[0].sin_cos();
+    let (sp, cp) = phi[1].sin_cos();
+    let (sy, cy) = phi[2].sin_cos();
+    let col = [
+        [cy * cp, sy * cp, sp * -1.0],
+        [cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr],
+        body_z(&phi),
+    ];
+    let to_i = |b: &[T; 3]| -> [T; 3] {
+        std::array::from_fn(|i| col[0][i] * b[0] + col[1][i] * b[1] + col[2][i] * b[2])
+    };
+    let q = [dot(&col[0], &p), dot(&col[1], &p), dot(&col[2], &p)];
+    let dq = [
+        q[2] * d[1] - q[1] * d[2],
+        q[0] * d[2] - q[2] * d[0],
+        q[1] * d[0] - q[0] * d[1],
+    ];
+    // an f64 as the scalar (no derivative)
+    let c = |v: f64| om[0] * 0.0 + v;
+    let inv_i = prm.inertia.map(|v| 1.0 / v);
+    let k_dir = [dq[0] * inv_i[0], dq[1] * inv_i[1], dq[2] * inv_i[2]];
+    let kappa = dot(&dq, &k_dir);
+    let dv = d.map(c);
+    let om_d = cross(&om, &dv);
+    let om_om_d = cross(&om, &om_d);
+    let thrust = to_i(&[c(0.0), c(0.0), f]);
+    let fq_t: [T; 3] = std::array::from_fn(|i| thrust[i] + fq[i]);
+    let p_dot = cross(&w, &p);
+    let (ml, mq) = (prm.m_l, prm.m_q);
+    let rhs = dot(&p, &fl.map(|v| c(v / ml))) - dot(&p, &fq_t) / mq + l * dot(&p_dot, &p_dot)
+        - tau * (prm.r / prm.i_p)
+        - dot(&dq, om_dot)
+        - dot(&q, &om_om_d);
+    let t = rhs / (kappa + prm.r * prm.r / prm.i_p + 1.0 / ml + 1.0 / mq);
+    *om_dot = std::array::from_fn(|i| om_dot[i] + k_dir[i] * t);
+    *l_ddot = (tau + t * prm.r) * (prm.r / prm.i_p);
+    *a = std::array::from_fn(|i| (p[i] * t * -1.0 + fl[i]) / ml);
+    a[2] = a[2] - prm.g;
+    let a_q: [T; 3] = std::array::from_fn(|i| (fq_t[i] + p[i] * t) / mq);
+    let e_b: [T; 3] = std::array::from_fn(|i| cross(om_dot, &dv)[i] + om_om_d[i]);
+    let e = to_i(&e_b);
+    // a_L - a_Q - e, with the gravity of both cancelling
+    let rel: [T; 3] =
+        std::array::from_fn(|i| a[i] + if i == 2 { prm.g } else { 0.0 } - a_q[i] - e[i]);
+    let pr = cross(&p, &rel);
+    *w_dot = std::array::from_fn(|i| (pr[i] - w[i] * l_dot * 2.0) / l);
 }
 
 /// Total mechanical energy of the model: kinetic energy of load, quadrotor (translation and
@@ -426,6 +522,94 @@ pub fn hanging_state(x_l: [f64; 3], l: f64) -> State {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn offset_state() -> State {
+        let mut x = hanging_state([0.3, -0.2, 1.1], 0.6);
+        let p: [f64; 3] = [0.2, -0.1, -0.97];
+        let n = dot(&p, &p).sqrt();
+        for i in 0..3 {
+            x[idx::P + i] = p[i] / n;
+        }
+        x[6..18].copy_from_slice(&[
+            0.1, -0.2, 0.05, 0.3, 0.2, -0.1, 0.4, -0.3, 0.2, 0.9, -0.7, 0.4,
+        ]);
+        x[idx::L_DOT] = -0.15;
+        project(&mut x);
+        x
+    }
+
+    #[test]
+    fn the_offset_equations_with_no_offset_are_the_block_elimination() {
+        let prm = Params {
+            force_quad: [0.4, -0.3, 0.2],
+            force_load: [-0.1, 0.2, -0.3],
+            ..Params::paper()
+        };
+        let (x, u) = (offset_state(), [21.0, 0.05, -0.02, 0.01, -0.04]);
+        let xd = dynamics(&prm, &x, &u).unwrap();
+        let (mut a, mut w_dot, mut l_ddot) = ([0.0; 3], [0.0; 3], 0.0);
+        let mut om_dot = [xd[15], xd[16], xd[17]];
+        offset_terms(&prm, &x, &u, &mut a, &mut w_dot, &mut om_dot, &mut l_ddot);
+        for (got, want) in a
+            .iter()
+            .chain(&w_dot)
+            .chain(&om_dot)
+            .chain([&l_ddot])
+            .zip(xd[9..18].iter().chain([&xd[19]]))
+        {
+            assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+        }
+    }
+
+    /// The energy with the cable attached at `d`: the centre of mass at `x_L - L p - R d`.
+    fn energy_offset(prm: &Params, x: &State) -> f64 {
+        let d = prm.attachment_offset;
+        let r = rotation(&v3(x, idx::PHI));
+        let rot = |b: &[f64; 3]| -> [f64; 3] { std::array::from_fn(|i| dot(&r[i], b)) };
+        let om = v3(x, idx::BODY_RATES);
+        let (rd, rwd) = (rot(&d), rot(&cross(&om, &d)));
+        let (xq, vq) = (quadrotor_position(x), quadrotor_velocity(x));
+        let xq: [f64; 3] = std::array::from_fn(|i| xq[i] - rd[i]);
+        let vq: [f64; 3] = std::array::from_fn(|i| vq[i] - rwd[i]);
+        let v_l = v3(x, idx::V_L);
+        let [ix, iy, iz] = prm.inertia;
+        let l_dot = x[idx::L_DOT];
+        0.5 * prm.m_l * dot(&v_l, &v_l)
+            + 0.5 * prm.m_q * dot(&vq, &vq)
+            + 0.5 * (ix * om[0] * om[0] + iy * om[1] * om[1] + iz * om[2] * om[2])
+            + 0.5 * prm.i_p / (prm.r * prm.r) * l_dot * l_dot
+            + prm.g * (prm.m_l * x[2] + prm.m_q * xq[2])
+    }
+
+    #[test]
+    fn with_an_attachment_offset_the_energy_changes_by_the_inputs_power() {
+        // the constraint forces (tension, the joint) do no work: dE/dt is the power of thrust,
+        // moments and pulley torque alone, so every coupling term of the offset must be right
+        let prm = Params {
+            attachment_offset: [0.03, -0.02, -0.06],
+            ..Params::paper()
+        };
+        let (x, u) = (offset_state(), [21.0, 0.05, -0.02, 0.01, -0.04]);
+        let xd = dynamics(&prm, &x, &u).unwrap();
+        let h = 1e-6;
+        let at = |s: f64| -> State { std::array::from_fn(|i| x[i] + s * xd[i]) };
+        let de = (energy_offset(&prm, &at(h)) - energy_offset(&prm, &at(-h))) / (2.0 * h);
+        // the thrust's power on the centre of mass's velocity
+        let r = rotation(&v3(&x, idx::PHI));
+        let om = v3(&x, idx::BODY_RATES);
+        let rwd: [f64; 3] =
+            std::array::from_fn(|i| dot(&r[i], &cross(&om, &prm.attachment_offset)));
+        let zb = body_z(&v3(&x, idx::PHI));
+        let power = input_power(&prm, &x, &u) - u[0] * dot(&zb, &rwd);
+        assert!((de - power).abs() < 1e-6, "dE/dt {de} vs power {power}");
+        // and the offset matters: the paper's equations at the same state break the balance
+        let mut zero = prm.clone();
+        zero.attachment_offset = [0.0; 3];
+        let xd0 = dynamics(&zero, &x, &u).unwrap();
+        let at0 = |s: f64| -> State { std::array::from_fn(|i| x[i] + s * xd0[i]) };
+        let de0 = (energy_offset(&prm, &at0(h)) - energy_offset(&prm, &at0(-h))) / (2.0 * h);
+        assert!((de0 - power).abs() > 1e-3, "{de0} vs {power}");
+    }
 
     #[test]
     fn hover_is_equilibrium() {

@@ -169,12 +169,16 @@ impl World {
 
     /// Planner parameters.
     pub fn params(&self) -> Params {
-        self.spec.vehicle.params()
+        let mut p = self.spec.vehicle.params();
+        p.attachment_offset = self.spec.mpc.attachment_offset.unwrap_or_default();
+        p
     }
 
     /// The plant's parameters: the planner's, with `[plant_vehicle]` applied.
     pub fn plant_params(&self) -> Params {
         let mut p = self.params();
+        // the rapier plant attaches the cable itself (plant_vehicle.attachment_offset)
+        p.attachment_offset = [0.0; 3];
         let o = &self.spec.plant_vehicle;
         p.m_q = o.mass_quadrotor.unwrap_or(p.m_q);
         p.m_l = o.mass_load.unwrap_or(p.m_l);

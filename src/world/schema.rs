@@ -62,6 +62,7 @@ impl VehicleSpec {
             g: self.gravity,
             force_quad: [0.0; 3],
             force_load: [0.0; 3],
+            attachment_offset: [0.0; 3],
         }
     }
 }
@@ -260,6 +261,11 @@ pub struct MpcSpec {
     /// paper's model).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub motor_time_constant_s: Option<f64>,
+    /// Where the planner's model attaches the cable, from the quadrotor's centre of mass (m,
+    /// body frame): the tension's moment about the centre of mass enters eq. 5
+    /// (`src/model/mod.rs`). Unset: at the centre of mass (the paper's model).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub attachment_offset: Option<[f64; 3]>,
 }
 
 /// `[mpc.robust]`: the bound on the forces the plan is made robust to.
@@ -404,6 +410,7 @@ impl Default for MpcSpec {
             disturbance_estimation: None,
             robust: None,
             motor_time_constant_s: None,
+            attachment_offset: None,
         }
     }
 }

@@ -312,6 +312,11 @@ pub(super) fn validate(w: &WorldFile) -> Result<(), Invalid> {
         positive("mpc.robust.max_backoff_m", r.max_backoff_m)?;
         within("mpc.robust.max_backoff_m", r.max_backoff_m, 0.0, 1.0, " m")?;
     }
+    if let Some(d) = m.attachment_offset {
+        for v in d {
+            within("mpc.attachment_offset", v, -1.0, 1.0, " m (each component)")?;
+        }
+    }
     if let Some(tau) = m.motor_time_constant_s {
         within("mpc.motor_time_constant_s", tau, 0.0, limits::DT_S[1], " s")?;
     }

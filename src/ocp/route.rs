@@ -290,6 +290,8 @@ struct Shapes<'a> {
     /// Every body's horizontal half extents grown by this (m): the fine line's way of covering
     /// the motion between its samples without a vertical pad.
     pad_xy: f64,
+    /// The box's centre from the cable's top end (m): `-mpc.attachment_offset` (level).
+    box_from_top: [f64; 3],
 }
 
 impl Shapes<'_> {
@@ -315,7 +317,13 @@ impl Shapes<'_> {
         let cable =
             aabb_distance(&[x, y, z + 0.5 * l], &[d, d, 0.5 * l], &c, &h) - self.cable_radius;
         let bh = self.body_half;
-        let bx = aabb_distance(&[x, y, z + l], &[bh[0] + d, bh[1] + d, bh[2]], &c, &h);
+        let o = self.box_from_top;
+        let bx = aabb_distance(
+            &[x + o[0], y + o[1], z + l + o[2]],
+            &[bh[0] + d, bh[1] + d, bh[2]],
+            &c,
+            &h,
+        );
         ball.min(cable).min(bx)
     }
 }
@@ -650,6 +658,7 @@ impl Route {
             cable_radius: w.spec.cable.radius,
             clearance,
             pad_xy: 0.0,
+            box_from_top: w.params().attachment_offset.map(|v| -v),
         };
         let mut report = RouteReport {
             found: false,
@@ -1164,6 +1173,7 @@ mod tests {
             load_radius: 0.05,
             cable_radius: w.spec.cable.radius,
             clearance: 0.02,
+            box_from_top: [0.0; 3],
             pad_xy: 0.0,
         }
     }

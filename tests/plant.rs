@@ -304,3 +304,43 @@ fn the_planner_that_compensates_the_motors_lag_passes_the_realistic_world() {
     let (code, rep) = run(&["--set", "mpc.motor_time_constant_s=0.0"]);
     assert_eq!(code, Some(1), "uncompensated passes: {}", rep["verdict"]);
 }
+
+/// `mpc.attachment_offset`: a planner whose model hangs the cable where the plant does (5 cm
+/// below the centre of mass) predicts the rapier plant's next step far better and reaches the
+/// goal, where the paper's model, with the cable at the centre of mass, misses it.
+#[test]
+fn the_planner_that_knows_the_attachment_offset_predicts_the_plant_and_reaches_the_goal() {
+    let run = |sets: &[&str]| {
+        let dir = tmp(&format!("offset-{}", sets.len()));
+        let o = bin()
+            .arg("run")
+            .arg(worlds("paper-fig2.toml"))
+            .args(["--out"])
+            .arg(&dir)
+            .args(["-q", "--set", "mpc.obstacle_method=constraints"])
+            .args(["--set", "plant_vehicle.attachment_offset=[0.0, 0.0, -0.05]"])
+            .args(sets)
+            .output()
+            .unwrap();
+        assert!(matches!(o.status.code(), Some(0 | 1)), "{o:?}");
+        let rep: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        let mismatch = rep["model_mismatch"]["one_step"]["load_position_m"]["rms"]
+            .as_f64()
+            .unwrap();
+        let goal = rep["goal"]["final_load_error_m"].as_f64().unwrap();
+        (mismatch, goal)
+    };
+    let (m_known, goal_known) = run(&["--set", "mpc.attachment_offset=[0.0, 0.0, -0.05]"]);
+    let (m_unknown, goal_unknown) = run(&[]);
+    assert!(
+        m_known * 5.0 < m_unknown,
+        "one-step load mismatch {m_known} m (offset known) vs {m_unknown} m"
+    );
+    assert!(
+        goal_known < 0.01,
+        "goal error {goal_known} m with the offset known"
+    );
+    assert!(goal_unknown > 0.1, "goal error {goal_unknown} m without");
+}

@@ -372,6 +372,183 @@ fn the_python_lqr_client_flies_paper_fig2() {
 }
 
 #[test]
+fn the_python_casadi_nmpc_client_flies_paper_fig2_to_its_goal() {
+    let ok = std::process::Command::new("python3")
+        .args(["-c", "import casadi, numpy"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        skip(
+            "the_python_casadi_nmpc_client_flies_paper_fig2_to_its_goal",
+            "python3 with CasADi and NumPy is not installed (pip install casadi numpy)",
+        );
+        return;
+    }
+    let dir = tmp("casadi-nmpc");
+    std::fs::create_dir_all(&dir).unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let example = root.join("examples/python/casadi_nmpc.py");
+    // paper-fig2 as shipped, with the controller; `late = "use"`: a loaded machine's late
+    // reply is counted but flown, so the flight does not depend on the machine's speed
+    let text = std::fs::read_to_string(root.join("worlds/paper-fig2.toml")).unwrap();
+    let w = dir.join("w.toml");
+    std::fs::write(
+        &w,
+        format!(
+            "{text}\n[controller]\ncommand = [\"python3\", {:?}]\nlate = \"use\"\ntimeout_s = 60\n",
+            example.display().to_string()
+        ),
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let o = run(&w, &out, &[]);
+    // 1: the gate fails on the plates (the NMPC knows nothing of them), never 2 or 3
+    assert!(o.status.code().is_some_and(|c| c <= 1), "{}", stderr(&o));
+    let j = report(&out);
+    assert_eq!(j["run"]["outcome"]["kind"], "completed", "{}", j["run"]);
+    assert!(
+        j["solver"]["planner"]
+            .as_str()
+            .unwrap()
+            .contains("casadi-nmpc-rti 1"),
+        "{}",
+        j["solver"]["planner"]
+    );
+    // measured 0.8 mm; 2 cm is a tolerance five times tighter than the world's gate
+    let err = j["goal"]["final_load_error_m"].as_f64().unwrap();
+    assert!(err < 0.02, "final load error {err} m");
+    assert_eq!(j["solver"]["qp_failures"], 0, "{}", j["solver"]);
+    assert_eq!(j["solver"]["steps_by_status"]["ok"], 200, "{}", j["solver"]);
+    // its plans arrived and predict the plant: load position 0.4 s ahead (measured 2 cm)
+    let m = &j["model_mismatch"]["horizon"]["t_0.4s"]["load_position_m"];
+    assert!(m["count"].as_u64().unwrap() > 150, "{m}");
+    assert!(m["max"].as_f64().unwrap() < 0.1, "{m}");
+    let log = std::fs::read_to_string(out.join("controller.log")).unwrap();
+    assert!(log.contains("casadi-nmpc: 200 steps"), "{log}");
+}
+
+/// The CasADi model of `examples/python/casadi_nmpc.py` at 40 random states and inputs, and at
+/// hover: JSON lines `{"x", "u", "xdot", "x_next"}` for the vehicle (JSON) and `dt` given.
+const CASADI_MODEL_LINES: &str = r#"
+import json, sys
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+import casadi_nmpc as m
+v, dt = json.loads(sys.argv[2]), float(sys.argv[3])
+f, F = m.model(v, dt)
+rng = np.random.default_rng(7)
+def line(x, u):
+    print(json.dumps({"x": list(x), "u": list(u), "xdot": list(np.array(f(x, u)).ravel()),
+                      "x_next": list(np.array(F(x, u)).ravel())}))
+for i in range(40):
+    x = rng.normal(size=20) * 0.5
+    p = rng.normal(size=3)
+    x[3:6] = p / np.linalg.norm(p)
+    x[12:15] = np.cross(rng.normal(size=3), x[3:6])
+    x[18] = 0.3 + rng.random()
+    line(x, m.hover_input(v) + rng.normal(size=5) * [2, .05, .05, .05, .05])
+hang = np.zeros(20)
+hang[2], hang[5], hang[18] = 1.0, -1.0, 1.0
+line(hang, m.hover_input(v))
+"#;
+
+#[test]
+fn the_casadi_nmpc_model_agrees_with_quadpulley_model_on_a_vehicle_unlike_the_papers() {
+    let ok = std::process::Command::new("python3")
+        .args(["-c", "import casadi, numpy"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        skip(
+            "the_casadi_nmpc_model_agrees_with_quadpulley_model_on_a_vehicle_unlike_the_papers",
+            "python3 with CasADi and NumPy is not installed (pip install casadi numpy)",
+        );
+        return;
+    }
+    let dir = tmp("casadi-model");
+    std::fs::create_dir_all(&dir).unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    // every vehicle number and dt changed: one the example does not read would show
+    let mut text = std::fs::read_to_string(root.join("worlds/paper-fig2.toml")).unwrap();
+    for (a, b) in [
+        ("mass_quadrotor = 2.0", "mass_quadrotor = 1.7"),
+        ("mass_load = 0.1", "mass_load = 0.25"),
+        (
+            "inertia = [0.01, 0.01, 0.02]",
+            "inertia = [0.012, 0.015, 0.03]",
+        ),
+        ("pulley_inertia = 0.0003", "pulley_inertia = 0.0005"),
+        ("pulley_radius = 0.03", "pulley_radius = 0.04"),
+        ("gravity = 9.81", "gravity = 9.7"),
+        ("dt = 0.04", "dt = 0.05"),
+    ] {
+        assert!(text.contains(a), "{a}");
+        text = text.replace(a, b);
+    }
+    let w = dir.join("w.toml");
+    std::fs::write(&w, text).unwrap();
+    let vehicle = r#"{"mass_quadrotor": 1.7, "mass_load": 0.25, "inertia": [0.012, 0.015, 0.03],
+        "pulley_inertia": 0.0005, "pulley_radius": 0.04, "gravity": 9.7}"#;
+    let o = std::process::Command::new("python3")
+        .args(["-c", CASADI_MODEL_LINES])
+        .arg(root.join("examples/python"))
+        .args([vehicle, "0.05"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let lines: Vec<serde_json::Value> = String::from_utf8(o.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 41);
+    let input: String = lines
+        .iter()
+        .map(|l| format!("{}\n", serde_json::json!({"x": l["x"], "u": l["u"]})))
+        .collect();
+    let mut child = bin()
+        .arg("model")
+        .arg("--world")
+        .arg(&w)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    use std::io::Write;
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let ours: Vec<serde_json::Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(ours.len(), 41);
+    let num = |v: &serde_json::Value, i: usize| v[i].as_f64().unwrap();
+    for (n, (c, q)) in lines.iter().zip(&ours).enumerate() {
+        for key in ["xdot", "x_next"] {
+            for i in 0..20 {
+                let (a, b) = (num(&c[key], i), num(&q[key], i));
+                assert!(
+                    (a - b).abs() <= 1e-9 * (1.0 + b.abs()),
+                    "line {n}, {key}[{i}]: CasADi {a}, quadpulley {b}"
+                );
+            }
+        }
+    }
+    // the last line: hanging still under the example's hover input, nothing moves
+    for i in 0..20 {
+        let v = num(&ours[40]["xdot"], i);
+        assert!(v.abs() < 1e-12, "xdot[{i}] = {v} at hover");
+    }
+}
+
+#[test]
 fn a_sweep_with_an_external_controller_flies_every_run_and_records_a_crash_as_an_error_line() {
     let dir = tmp("sweep");
     std::fs::create_dir_all(&dir).unwrap();

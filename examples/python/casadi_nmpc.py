@@ -1,24 +1,29 @@
 """A CasADi NMPC for quadpulley: the paper's model (eqs. 1-6) in CasADi, direct multiple
-shooting, and a real-time iteration (RTI) per control step: one Gauss-Newton SQP step, its
-QP solved by CasADi's `qrqp` (sparse active set), warm-started from the previous solution
-shifted by one step. It tracks a reference that glides from the start to the goal, like
-lqr.py, and knows nothing of the plates: the audit says what that costs.
+shooting, and a real-time iteration (RTI) per control step: one Gauss-Newton SQP step from
+the previous solution shifted by one step (the warm start), its QP solved by HPIPM (a Riccati
+interior point for optimal control, shipped with CasADi; `--qp qrqp` or `--qp osqp` instead).
+It tracks a reference that glides from the start to the goal, like lqr.py, and knows nothing
+of the plates: the audit says what that costs.
 
     quadpulley run worlds/paper-fig2.toml --controller 'python3 examples/python/casadi_nmpc.py'
 
-Needs `pip install casadi numpy`. The vehicle and cable parameters, dt, the input bounds and
-the start and goal are read from the tool's hello; nothing of the world is hard-coded here.
-The model is adapted from the developers' independent CasADi model of the paper (it is
-repeated here so that the example stands alone), with the true hover input (the body holds
-the pulley's reaction torque, eq. 5).
+Needs `pip install casadi numpy`. The vehicle parameters, dt, the input bounds (`mpc.bounds`)
+and the start and goal are read from the tool's hello; nothing of the world is hard-coded. The
+model is adapted from the developers' independent CasADi model of the paper (repeated here so
+that the example stands alone) and agrees with `quadpulley model` to 2e-15 in xdot; the hover
+input is the true one (the body holds the pulley's reaction torque, eq. 5).
 
-Horizon and weights (all stated here, none from the world's [mpc], which tunes the built-in
-planner): N = 25 nodes of dt (1 s), least squares on the state's error to the reference
-(load position 20, load velocity 2, cable length 20 and its rate 2, attitude 5, cable and
-body rates 0.1, cable direction 1) and on the input's error to hover (thrust 0.2, moments 20,
-winch torque 50), the terminal node 10 times the stage.
+Horizon and weights (stated here, none taken from the world's [mpc], which tunes the built-in
+planner): N = 25 nodes of dt (1 s at 40 ms), cost 0.5 sum Q (x - x_ref)^2 + R (u - u_hover)^2
+with Q = 20 on load position and cable length, 20 on roll-pitch-yaw, 2 on load velocity and
+cable length rate, 1 on cable direction, cable and body rates; R = 0.2 on thrust, 200 on the
+moments, 500 on the winch torque; the terminal node 10 Q. The reference moves the load along
+a smoothstep from start to goal at a peak speed of 2 m/s, then holds the goal. IPOPT solving
+the same problem to convergence each step took a median 121 ms (5 iterations): three periods,
+hence the RTI.
 """
 
+import argparse
 import os
 import sys
 import time
@@ -30,10 +35,10 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from quadpulley_controller import Controller, serve  # noqa: E402
 
 NX, NU = 20, 5
-N = 25                  # horizon nodes (N dt = 1 s at dt = 40 ms)
+N = 25                  # horizon nodes (N dt = 1 s at dt = 40 ms); --horizon sets it
 V_PEAK = 2.0            # m/s: the reference's peak speed (a smoothstep: 1.5 times its mean)
 
-# weights of the least-squares stage cost (the square roots multiply the residuals)
+# diagonal weights of the least-squares cost
 Q = np.ones(NX)
 Q[0:3], Q[18] = 20.0, 20.0     # load position, cable length
 Q[3:6] = 1.0                   # cable direction
@@ -42,6 +47,7 @@ Q[9:12], Q[19] = 2.0, 2.0      # load velocity, cable length rate
 Q[12:18] = 1.0                 # cable and body rates
 R = np.array([0.2, 200.0, 200.0, 200.0, 500.0])
 TERMINAL = 10.0
+BIG = 1e6               # an absent bound (hpipm fails on infinite ones)
 
 
 def state(spec):
@@ -116,7 +122,7 @@ class Rti:
     least squares, so its Gauss-Newton Hessian is constant; each step linearizes the shooting
     gaps x_{k+1} - F(x_k, u_k) at the current guess and solves one QP for the full step."""
 
-    def __init__(self, F, u_hover, lo, hi, qpsol=os.environ.get("QPSOL", "qrqp")):
+    def __init__(self, F, u_hover, lo, hi, qpsol="hpipm"):
         self.u_hover, self.lo, self.hi = u_hover, lo, hi
         nw = (N + 1) * NX + N * NU
         w = ca.SX.sym("w", nw)
@@ -127,22 +133,22 @@ class Rti:
         # in hpipm's order and sign: A_k x_k + B_k u_k - x_{k+1}
         gaps = ca.vertcat(*[F(xs[k], us[k]) - xs[k + 1] for k in range(N)])
         self.gaps = ca.Function("gaps", [w], [gaps, ca.jacobian(gaps, w)])
-        # residuals r = S (w - w_ref): S is diagonal and constant
-        s = np.zeros(nw)
+        # the cost 0.5 (w - w_ref)' diag(s2) (w - w_ref): its Hessian is constant
+        self.s2 = np.zeros(nw)
         for k in range(N + 1):
-            s[self.ix[k]] = np.sqrt(Q * (TERMINAL if k == N else 1.0))
+            self.s2[self.ix[k]] = Q * (TERMINAL if k == N else 1.0)
         for k in range(N):
-            s[self.iu[k]] = np.sqrt(R)
-        self.s2 = s * s
-        H = ca.DM(ca.Sparsity.diag(nw), self.s2)
-        self.H = H
+            self.s2[self.iu[k]] = R
+        self.H = ca.DM(ca.Sparsity.diag(nw), self.s2)
         opts = {"error_on_fail": False}
         if qpsol == "qrqp":
             opts.update(print_iter=False, print_header=False, print_info=False)
+        if qpsol == "osqp":
+            opts.update(osqp={"verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6})
         if qpsol == "hpipm":
             opts.update(N=N, nx=[NX] * (N + 1), nu=[NU] * N + [0], ng=[0] * (N + 1),
                         hpipm={"iter_max": 50, "warm_start": 0, "mode": "speed"})
-        self.qp = ca.conic("qp", qpsol, {"h": H.sparsity(),
+        self.qp = ca.conic("qp", qpsol, {"h": self.H.sparsity(),
                                           "a": ca.jacobian(gaps, w).sparsity()}, opts)
         self.w = None
 
@@ -165,15 +171,18 @@ class Rti:
         wref = np.zeros_like(w)
         wref[self.ix] = xref
         wref[self.iu] = self.u_hover
+        t0 = time.perf_counter()
         g, A = self.gaps(w)
-        lbx = np.full(w.size, -np.inf)
-        ubx = np.full(w.size, np.inf)
+        t1 = time.perf_counter()
+        lbx = np.full(w.size, -BIG)
+        ubx = np.full(w.size, BIG)
         lbx[self.ix[0]] = ubx[self.ix[0]] = x - w[self.ix[0]]     # the measured state
-        lbx[self.iu] = self.lo - w[self.iu]
-        ubx[self.iu] = self.hi - w[self.iu]
+        lbx[self.iu] = np.maximum(self.lo - w[self.iu], -BIG)
+        ubx[self.iu] = np.minimum(self.hi - w[self.iu], BIG)
         g = -np.array(g).ravel()
         sol = self.qp(h=self.H, g=self.s2 * (w - wref), a=A, lba=g, uba=g, lbx=lbx, ubx=ubx)
         st = self.qp.stats()
+        ms = ((t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3)
         ok = bool(st.get("success", False))
         if ok:
             self.w = w + np.array(sol["x"]).ravel()
@@ -181,12 +190,15 @@ class Rti:
             # a failed QP: fly the warm start (the previous plan), as a vehicle would
             w[self.ix[0]] = x
             self.w = w
-        return ok, st
+        return ok, st, ms
 
 
 class Nmpc(Controller):
     name = "casadi-nmpc-rti"
     version = "1"
+
+    def __init__(self, qpsol="hpipm"):
+        self.qpsol = qpsol
 
     def start(self, hello):
         w = hello["world"]
@@ -199,9 +211,9 @@ class Nmpc(Controller):
         lo = np.array([(b.get(n) or [-np.inf, np.inf])[0] for n in names])
         hi = np.array([(b.get(n) or [-np.inf, np.inf])[1] for n in names])
         t0 = time.perf_counter()
-        self.rti = Rti(self.F, hover_input(w["vehicle"]), lo, hi)
+        self.rti = Rti(self.F, hover_input(w["vehicle"]), lo, hi, self.qpsol)
         self.ms, self.failures = [], 0
-        print(f"casadi-nmpc: N = {N}, dt = {self.dt}, built in "
+        print(f"casadi-nmpc: N = {N}, QP {self.qpsol}, dt = {self.dt}, built in "
               f"{(time.perf_counter() - t0) * 1e3:.0f} ms, input bounds {lo} .. {hi}")
 
     def reference(self, t):
@@ -217,7 +229,7 @@ class Nmpc(Controller):
         t0 = time.perf_counter()
         x = np.asarray(x, dtype=float)
         xref = np.array([self.reference(t + k * self.dt) for k in range(N + 1)])
-        ok, st = self.rti.step(x, xref, self.F)
+        ok, st, (lin_ms, qp_ms) = self.rti.step(x, xref, self.F)
         self.failures += not ok
         wsol = self.rti.w
         u = np.clip(wsol[self.rti.iu[0]], self.rti.lo, self.rti.hi)
@@ -227,7 +239,7 @@ class Nmpc(Controller):
                 "solver": {"status": "ok" if ok else "qp_failed",
                            "qp_status": "solved" if ok else "numerical_error",
                            "sqp_iterations": 1, "qp_iterations": int(st.get("iter_count", 0)),
-                           "qp_failures": int(not ok)}}
+                           "qp_failures": int(not ok), "linearize_ms": lin_ms, "qp_ms": qp_ms}}
 
     def finish(self, bye):
         if self.ms:
@@ -237,4 +249,10 @@ class Nmpc(Controller):
 
 
 if __name__ == "__main__":
-    serve(Nmpc())
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--horizon", type=int, default=N, help=f"nodes of dt (default {N})")
+    ap.add_argument("--qp", default="hpipm", choices=["hpipm", "qrqp", "osqp"],
+                    help="CasADi's QP solver (default hpipm, a Riccati interior point)")
+    args = ap.parse_args()
+    N = args.horizon
+    serve(Nmpc(args.qp))

@@ -47,7 +47,6 @@ Q[9:12], Q[19] = 2.0, 2.0      # load velocity, cable length rate
 Q[12:18] = 1.0                 # cable and body rates
 R = np.array([0.2, 200.0, 200.0, 200.0, 500.0])
 TERMINAL = 10.0
-BIG = 1e6               # an absent bound (hpipm fails on infinite ones)
 
 
 def state(spec):
@@ -124,6 +123,7 @@ class Rti:
 
     def __init__(self, F, u_hover, lo, hi, qpsol="hpipm"):
         self.u_hover, self.lo, self.hi = u_hover, lo, hi
+        self.big = 1e6 if qpsol == "hpipm" else np.inf   # an absent bound: hpipm needs it finite
         nw = (N + 1) * NX + N * NU
         w = ca.SX.sym("w", nw)
         xs = [w[k * (NX + NU):k * (NX + NU) + NX] for k in range(N + 1)]
@@ -174,18 +174,19 @@ class Rti:
         t0 = time.perf_counter()
         g, A = self.gaps(w)
         t1 = time.perf_counter()
-        lbx = np.full(w.size, -BIG)
-        ubx = np.full(w.size, BIG)
+        lbx = np.full(w.size, -self.big)
+        ubx = np.full(w.size, self.big)
         lbx[self.ix[0]] = ubx[self.ix[0]] = x - w[self.ix[0]]     # the measured state
-        lbx[self.iu] = np.maximum(self.lo - w[self.iu], -BIG)
-        ubx[self.iu] = np.minimum(self.hi - w[self.iu], BIG)
+        lbx[self.iu] = np.maximum(self.lo - w[self.iu], -self.big)
+        ubx[self.iu] = np.minimum(self.hi - w[self.iu], self.big)
         g = -np.array(g).ravel()
         sol = self.qp(h=self.H, g=self.s2 * (w - wref), a=A, lba=g, uba=g, lbx=lbx, ubx=ubx)
         st = self.qp.stats()
         ms = ((t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3)
-        ok = bool(st.get("success", False))
+        dw = np.array(sol["x"]).ravel()
+        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(dw)))
         if ok:
-            self.w = w + np.array(sol["x"]).ravel()
+            self.w = w + dw
         else:
             # a failed QP: fly the warm start (the previous plan), as a vehicle would
             w[self.ix[0]] = x
@@ -238,7 +239,7 @@ class Nmpc(Controller):
         return {"u": u, "plan": [wsol[i] for i in self.rti.ix[1:]], "solve_ms": ms,
                 "solver": {"status": "ok" if ok else "qp_failed",
                            "qp_status": "solved" if ok else "numerical_error",
-                           "sqp_iterations": 1, "qp_iterations": int(st.get("iter_count", 0)),
+                           "sqp_iterations": 1, "qp_iterations": max(int(st.get("iter_count", 0)), 0),
                            "qp_failures": int(not ok), "linearize_ms": lin_ms, "qp_ms": qp_ms}}
 
     def finish(self, bye):

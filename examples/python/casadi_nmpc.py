@@ -236,11 +236,13 @@ class Nmpc(Controller):
         u = np.clip(wsol[self.rti.iu[0]], self.rti.lo, self.rti.hi)
         ms = (time.perf_counter() - t0) * 1e3
         self.ms.append(ms)
+        solver = {"status": "ok" if ok else "qp_failed",
+                  "qp_status": "solved" if ok else "numerical_error",
+                  "sqp_iterations": 1,
+                  "qp_iterations": max(int(st.get("iter_count", 0)), 0),  # osqp says -1
+                  "qp_failures": int(not ok), "linearize_ms": lin_ms, "qp_ms": qp_ms}
         return {"u": u, "plan": [wsol[i] for i in self.rti.ix[1:]], "solve_ms": ms,
-                "solver": {"status": "ok" if ok else "qp_failed",
-                           "qp_status": "solved" if ok else "numerical_error",
-                           "sqp_iterations": 1, "qp_iterations": max(int(st.get("iter_count", 0)), 0),
-                           "qp_failures": int(not ok), "linearize_ms": lin_ms, "qp_ms": qp_ms}}
+                "solver": solver}
 
     def finish(self, bye):
         if self.ms:

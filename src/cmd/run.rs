@@ -98,6 +98,10 @@ pub fn run(a: RunArgs) -> Result<bool, CliError> {
     let mut ext = match &w.spec.controller {
         Some(_) => Some(
             quadpulley::controller::external::External::start(&w, Some(stage.path()))
+                .map(|mut e| {
+                    e.log_shown = Some(dir.join(quadpulley::controller::external::LOG_FILE));
+                    e
+                })
                 .map_err(CliError::Input)?,
         ),
         None => None,

@@ -48,6 +48,9 @@ pub struct External {
     pub version: Option<String>,
     /// Where its stderr goes (`None`: to ours).
     pub log: Option<PathBuf>,
+    /// Where the log is once the run's outputs are in place (messages name this one: `log`
+    /// may be in a staging folder that is renamed at the end).
+    pub log_shown: Option<PathBuf>,
     plan: Vec<State>,
     finished: bool,
     /// When the last message was handed over: a reply's time runs from there (a wait
@@ -126,6 +129,7 @@ impl External {
             command,
             name: None,
             version: None,
+            log_shown: log.clone(),
             log,
             plan: Vec::new(),
             finished: false,
@@ -251,7 +255,7 @@ impl External {
     }
 
     fn see_log(&self) -> String {
-        self.log.as_ref().map_or(String::new(), |p| {
+        self.log_shown.as_ref().map_or(String::new(), |p| {
             format!("; its stderr is in {}", p.display())
         })
     }

@@ -16,7 +16,7 @@
 //! A world is parsed and checked by [`world::World::from_str`] (or `from_path`), flown by
 //! [`sim::simulate`] on the world's plant, and judged by [`report::build`], whose
 //! [`report::Report`] holds the verdict and every check of the gate. Units are SI, the frame
-//! is inertial with z up (the conventions of the README's *World files*).
+//! is inertial with z up (the conventions of the user guide, `docs/worlds.md`).
 //!
 //! ```
 //! use quadpulley::{report, sim, world::World};

@@ -77,10 +77,10 @@ fn run_writes_outputs_and_passes() {
     ] {
         assert!(dir.join(f).is_file(), "{f} missing");
     }
-    // every file the README's table of `run` outputs names is written
-    let readme =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
-    let table = readme.split("## Outputs of `run`").nth(1).unwrap();
+    // every file the user guide's table of `run` outputs names is written
+    let guide =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/reports.md")).unwrap();
+    let table = guide.split("## Outputs of `run`").nth(1).unwrap();
     let rows: Vec<&str> = table
         .lines()
         .skip_while(|l| !l.starts_with("| `"))
@@ -91,7 +91,7 @@ fn run_writes_outputs_and_passes() {
         let name = r.split('`').nth(1).unwrap();
         assert!(
             dir.join(name).is_file(),
-            "the README lists {name}, the run did not write it"
+            "docs/reports.md lists {name}, the run did not write it"
         );
     }
     let names: Vec<String> = std::fs::read_dir(&dir)

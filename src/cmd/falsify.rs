@@ -33,7 +33,7 @@ pub struct FalsifyArgs {
     #[arg(long = "set", value_name = "PATH=VALUE")]
     sets: Vec<String>,
     /// Fly this controller instead of the built-in planner: a command line (split as a shell
-    /// does, run in the current folder) speaking the controller protocol (see the README).
+    /// does, run in the current folder) speaking the controller protocol (see docs/controller.md).
     #[arg(long, value_name = "CMD")]
     controller: Option<String>,
 }

@@ -30,7 +30,7 @@ pub struct MarginArgs {
     #[arg(long)]
     json: bool,
     /// Fly this controller instead of the built-in planner: a command line (split as a shell
-    /// does, run in the current folder) speaking the controller protocol (see the README).
+    /// does, run in the current folder) speaking the controller protocol (see docs/controller.md).
     #[arg(long, value_name = "CMD")]
     controller: Option<String>,
 }

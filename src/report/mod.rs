@@ -305,7 +305,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     })
 }
 
-/// The trajectory as CSV (columns documented in the README).
+/// The trajectory as CSV (columns documented in `docs/reports.md`).
 pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
     let mut w = csv::Writer::from_writer(Vec::new());
     let mut head: Vec<String> = vec!["t".into()];

@@ -734,7 +734,7 @@ impl Default for GateSpec {
 }
 
 /// An external controller flown in the planner's place (`[controller]`): a child process that
-/// speaks the JSON-lines protocol of the controller module (README: "Your own controller").
+/// speaks the JSON-lines protocol of the controller module (`docs/controller.md`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerSpec {

@@ -133,7 +133,8 @@ fn render(chrome: &Path, page: &Path, fragment: &str, profile: &Path) -> (String
             "--enable-logging=stderr",
             "--v=0",
             "--virtual-time-budget=3000",
-            // a phone's width
+            // narrow (headless Chromium's window is at least 500 px wide: the phone check
+            // below emulates a true 390 px through the DevTools protocol)
             "--window-size=390,844",
         ])
         .arg(format!("--user-data-dir={}", profile.display()))
@@ -357,7 +358,7 @@ fn the_planner_that_flew_is_named_on_the_terminal_the_page_and_in_report_json() 
 #[test]
 fn a_planner_that_broke_down_says_so_in_the_verdict_and_every_sweep_output() {
     // the paper's planner with a 1.2 s horizon: the plan diverges and the model is singular
-    // along it from about 0.2 s on (README, Benchmark)
+    // along it from about 0.2 s on (docs/benchmark.md)
     let root = tmp("broke-down");
     std::fs::create_dir_all(&root).unwrap();
     let sweep = root.join("broken.toml");
@@ -524,46 +525,246 @@ fn clearances_read_in_mm_aligned_and_a_cable_depth_is_explained_where_it_met_the
     assert!(svg.contains("clearance (mm)") && !svg.contains("clearance (m)"));
     std::fs::remove_dir_all(&root).unwrap();
 }
-
-/// The page's width as laid out at a phone's width, against the window's, in Chromium: a copy
-/// beside the page (so that its links resolve) with a script that writes both into the DOM.
-fn laid_out_width(chrome: &Path, page: &Path, profile: &Path) -> (u64, u64) {
-    let copy = page.with_file_name(".width.html");
-    let mut html = std::fs::read_to_string(page).unwrap();
-    html += "<script>document.body.setAttribute('data-w', document.documentElement.scrollWidth + ' ' + window.innerWidth)</script>";
-    std::fs::write(&copy, html).unwrap();
-    let (dom, _) = render(chrome, &copy, "", profile);
-    std::fs::remove_file(&copy).unwrap();
-    let w = dom
-        .split("data-w=\"")
-        .nth(1)
-        .and_then(|s| s.split('"').next())
-        .unwrap_or_else(|| panic!("no width: {}", &dom[..dom.len().min(300)]))
-        .to_string();
-    let (a, b) = w.split_once(' ').unwrap();
-    (a.parse().unwrap(), b.parse().unwrap())
+/// A headless Chromium driven over the DevTools protocol, on the pipe of
+/// `--remote-debugging-pipe` (it reads commands on fd 3 and writes replies on fd 4, each a
+/// JSON message ended by a NUL byte). `--window-size` cannot go below 500 px in headless
+/// Chromium; `Emulation.setDeviceMetricsOverride` gives a true phone's viewport.
+#[cfg(target_os = "linux")]
+struct Devtools {
+    child: std::process::Child,
+    to: std::io::PipeWriter,
+    from: std::sync::mpsc::Receiver<serde_json::Value>,
+    /// Events that came while waiting for a reply.
+    events: Vec<serde_json::Value>,
+    next_id: u64,
 }
 
-/// The smallest text of the page's inline SVG figures as drawn at a phone's width (px: its
-/// font size times the figure's scale), and that text; text not laid out (in a closed
-/// `<details>`) is not counted.
-fn smallest_figure_text(chrome: &Path, page: &Path, profile: &Path) -> (f64, String) {
-    let copy = page.with_file_name(".text.html");
-    let mut html = std::fs::read_to_string(page).unwrap();
-    html += "<script>let w=[1e9,'none'];for(const t of document.querySelectorAll('svg text')){const m=t.getScreenCTM(),r=t.getBoundingClientRect();if(!m||(r.width==0&&r.height==0)||!t.textContent.trim())continue;const px=parseFloat(getComputedStyle(t).fontSize)*Math.hypot(m.a,m.b);if(px<w[0])w=[px,t.textContent.trim().slice(0,40)]}document.body.setAttribute('data-text',w[0].toFixed(2)+' '+w[1])</script>";
-    std::fs::write(&copy, html).unwrap();
-    let (dom, _) = render(chrome, &copy, "", profile);
-    std::fs::remove_file(&copy).unwrap();
-    let v = dom
-        .split("data-text=\"")
-        .nth(1)
-        .and_then(|s| s.split('"').next())
-        .unwrap_or_else(|| panic!("no text size: {}", &dom[..dom.len().min(300)]))
-        .to_string();
-    let (px, text) = v.split_once(' ').unwrap();
-    (px.parse().unwrap(), text.replace("&amp;", "&"))
+#[cfg(target_os = "linux")]
+impl Devtools {
+    fn start(chrome: &Path, profile: &Path) -> Self {
+        use std::io::BufRead;
+        use std::os::fd::AsRawFd;
+        use std::os::unix::process::CommandExt;
+        let (cmd_read, cmd_write) = std::io::pipe().unwrap();
+        let (reply_read, reply_write) = std::io::pipe().unwrap();
+        // above 4, so that dup2 onto 3 and 4 never meets its own source
+        let high = |fd: i32| unsafe { libc::fcntl(fd, libc::F_DUPFD_CLOEXEC, 10) };
+        let (r, w) = (high(cmd_read.as_raw_fd()), high(reply_write.as_raw_fd()));
+        assert!(r >= 10 && w >= 10);
+        let mut cmd = std::process::Command::new(chrome);
+        cmd.args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--hide-scrollbars",
+            "--remote-debugging-pipe",
+        ])
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+        // SAFETY: only async-signal-safe calls (dup2) between fork and exec
+        unsafe {
+            cmd.pre_exec(move || {
+                if libc::dup2(r, 3) < 0 || libc::dup2(w, 4) < 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+        let child = cmd.spawn().unwrap();
+        unsafe {
+            libc::close(r);
+            libc::close(w);
+        }
+        drop((cmd_read, reply_write));
+        let (tx, from) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let mut reader = std::io::BufReader::new(reply_read);
+            let mut buf = Vec::new();
+            while reader.read_until(0, &mut buf).is_ok_and(|n| n > 0) {
+                buf.pop_if(|b| *b == 0);
+                if let Ok(v) = serde_json::from_slice(&buf)
+                    && tx.send(v).is_err()
+                {
+                    break;
+                }
+                buf.clear();
+            }
+        });
+        Devtools {
+            child,
+            to: cmd_write,
+            from,
+            events: Vec::new(),
+            next_id: 1,
+        }
+    }
+
+    /// Sends a command (to a page's session, or to the browser) and waits for its result.
+    fn call(
+        &mut self,
+        session: Option<&str>,
+        method: &str,
+        params: serde_json::Value,
+    ) -> serde_json::Value {
+        use std::io::Write;
+        let id = self.next_id;
+        self.next_id += 1;
+        let mut msg = serde_json::json!({"id": id, "method": method, "params": params});
+        if let Some(s) = session {
+            msg["sessionId"] = s.into();
+        }
+        let mut bytes = serde_json::to_vec(&msg).unwrap();
+        bytes.push(0);
+        self.to.write_all(&bytes).unwrap();
+        loop {
+            let v = self
+                .from
+                .recv_timeout(std::time::Duration::from_secs(60))
+                .unwrap_or_else(|_| panic!("Chromium did not answer {method}"));
+            if v["id"] == id {
+                assert!(v["error"].is_null(), "{method}: {}", v["error"]);
+                return v["result"].clone();
+            }
+            self.events.push(v);
+        }
+    }
+
+    /// Waits for an event of a session (one that came already counts).
+    fn wait_event(&mut self, session: &str, method: &str) {
+        let mine = |v: &serde_json::Value| v["method"] == method && v["sessionId"] == session;
+        if let Some(i) = self.events.iter().position(mine) {
+            self.events.remove(i);
+            return;
+        }
+        loop {
+            let v = self
+                .from
+                .recv_timeout(std::time::Duration::from_secs(60))
+                .unwrap_or_else(|_| panic!("no {method} from Chromium"));
+            if mine(&v) {
+                return;
+            }
+            self.events.push(v);
+        }
+    }
+
+    /// A new tab as a phone: 390 x 844 CSS px at 3 device pixels per px, mobile (the
+    /// viewport meta applies), its session's ID.
+    fn phone_tab(&mut self) -> String {
+        let target = self.call(
+            None,
+            "Target.createTarget",
+            serde_json::json!({"url": "about:blank"}),
+        )["targetId"]
+            .clone();
+        let session = self.call(
+            None,
+            "Target.attachToTarget",
+            serde_json::json!({"targetId": target, "flatten": true}),
+        )["sessionId"]
+            .as_str()
+            .unwrap()
+            .to_string();
+        let s = Some(session.as_str());
+        self.call(
+            s,
+            "Emulation.setDeviceMetricsOverride",
+            serde_json::json!({"width": 390, "height": 844, "deviceScaleFactor": 3, "mobile": true}),
+        );
+        self.call(s, "Page.enable", serde_json::json!({}));
+        session
+    }
+
+    /// Loads a page in the tab and evaluates `script` (an expression) once it has loaded and
+    /// laid out; its value.
+    fn load_and_eval(&mut self, session: &str, url: &str, script: &str) -> serde_json::Value {
+        let s = Some(session);
+        self.call(s, "Page.navigate", serde_json::json!({"url": url}));
+        self.wait_event(session, "Page.loadEventFired");
+        let expr = format!(
+            "new Promise(r => requestAnimationFrame(() => requestAnimationFrame(() => r(({script})))))"
+        );
+        let v = self.call(
+            s,
+            "Runtime.evaluate",
+            serde_json::json!({"expression": expr, "awaitPromise": true, "returnByValue": true}),
+        );
+        assert!(v["exceptionDetails"].is_null(), "{}", v["exceptionDetails"]);
+        v["result"]["value"].clone()
+    }
+
+    /// One phone screen of the page (390 x 844 CSS px from `y` down), as PNG at the device's
+    /// pixels.
+    fn screenshot(&mut self, session: &str, y: f64) -> Vec<u8> {
+        use base64::Engine;
+        let v = self.call(
+            Some(session),
+            "Page.captureScreenshot",
+            serde_json::json!({"format": "png", "captureBeyondViewport": true,
+                "clip": {"x": 0, "y": y, "width": 390, "height": 844, "scale": 1}}),
+        );
+        base64::engine::general_purpose::STANDARD
+            .decode(v["data"].as_str().unwrap())
+            .unwrap()
+    }
 }
 
+#[cfg(target_os = "linux")]
+impl Drop for Devtools {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// What the phone check measures in a page: the viewport's width, the page's laid-out width,
+/// its height, and the smallest text of its inline SVG figures as drawn (px: the font size
+/// times the figure's scale; text not laid out, in a closed `<details>`, is not counted).
+const PHONE_PROBE: &str = "(() => { let w = [1e9, 'none']; \
+    for (const t of document.querySelectorAll('svg text')) { \
+      const m = t.getScreenCTM(), r = t.getBoundingClientRect(); \
+      if (!m || (r.width == 0 && r.height == 0) || !t.textContent.trim()) continue; \
+      const px = parseFloat(getComputedStyle(t).fontSize) * Math.hypot(m.a, m.b); \
+      if (px < w[0]) w = [px, t.textContent.trim().slice(0, 40)]; } \
+    return {screen: screen.width, inner: window.innerWidth, \
+      scroll: document.documentElement.scrollWidth, \
+      height: document.documentElement.scrollHeight, text_px: w[0], text: w[1]}; })()";
+
+/// What is wrong with a page on a phone, from `PHONE_PROBE`'s measures: a screen that is not
+/// the phone's (the emulation did not hold), a viewport wider than 390 px (a mobile browser
+/// zooms out a page that overflows, so its content is shrunk), a page wider than its
+/// viewport, and figure text under 9 px.
+fn phone_problems(m: &serde_json::Value) -> Vec<String> {
+    let mut p = Vec::new();
+    if m["screen"] != 390 {
+        p.push(format!(
+            "the screen is {} px wide, not a 390 px phone",
+            m["screen"]
+        ));
+    }
+    if m["inner"] != 390 {
+        p.push(format!("the viewport is {} px wide, not 390", m["inner"]));
+    }
+    if m["scroll"].as_u64().is_none_or(|w| w > 390) {
+        p.push(format!("the page is {} px wide", m["scroll"]));
+    }
+    let px = m["text_px"].as_f64().unwrap_or(0.0);
+    if px < 9.0 {
+        p.push(format!(
+            "`{}` drawn at {px:.2} px",
+            m["text"].as_str().unwrap_or("")
+        ));
+    }
+    p
+}
+
+#[cfg(target_os = "linux")]
 #[test]
 fn no_page_scrolls_sideways_at_a_phones_width() {
     let Some(chrome) = chromium() else {
@@ -603,24 +804,86 @@ fn no_page_scrolls_sideways_at_a_phones_width() {
         "{}",
         String::from_utf8_lossy(&o.stderr)
     );
+    // the screenshots, phone screen by phone screen, stay for a person to look at
+    let shots = Path::new(env!("CARGO_TARGET_TMPDIR")).join("phone");
+    std::fs::create_dir_all(&shots).unwrap();
+    let mut dt = Devtools::start(&chrome, &root.join("profile"));
+    let tab = dt.phone_tab();
     // the world's TOML and the versions wrap in their box instead of widening the page; the
     // figures' text stays at least 9 px (they were drawn at 3-4 px)
-    for page in [
-        out.join("report.html"),
-        sw.join("report.html"),
-        run_of_sweep,
-        fa.join("report.html"),
-        fa.join("runs/minimal/report.html"),
+    for (name, page) in [
+        ("run", out.join("report.html")),
+        ("sweep", sw.join("report.html")),
+        ("run-of-sweep", run_of_sweep),
+        ("falsify", fa.join("report.html")),
+        ("falsify-minimal", fa.join("runs/minimal/report.html")),
     ] {
-        let (w, window) = laid_out_width(&chrome, &page, &root.join("profile"));
-        assert!(
-            w <= window,
-            "{}: {w} px wide in a {window} px window",
-            page.display()
-        );
-        let (px, text) = smallest_figure_text(&chrome, &page, &root.join("profile"));
-        assert!(px >= 9.0, "{}: `{text}` drawn at {px} px", page.display());
+        let url = format!("file://{}", page.display());
+        let m = dt.load_and_eval(&tab, &url, PHONE_PROBE);
+        let height = m["height"].as_f64().unwrap();
+        for k in 0..(height / 844.0).ceil().min(12.0) as usize {
+            let png = dt.screenshot(&tab, k as f64 * 844.0);
+            std::fs::write(shots.join(format!("{name}-{}.png", k + 1)), png).unwrap();
+        }
+        // a true phone's width (headless Chromium's window alone gives 500 px), no sideways
+        // scroll, no text under 9 px
+        eprintln!("{name}: {m}");
+        let problems = phone_problems(&m);
+        assert!(problems.is_empty(), "{}: {problems:?}", page.display());
     }
+    drop(dt); // Chromium writes into its profile until it exits
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn the_phone_check_sees_a_page_too_wide_and_text_too_small() {
+    // the measures above are not vacuous: a 600 px table and 5 px figure text are seen, at a
+    // true 390 px
+    let Some(chrome) = chromium() else {
+        common::skip(
+            "the_phone_check_sees_a_page_too_wide_and_text_too_small",
+            "Chromium is not installed (apt-get install chromium; .ci/run installs it)",
+        );
+        return;
+    };
+    let root = tmp("phone-bad");
+    std::fs::create_dir_all(&root).unwrap();
+    let page = root.join("wide.html");
+    std::fs::write(
+        &page,
+        "<!DOCTYPE html><html><head><meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"></head>\
+         <body><div style=\"width:600px\">wide</div><svg viewBox=\"0 0 1000 100\" width=\"100%\">\
+         <text x=\"10\" y=\"50\" font-size=\"12\">tiny</text></svg></body></html>",
+    )
+    .unwrap();
+    let mut dt = Devtools::start(&chrome, &root.join("profile"));
+    let tab = dt.phone_tab();
+    let m = dt.load_and_eval(&tab, &format!("file://{}", page.display()), PHONE_PROBE);
+    assert_eq!(m["screen"], 390, "the phone is emulated: {m}");
+    let problems = phone_problems(&m);
+    assert!(
+        problems.iter().any(|p| p.contains("viewport")),
+        "{problems:?}"
+    );
+    assert!(
+        problems.iter().any(|p| p.contains("page is")),
+        "{problems:?}"
+    );
+    assert!(
+        problems.iter().any(|p| p.contains("`tiny`")),
+        "{problems:?}"
+    );
+    // without the emulation, the window is headless Chromium's smallest
+    assert_eq!(
+        phone_problems(
+            &serde_json::json!({"screen": 800, "inner": 500, "scroll": 500,
+            "text_px": 12.0, "text": "x"})
+        )
+        .len(),
+        3
+    );
+    drop(dt);
     std::fs::remove_dir_all(&root).unwrap();
 }
 

@@ -235,7 +235,16 @@ fn a_controller_that_crashes_at_step_5_ends_the_run_with_exit_3_and_the_report_w
     let e = stderr(&o);
     assert!(e.contains("step 5") && e.contains("exit status 7"), "{e}");
     assert!(e.contains("report written"), "{e}");
+    // the log is named where it is after the run, not in the staging folder
+    let shown = out.join("controller.log");
+    assert!(
+        e.contains(&format!("stderr is in {}", shown.display())),
+        "{e}"
+    );
     let j = report(&out);
+    // the built-in planner's settings are not reported for another controller
+    assert!(j["solver"]["obstacle_method"].is_null(), "{}", j["solver"]);
+    assert!(j["solver"]["mode"].is_null(), "{}", j["solver"]);
     assert_eq!(j["run"]["outcome"]["kind"], "controller_failed");
     assert_eq!(j["run"]["outcome"]["step"], 5);
     assert_eq!(j["verdict"], "fail");

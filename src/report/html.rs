@@ -322,7 +322,9 @@ pub fn run_page(
     b += &row("QP iterations", &j["solver"]["qp_iterations"]);
     b += &format!(
         "</table><p>Mode {}, QP backend {}, {} failed QPs; plant {} at {} s steps; real-time factor {:.1}.</p>\n",
-        esc(j["solver"]["mode"].as_str().unwrap_or("?")),
+        esc(j["solver"]["mode"]
+            .as_str()
+            .unwrap_or("of the external controller")),
         esc(&r.qp_backend),
         j["solver"]["qp_failures"],
         esc(&r.plant_engine),

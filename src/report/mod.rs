@@ -245,11 +245,12 @@ pub fn build(world: &World, r: &RunResult) -> Report {
         "model_mismatch": r.mismatch,
         "cable": r.cable,
         "solver": {
-            "mode": world.spec.mpc.mode,
+            // the built-in planner's settings: none of them when another controller flew
+            "mode": r.controller.is_none().then_some(world.spec.mpc.mode),
             "qp_backend": r.qp_backend,
             "qp_failures": qp_failures,
             "fallback_steps": r.fallback_steps,
-            "obstacle_method": world.spec.mpc.obstacle_method,
+            "obstacle_method": r.controller.is_none().then_some(world.spec.mpc.obstacle_method),
             "planner": planner_name(world, r),
             "constraint_violations": {
                 "steps": r.samples.iter().filter(|s| s.info.max_slack > gate::SLACK_TOLERANCE).count(),
@@ -703,7 +704,7 @@ pub fn summary(world: &World, r: &RunResult, rep: &Report) -> String {
         world.spec.name,
         r.final_time.round(),
         r.samples.len(),
-        rep.json["solver"]["mode"].as_str().unwrap_or("?"),
+        rep.json["solver"]["mode"].as_str().unwrap_or("external"),
         r.qp_backend,
         r.plant_engine
     );

@@ -841,7 +841,7 @@ fn no_page_scrolls_sideways_at_a_phones_width() {
         assert!(problems.is_empty(), "{}: {problems:?}", page.display());
     }
     drop(dt); // Chromium writes into its profile until it exits
-    std::fs::remove_dir_all(&root).unwrap();
+    remove_after_chromium(&root);
 }
 
 #[cfg(target_os = "linux")]
@@ -893,7 +893,7 @@ fn the_phone_check_sees_a_page_too_wide_and_text_too_small() {
         3
     );
     drop(dt);
-    std::fs::remove_dir_all(&root).unwrap();
+    remove_after_chromium(&root);
 }
 
 #[test]
@@ -1090,4 +1090,17 @@ fn the_falsify_page_gives_robustness_its_unit_and_shows_the_failing_flight() {
         tries.iter().filter(|t| t.ends_with("kept")).count()
     );
     std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// Removes a test's folder that a Chromium still exiting may write into (its profile): a few
+/// tries, then left for the OS's temp cleaning (a cleanup is not what the test checks).
+#[allow(dead_code)]
+fn remove_after_chromium(root: &std::path::Path) {
+    for _ in 0..20 {
+        if std::fs::remove_dir_all(root).is_ok() || !root.exists() {
+            return;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    eprintln!("note: {} left behind (Chromium still writing)", root.display());
 }

@@ -23,7 +23,7 @@ figure.facet{display:inline-block;margin:4px 12px 4px 0;vertical-align:top}figca
 td.l:last-child{min-width:14em}.legend{font-size:12px;margin:4px 0}.sw{display:inline-block;width:60px;height:10px;vertical-align:middle;margin:0 4px}\
 details summary{cursor:pointer;color:#06c}\
 pre{white-space:pre-wrap;overflow-wrap:anywhere;max-width:100%;background:#f7f7f7;padding:6px;font-size:12px}\
-code{overflow-wrap:anywhere}#rp-time{white-space:nowrap;display:inline-block;min-width:6.5em}\
+code{overflow-wrap:break-word}#rp-time{white-space:nowrap;display:inline-block;min-width:6.5em}\
 @media (max-width:640px){body{margin:10px}.fig{overflow-x:auto}.fig svg{min-width:calc(var(--w,790px)*0.76)}.fig img.shot{min-width:760px}}";
 
 /// What a collision's depth is, said above the collisions (a cable's depth exceeds a plate's
@@ -472,12 +472,17 @@ fn histogram(title: &str, values: &[f64], unit: &str) -> String {
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
             (a.min(v), b.max(v))
         });
-    let bins = 20usize;
-    let width = if hi > lo {
-        (hi - lo) / bins as f64
+    // all equal (or nearly): a range around the value, so that the axis' two ends differ
+    let (lo, hi) = if hi - lo < 1e-9 {
+        let pad = (lo.abs() * 0.05).max(0.05);
+        (lo - pad, hi + pad)
     } else {
-        1.0
+        (lo, hi)
     };
+    let bins = 20usize;
+    let width = (hi - lo) / bins as f64;
+    // enough decimals that the two ends read differently
+    let digits = ((-(hi - lo).log10()).ceil() as i64 + 1).clamp(1, 4) as usize;
     let mut counts = vec![0usize; bins];
     for v in values {
         let k = (((v - lo) / width) as usize).min(bins - 1);
@@ -507,7 +512,7 @@ fn histogram(title: &str, values: &[f64], unit: &str) -> String {
     }
     // the axes: runs up, the value across, with its ends and, where it is inside, zero
     s += &format!(
-        "<line x1=\"29\" y1=\"25\" x2=\"29\" y2=\"{b:.0}\" stroke=\"#333\"/><line x1=\"29\" y1=\"{b:.0}\" x2=\"{:.0}\" y2=\"{b:.0}\" stroke=\"#333\"/><text x=\"25\" y=\"30\" font-size=\"11\" text-anchor=\"end\">{}</text><text x=\"25\" y=\"{b:.0}\" font-size=\"11\" text-anchor=\"end\">0</text><text x=\"30\" y=\"{:.0}\" font-size=\"11\">{:.1} {unit}</text><text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"end\">{:.1} {unit}</text><text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"middle\">{} ({unit}); bars: runs</text>",
+        "<line x1=\"29\" y1=\"25\" x2=\"29\" y2=\"{b:.0}\" stroke=\"#333\"/><line x1=\"29\" y1=\"{b:.0}\" x2=\"{:.0}\" y2=\"{b:.0}\" stroke=\"#333\"/><text x=\"25\" y=\"30\" font-size=\"11\" text-anchor=\"end\">{}</text><text x=\"25\" y=\"{b:.0}\" font-size=\"11\" text-anchor=\"end\">0</text><text x=\"30\" y=\"{:.0}\" font-size=\"11\">{:.digits$} {unit}</text><text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"end\">{:.digits$} {unit}</text><text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"middle\">{} ({unit}); bars: runs</text>",
         w - 10.0,
         max as usize,
         h + 40.0,
@@ -1040,5 +1045,23 @@ mod tests {
         let svg = check_maps(&info(), &runs, "clearance", &|_| None, "mm", true);
         assert!(svg.contains(">none 1/1</text>"), "{svg}");
         assert!(svg.contains(">err 0/1</text>"), "{svg}");
+    }
+
+    #[test]
+    fn a_histogram_of_equal_values_has_two_different_ends() {
+        let svg = histogram("median planner step time", &[0.3, 0.3, 0.3], "ms");
+        let ends: Vec<&str> = svg
+            .split("font-size=\"11\"")
+            .filter_map(|t| t.split('>').nth(1)?.split('<').next())
+            .filter(|t| t.ends_with(" ms"))
+            .collect();
+        assert_eq!(ends.len(), 2, "{svg}");
+        assert_ne!(ends[0], ends[1], "{svg}");
+        // and a spread range keeps its one decimal
+        let svg = histogram("x", &[1.0, 3.0], "mm");
+        assert!(
+            svg.contains(">1.0 mm<") && svg.contains(">3.0 mm<"),
+            "{svg}"
+        );
     }
 }

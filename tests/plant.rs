@@ -306,8 +306,9 @@ fn the_planner_that_compensates_the_motors_lag_passes_the_realistic_world() {
 }
 
 /// `mpc.attachment_offset`: a planner whose model hangs the cable where the plant does (5 cm
-/// below the centre of mass) predicts the rapier plant's next step far better and reaches the
-/// goal, where the paper's model, with the cable at the centre of mass, misses it.
+/// below the centre of mass) predicts the rapier plant's next step far better, reaches the goal
+/// and keeps the margin on the box where it is, where the paper's model, with the cable at the
+/// centre of mass, misses the goal.
 #[test]
 fn the_planner_that_knows_the_attachment_offset_predicts_the_plant_and_reaches_the_goal() {
     let run = |sets: &[&str]| {
@@ -330,10 +331,19 @@ fn the_planner_that_knows_the_attachment_offset_predicts_the_plant_and_reaches_t
             .as_f64()
             .unwrap();
         let goal = rep["goal"]["final_load_error_m"].as_f64().unwrap();
-        (mismatch, goal)
+        (
+            mismatch,
+            goal,
+            o.status.code(),
+            rep["clearance"]["min_m"].as_f64(),
+        )
     };
-    let (m_known, goal_known) = run(&["--set", "mpc.attachment_offset=[0.0, 0.0, -0.05]"]);
-    let (m_unknown, goal_unknown) = run(&[]);
+    let (m_known, goal_known, code, clearance) =
+        run(&["--set", "mpc.attachment_offset=[0.0, 0.0, -0.05]"]);
+    // the box where it is, 5 cm above the cable's top end: the margin holds on it
+    assert_eq!(code, Some(0), "offset known: {clearance:?}");
+    assert!(clearance.unwrap() >= 0.018, "{clearance:?}");
+    let (m_unknown, goal_unknown, ..) = run(&[]);
     assert!(
         m_known * 5.0 < m_unknown,
         "one-step load mismatch {m_known} m (offset known) vs {m_unknown} m"

@@ -1102,5 +1102,8 @@ fn remove_after_chromium(root: &std::path::Path) {
         }
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
-    eprintln!("note: {} left behind (Chromium still writing)", root.display());
+    eprintln!(
+        "note: {} left behind (Chromium still writing)",
+        root.display()
+    );
 }

@@ -48,7 +48,7 @@
 //! from `x_A = x_Q + R d`, the state's `p` and `L` are measured from `x_A`, and the tension's
 //! moment `d x (T R^T p)` turns the body: the accelerations are then solved again exactly (the
 //! private `offset_terms`: one linear equation in the tension; checked by the energy balance in
-//! the tests). The plates' rows still place the box at `x_A` (5 cm off for a 5 cm offset).
+//! the tests). The plates' rows and the route place the box at `x_A - R d`.
 //!
 //! The model is singular at pitch = ±90° (Euler rates) and at `L <= 0` (eq. 4); both are
 //! reported as a [`ModelError`], never as a NaN.

@@ -56,6 +56,9 @@ pub struct Collision {
     pub tilt_cos: Option<f64>,
     /// Largest body rate (rad/s), if bounded.
     pub rate: Option<f64>,
+    /// The cable's attachment point from the box's centre (m, body frame;
+    /// `mpc.attachment_offset`): the state's `x_L - L p` is the attachment point.
+    offset: [f64; 3],
 }
 
 fn v(a: [f64; 3]) -> Vector {
@@ -92,28 +95,34 @@ pub fn rotation_derivatives(phi: &[f64; 3]) -> [[[f64; 3]; 3]; 3] {
 
 /// The poses a state puts the bodies in.
 struct Pose3 {
+    /// The cable's top end (the attachment point, `x_L - L p`).
     q: [f64; 3],
+    /// The box's centre, `q - R d` (`d`: the attachment offset).
+    c: [f64; 3],
     load: [f64; 3],
     r: [[f64; 3]; 3],
     quad: Pose,
 }
 
 impl Pose3 {
-    fn of(x: &State) -> Self {
+    /// The poses at `x` with the cable attached at `d` (body) from the box's centre.
+    fn of(x: &State, d: &[f64; 3]) -> Self {
         let l = x[idx::L];
         let q = [x[0] - l * x[3], x[1] - l * x[4], x[2] - l * x[5]];
         let r = rotation(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
+        let c = std::array::from_fn(|i| q[i] - dot(&r[i], d));
         Pose3 {
             q,
+            c,
             load: [x[0], x[1], x[2]],
             r,
-            quad: crate::world::pose_of(q, &r),
+            quad: crate::world::pose_of(c, &r),
         }
     }
 
-    /// `R' (w - q)`: a world point in the quadrotor's frame.
+    /// `R' (w - c)`: a world point in the quadrotor's frame (from the box's centre).
     fn body_frame(&self, w: &[f64; 3]) -> [f64; 3] {
-        let d = [w[0] - self.q[0], w[1] - self.q[1], w[2] - self.q[2]];
+        let d = [w[0] - self.c[0], w[1] - self.c[1], w[2] - self.c[2]];
         std::array::from_fn(|j| (0..3).map(|i| self.r[i][j] * d[i]).sum())
     }
 }
@@ -171,6 +180,7 @@ impl Collision {
             samples: m.constraint_samples,
             tilt_cos: tilt.map(f64::cos),
             rate,
+            offset: w.params().attachment_offset,
         })
     }
 
@@ -226,7 +236,7 @@ impl Collision {
         let own = |body: Body, a: usize, sg: f64| match body {
             Body::Load => sg * ps.load[a] - self.load.radius,
             Body::Cable => (sg * ps.load[a]).min(sg * ps.q[a]) - self.cable_radius,
-            Body::Quadrotor => sg * ps.q[a] - (0..3).map(|j| ps.r[a][j].abs() * bh[j]).sum::<f64>(),
+            Body::Quadrotor => sg * ps.c[a] - (0..3).map(|j| ps.r[a][j].abs() * bh[j]).sum::<f64>(),
         };
         // the face that both the plan's pose and the route's are farthest beyond, among those
         // the plan is beyond by the margin; if there is none, the face the route is farthest
@@ -243,7 +253,7 @@ impl Collision {
                     let route_sup = match body {
                         Body::Load => sg * rh[a] - self.load.radius,
                         Body::Cable => (sg * rh[a]).min(sg * rq[a]) - self.cable_radius,
-                        Body::Quadrotor => sg * rq[a] - bh[a],
+                        Body::Quadrotor => sg * (rq[a] - self.offset[a]) - bh[a],
                     } - off;
                     let plan_sup = own(body, a, sg) - off;
                     // a face the plan is beyond by the margin counts with the route's; near an
@@ -307,13 +317,16 @@ impl Collision {
                 }
             }
             let e = best.1;
-            let y: [f64; 3] = std::array::from_fn(|i| ps.q[i] + dot(&ps.r[i], &e));
+            let y: [f64; 3] = std::array::from_fn(|i| ps.c[i] + dot(&ps.r[i], &e));
             let mut lin = point_row(&n, c, &y, true, 0.0);
             // the attitude terms at the face's middle along axes in the face (see
             // `Self::support_witness`)
             let nb: [f64; 3] = std::array::from_fn(|j| (0..3).map(|i| ps.r[i][j] * n[i]).sum());
-            let e: [f64; 3] =
-                std::array::from_fn(|i| if nb[i].abs() < ALIGNED { 0.0 } else { e[i] });
+            // (from the attachment point, whose motion the other terms carry)
+            let e: [f64; 3] = std::array::from_fn(|i| {
+                let along = if nb[i].abs() < ALIGNED { 0.0 } else { e[i] };
+                along - self.offset[i]
+            });
             let dr = rotation_derivatives(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
             for (a, m) in dr.iter().enumerate() {
                 let dw: [f64; 3] = std::array::from_fn(|i| dot(&m[i], &e));
@@ -351,7 +364,7 @@ impl Collision {
         let l = x[idx::L];
         // bounding spheres first: no query for a pair that is far apart
         let (center, radius) = match b {
-            Body::Quadrotor => (ps.q, self.body_radius),
+            Body::Quadrotor => (ps.c, self.body_radius),
             Body::Cable => (
                 std::array::from_fn(|i| 0.5 * (ps.q[i] + ps.load[i])),
                 0.5 * l.abs() + self.cable_radius,
@@ -411,7 +424,9 @@ impl Collision {
         }
         g[idx::L] = -(1.0 - s_from_quad) * dot(&p, &n);
         if b == Body::Quadrotor {
+            // the witness from the attachment point, whose motion the other terms carry
             let bl = self.support_witness(ps, &n, &w);
+            let bl: [f64; 3] = std::array::from_fn(|i| bl[i] - self.offset[i]);
             let dr = rotation_derivatives(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
             for (a, m) in dr.iter().enumerate() {
                 let dw: [f64; 3] = std::array::from_fn(|i| dot(&m[i], &bl));
@@ -457,7 +472,8 @@ impl Collision {
     /// [`Self::load_box`] with the pair's reach given.
     fn load_box_within(&self, x: &State, ps: &Pose3, reach: f64) -> Option<Lin> {
         let l = x[idx::L];
-        if l - self.load.radius - self.body_radius > reach + self.margin {
+        let off = dot(&self.offset, &self.offset).sqrt();
+        if l - off - self.load.radius - self.body_radius > reach + self.margin {
             return None;
         }
         let ct = query::contact(
@@ -479,6 +495,7 @@ impl Collision {
         }
         g[idx::L] = dot(&p, &n);
         let bl = ps.body_frame(&w2);
+        let bl: [f64; 3] = std::array::from_fn(|i| bl[i] - self.offset[i]);
         let dr = rotation_derivatives(&[x[idx::PHI], x[idx::PHI + 1], x[idx::PHI + 2]]);
         for (a, m) in dr.iter().enumerate() {
             let dw: [f64; 3] = std::array::from_fn(|i| dot(&m[i], &bl));
@@ -541,7 +558,7 @@ impl Collision {
                 continue;
             }
             let t = t_k + dtn.map_or(0.0, |(.., dt)| s * dt);
-            let ps = Pose3::of(&xs);
+            let ps = Pose3::of(&xs, &self.offset);
             let mut put = |slot: usize, lin: Lin| {
                 // the deviation's support along the distance's gradient, interpolated between
                 // the nodes' ellipsoids for a sample
@@ -631,7 +648,7 @@ impl Collision {
     /// The true signed distances at a state (the rows' `d` before linearization): smallest over
     /// the plates per body (box, cable, load) at `t`, and the load to the box.
     pub fn distances(&self, t: f64, x: &State) -> [f64; 4] {
-        let ps = Pose3::of(x);
+        let ps = Pose3::of(x, &self.offset);
         let mut out = [f64::INFINITY; 4];
         for pi in 0..self.plates.len() {
             for (b, o) in Body::ALL.into_iter().zip(out.iter_mut()) {
@@ -697,9 +714,16 @@ mod tests {
     #[test]
     fn distance_gradients_match_finite_differences_of_parry() {
         let w = world("constraints");
-        let c = Collision::from_world(&w).unwrap();
+        let mut c = Collision::from_world(&w).unwrap();
+        distance_gradients_match(&c);
+        // the cable attached off the box's centre (mpc.attachment_offset)
+        c.offset = [0.03, -0.02, -0.05];
+        distance_gradients_match(&c);
+    }
+
+    fn distance_gradients_match(c: &Collision) {
         let x = state();
-        let ps = Pose3::of(&x);
+        let ps = Pose3::of(&x, &c.offset);
         let mut checked = 0;
         for pi in 0..2 {
             for b in Body::ALL {
@@ -719,8 +743,14 @@ mod tests {
                     let (mut xp, mut xm) = (x, x);
                     xp[j] += 1e-6;
                     xm[j] -= 1e-6;
-                    let dp = c.body_plate(&xp, &Pose3::of(&xp), b, pi, 0.0).unwrap().d;
-                    let dm = c.body_plate(&xm, &Pose3::of(&xm), b, pi, 0.0).unwrap().d;
+                    let dp = c
+                        .body_plate(&xp, &Pose3::of(&xp, &c.offset), b, pi, 0.0)
+                        .unwrap()
+                        .d;
+                    let dm = c
+                        .body_plate(&xm, &Pose3::of(&xm, &c.offset), b, pi, 0.0)
+                        .unwrap()
+                        .d;
                     let fd = (dp - dm) / 2e-6;
                     assert!(
                         (fd + lin.g[j]).abs() < 1e-5,
@@ -736,8 +766,8 @@ mod tests {
             let (mut xp, mut xm) = (x, x);
             xp[j] += 1e-6;
             xm[j] -= 1e-6;
-            let fd = (c.load_box(&xp, &Pose3::of(&xp)).unwrap().d
-                - c.load_box(&xm, &Pose3::of(&xm)).unwrap().d)
+            let fd = (c.load_box(&xp, &Pose3::of(&xp, &c.offset)).unwrap().d
+                - c.load_box(&xm, &Pose3::of(&xm, &c.offset)).unwrap().d)
                 / 2e-6;
             assert!(
                 (fd + lin.g[j]).abs() < 1e-5,
@@ -746,6 +776,25 @@ mod tests {
             );
         }
         assert_eq!(checked, 60);
+    }
+
+    #[test]
+    fn the_box_hangs_above_the_attachment_point_by_the_offset() {
+        // the box's centre 5 cm above the cable's top end: the load's ball 5 cm farther from
+        // the box, and the box 5 cm nearer the ceiling `c` above it
+        let w = world("constraints");
+        let mut c = Collision::from_world(&w).unwrap();
+        let x = hanging_state([0.0, 0.0, 1.5], 0.5);
+        let d0 = c.distances(0.0, &x);
+        c.offset = [0.0, 0.0, -0.05];
+        let d1 = c.distances(0.0, &x);
+        assert!((d1[3] - d0[3] - 0.05).abs() < 1e-9, "{d0:?} {d1:?}");
+        let x = hanging_state([3.0, 0.0, 1.2], 0.4);
+        c.offset = [0.0; 3];
+        let q0 = c.distances(0.0, &x)[0];
+        c.offset = [0.0, 0.0, -0.05];
+        let q1 = c.distances(0.0, &x)[0];
+        assert!((q0 - q1 - 0.05).abs() < 1e-9, "{q0} {q1}");
     }
 
     #[test]

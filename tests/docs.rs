@@ -555,3 +555,35 @@ fn slugs_are_githubs() {
         "output-folders-nothing-of-yours-is-lost"
     );
 }
+
+#[test]
+fn every_shipped_world_sweep_and_spec_is_in_the_worlds_library() {
+    let page = std::fs::read_to_string(root().join("docs/worlds.md")).unwrap();
+    let mut missing = Vec::new();
+    for (dir, prefix) in [
+        ("worlds", ""),
+        ("worlds/sweeps", "sweeps/"),
+        ("worlds/falsify", "falsify/"),
+    ] {
+        for e in std::fs::read_dir(root().join(dir)).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "toml") {
+                let name = format!("`{prefix}{}`", p.file_stem().unwrap().to_string_lossy());
+                // a row of its own, or a range like `paper-fig4a` .. `paper-fig4d`
+                let listed = page
+                    .lines()
+                    .any(|l| l.starts_with('|') && l.contains(&name));
+                let in_range = name.starts_with("`paper-fig")
+                    && page.contains("`paper-fig4a` .. `paper-fig4d`")
+                    && page.contains("`paper-fig5a` .. `paper-fig5c`");
+                if !listed && !in_range {
+                    missing.push(name);
+                }
+            }
+        }
+    }
+    assert!(
+        missing.is_empty(),
+        "not in docs/worlds.md's library: {missing:?}"
+    );
+}

@@ -399,14 +399,15 @@ fn the_slurm_scripts_run_as_submitted() {
     let o = base("merge.sbatch").output().unwrap();
     ok(&o);
     assert_eq!(ids(&out.join("merged")).len(), 4);
-    if std::process::Command::new("sbatch")
-        .arg("--version")
+    // a Slurm that answers: sbatch installed and its controller up (sinfo reaches it)
+    let slurm_up = std::process::Command::new("sinfo")
+        .arg("-h")
         .output()
-        .is_err()
-    {
+        .is_ok_and(|o| o.status.success());
+    if !slurm_up {
         skip(
             "the_slurm_scripts_run_as_submitted",
-            "no sbatch on this machine: the scripts ran under bash with Slurm's variables, not submitted",
+            "no Slurm controller answers on this machine (sinfo): the scripts ran under bash with Slurm's variables, not submitted",
         );
         return;
     }

@@ -195,7 +195,16 @@ fn slurm(
             ));
         }
     };
-    let step = match (var("QUADPULLEY_SHARD_STEP")?, var("SLURM_ARRAY_TASK_STEP")?) {
+    let slurm_step = var("SLURM_ARRAY_TASK_STEP")?;
+    let step = match (var("QUADPULLEY_SHARD_STEP")?, slurm_step) {
+        (Some(s), Some(ss)) if ss > 1 && ss != s => {
+            // Slurm reports a step above 1 only for a stepped range `A-B:S` (a resubmitted
+            // task or a list reports 1): a fixed step that disagrees would put shards where
+            // the array has no task
+            return Err(format!(
+                "--shard-from-env: the array steps by {ss} (SLURM_ARRAY_TASK_STEP) but QUADPULLEY_SHARD_STEP={s}: export QUADPULLEY_SHARD_STEP={ss} for the array and its merge"
+            ));
+        }
         (Some(s), _) => {
             from.push(format!("QUADPULLEY_SHARD_STEP={s}"));
             s
@@ -335,6 +344,23 @@ mod tests {
                 Ok((id as usize + 1, 3))
             );
         }
+    }
+
+    #[test]
+    fn a_fixed_step_that_disagrees_with_a_stepped_array_is_refused() {
+        // sbatch --array=0-4:2 with the script's QUADPULLEY_SHARD_STEP=1: task 2 would run
+        // shard 3 and task 4 none (seen on a real Slurm 22.05)
+        let fixed = [
+            ("QUADPULLEY_SHARDS", "3"),
+            ("QUADPULLEY_SHARD_BASE", "0"),
+            ("QUADPULLEY_SHARD_STEP", "1"),
+        ];
+        let e = shard(&array(2, 0, 4, 2, 3), &fixed, None).unwrap_err();
+        assert!(e.contains("export QUADPULLEY_SHARD_STEP=2"), "{e}");
+        let fixed2 = [fixed[0], fixed[1], ("QUADPULLEY_SHARD_STEP", "2")];
+        assert_eq!(shard(&array(2, 0, 4, 2, 3), &fixed2, None), Ok((2, 3)));
+        // its task 2 resubmitted alone (Slurm reports a step of 1) keeps shard 2
+        assert_eq!(shard(&array(2, 2, 2, 1, 1), &fixed2, None), Ok((2, 3)));
     }
 
     #[test]

@@ -89,3 +89,26 @@ fn stairs_and_two_tunnels_under_constraints_take_at_most_27_qp_iterations_per_st
         );
     }
 }
+
+/// low-tunnel-30cm under constraints: from 0.88 s on its warm starts stalled and went cold, 25
+/// to 30 QP iterations a step from the old cold start (unit slacks, multipliers at rho / 2);
+/// the cold start on the rows' central path at a barrier from rho and the violation, and the
+/// rows that switch on warm-started on theirs, take at most 21.
+#[test]
+fn low_tunnel_30cm_under_constraints_takes_at_most_25_qp_iterations_per_step() {
+    let w = world(
+        "low-tunnel-30cm.toml",
+        &["mpc.obstacle_method=constraints", "simulation.t_final=1.8"],
+    );
+    let r = sim::simulate(&w);
+    assert_eq!(r.samples.len(), 45);
+    for (i, s) in r.samples.iter().enumerate() {
+        assert!(s.info.qp_status.is_usable(), "step {i}: {:?}", s.info);
+        assert!(
+            s.info.qp_iterations <= 25,
+            "step {i}: {} QP iterations ({} cold restarts)",
+            s.info.qp_iterations,
+            s.info.qp_cold_restarts
+        );
+    }
+}

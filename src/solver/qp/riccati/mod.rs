@@ -76,17 +76,17 @@ impl RiccatiQp {
         let st = &self.settings;
         let w = self.w.as_mut().expect("allocated above");
         w.started_warm = st.warm_start && w.warm;
+        // rows that switched on far violated (or a plan that jumped), measured against the
+        // slack kept from the last solution: the warm start would creep at step lengths near 0
+        // (60 iterations on paper-fig2's steps 1-2) where a cold start takes 16-20
+        if w.started_warm && w.far_violated_rows(qp, st.cold_violation) > 0 {
+            w.started_warm = false;
+        }
         if w.started_warm {
-            w.warm_start(qp, st.warm_floor);
-            // rows that switched on far violated (or a plan that jumped): the warm start would
-            // creep at step lengths near 0 (60 iterations on paper-fig2's steps 1-2) where a
-            // cold start takes 16-20
-            if w.far_violated_rows(qp, st.cold_violation) > 0 {
-                w.started_warm = false;
-            }
+            w.warm_start(qp, st.warm_floor, st);
         }
         if !w.started_warm {
-            w.cold_start(qp);
+            w.cold_start(qp, st);
         }
         w.transpose_dynamics(qp);
         w
@@ -130,7 +130,7 @@ impl QpSolver for RiccatiQp {
         if !out.status.is_usable() && warm_started {
             // a warm start can sit in a bad corner (a row switched on far from its old value):
             // the same QP once more from a cold start
-            w.cold_start(qp);
+            w.cold_start(qp, &st);
             w.started_warm = false;
             cold_restart = true;
             let iterations = out.iterations;
@@ -138,6 +138,9 @@ impl QpSolver for RiccatiQp {
             out.iterations += iterations;
         }
         w.export(qp, sol);
+        for (on, d) in w.g_was_on.iter_mut().zip(&qp.gd) {
+            *on = d.is_finite();
+        }
         let status = super::checked(out.status, sol);
         w.warm = status.is_usable();
         QpInfo {

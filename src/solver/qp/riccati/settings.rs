@@ -40,6 +40,23 @@ pub struct RiccatiSettings {
     /// (stairs 36 -> 29 QP iterations in the worst step alone). QPs without rows take one
     /// step length, as before.
     pub split_steps: bool,
+    /// The cold start puts each row on the central path of its own one-row problem at
+    /// `dw = 0` (`s l = sig nu = mu0`, `l + nu = rho`, `s - sig = d`) with
+    /// `mu0 = mu0_scale rho max(v, mu0_violation)`, `v` the largest violation of a row at
+    /// `dw = 0`: the barrier scaled by the l1 penalty and by how far the rows are from holding,
+    /// as HPIPM's `mu0` (0: the old unit slacks and `rho / 2` multipliers). Measured on the
+    /// constrained worlds (`quadpulley run W --set mpc.obstacle_method=constraints`, the max
+    /// QP iterations in a step): 0.1 takes low-tunnel-30cm from 27 to 21 with `warm_center`,
+    /// 0.01-0.3 all within 2 of it.
+    pub mu0_scale: f64,
+    /// See `mu0_scale` (m, or the row's unit).
+    pub mu0_violation: f64,
+    /// The warm start puts rows that just switched on, or are violated at `dw = 0` beyond
+    /// their kept slack, on their own central path at `mu = warm_center rho max(v_i,
+    /// mu0_violation)` (`v_i` the row's violation) instead of at the floors, which are far
+    /// from it (0: the floors). 0.1 halves the cold restarts of stairs (30 -> 19) and
+    /// window-above (17 -> 5); 1 raises the median.
+    pub warm_center: f64,
 }
 
 impl Default for RiccatiSettings {
@@ -56,6 +73,9 @@ impl Default for RiccatiSettings {
             stall_iterations: 2,
             stall_step: 0.2,
             split_steps: true,
+            mu0_scale: 0.1,
+            mu0_violation: 0.01,
+            warm_center: 0.1,
         }
     }
 }

@@ -269,3 +269,71 @@ fn matches_clarabel_on_random_ocp_qps() {
         }
     }
 }
+
+#[test]
+fn center_row_puts_a_row_on_its_own_central_path() {
+    let mut w = Work::new(2, 1);
+    let rho = 1000.0;
+    // violated, near active, and far inside, at barriers small and large against rho
+    for d in [-0.3, -1e-3, 0.0, 1e-3, 0.5, 40.0] {
+        for mu in [1e-6, 1.0, 100.0, 1e5] {
+            w.center_row(0, d, rho, mu);
+            let (s, l, sig, nu) = (w.g_s[0], w.g_l[0], w.g_sig[0], w.g_nu[0]);
+            assert!(s > 0.0 && l > 0.0 && sig > 0.0 && nu > 0.0, "d {d} mu {mu}");
+            let tol = 1e-9 * (1.0 + d.abs() + mu / rho);
+            assert!((s - sig - d).abs() < tol, "d {d} mu {mu}: s {s} sig {sig}");
+            assert!((l + nu - rho).abs() < 1e-9 * rho, "d {d} mu {mu}");
+            assert!(
+                (s * l - mu).abs() < 1e-8 * mu,
+                "d {d} mu {mu}: s l {}",
+                s * l
+            );
+            assert!(
+                (sig * nu - mu).abs() < 1e-8 * mu,
+                "d {d} mu {mu}: sig nu {}",
+                sig * nu
+            );
+        }
+    }
+}
+
+#[test]
+fn the_cold_start_s_barrier_grows_with_rho_and_the_rows_violation() {
+    let n = 12;
+    let qp = random_constrained_qp(n, 3, 3, 5.0);
+    let mut rq = RiccatiQp::new();
+    let mean_row_mu = |rq: &RiccatiQp, qp: &OcpQp| {
+        let w = rq.w.as_ref().unwrap();
+        let on: Vec<usize> = (0..qp.gd.len()).filter(|&i| qp.gd[i].is_finite()).collect();
+        on.iter().map(|&i| w.g_s[i] * w.g_l[i]).sum::<f64>() / on.len() as f64
+    };
+    rq.prepare(&qp);
+    // the rows' largest violation at dw = 0
+    let v = qp
+        .gd
+        .iter()
+        .filter(|d| d.is_finite())
+        .fold(0.0f64, |a, d| a.max(-d));
+    assert!(v >= 2.0, "{v}");
+    let mu = mean_row_mu(&rq, &qp);
+    assert!(
+        (mu - 0.1 * 5.0 * v).abs() < 1e-9 * mu,
+        "{mu} vs {}",
+        0.5 * v
+    );
+    let mut stiff = qp.clone();
+    stiff.soft_l1 = 50.0;
+    let mut rq2 = RiccatiQp::new();
+    rq2.prepare(&stiff);
+    assert!((mean_row_mu(&rq2, &stiff) - 10.0 * mu).abs() < 1e-9 * mu);
+    // and it solves, to the same point as before
+    let (mut a, mut b) = (QpSolution::new(n), QpSolution::new(n));
+    let ia = rq.solve(&qp, &mut a);
+    let mut plain = RiccatiQp::new();
+    plain.settings.mu0_scale = 0.0;
+    let ib = plain.solve(&qp, &mut b);
+    assert_eq!((ia.status, ib.status), (QpStatus::Solved, QpStatus::Solved));
+    for k in 0..n {
+        assert!((a.du[k] - b.du[k]).amax() < 1e-4, "du[{k}]");
+    }
+}

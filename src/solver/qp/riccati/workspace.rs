@@ -141,6 +141,8 @@ pub(super) struct Work {
     pub(super) g_dl: Vec<f64>,
     pub(super) g_dsig: Vec<f64>,
     pub(super) g_dnu: Vec<f64>,
+    // whether each row was on in the last solve (shifted with the multipliers)
+    pub(super) g_was_on: Vec<bool>,
     // Hessians with `G' S G` added (used only when there are rows), and their scratch
     pub(super) h_eff: Vec<StageHessian>,
     pub(super) hn_eff: Mx,
@@ -170,6 +172,7 @@ impl Work {
             g_dl: vec![0.0; m],
             g_dsig: vec![0.0; m],
             g_dnu: vec![0.0; m],
+            g_was_on: vec![false; m],
             h_eff: vec![StageHessian::zeros(); if ng > 0 { n } else { 0 }],
             hn_eff: Mx::zeros(),
             hn_tmp: [[0.0; NZ]; NX],
@@ -240,6 +243,28 @@ impl Work {
             .count()
     }
 
+    /// Puts row `i` (bound `d`, at `dw = 0`) on the central path of its own one-row problem at
+    /// barrier `mu`: `s - sig = d`, `l + nu = rho`, `s l = sig nu = mu`.
+    pub(super) fn center_row(&mut self, i: usize, d: f64, rho: f64, mu: f64) {
+        // sig and s = d + sig are the positive roots of rho y^2 -+ (rho d -+ 2 mu) y -+ mu d
+        // = 0, each computed without cancellation (a violated row's s and a satisfied row's
+        // sig are tiny differences of large numbers otherwise); then l = mu / s, nu = mu / sig
+        let q = (rho * rho * d * d + 4.0 * mu * mu).sqrt();
+        let root = |b: f64| {
+            if b >= 0.0 {
+                (b + q) / (2.0 * rho)
+            } else {
+                2.0 * mu * d.abs() / (q - b)
+            }
+        };
+        let sig = root(2.0 * mu - rho * d);
+        let s = root(2.0 * mu + rho * d);
+        self.g_s[i] = s;
+        self.g_sig[i] = sig;
+        self.g_l[i] = mu / s;
+        self.g_nu[i] = mu / sig;
+    }
+
     /// Shifts the stored multipliers by one stage (the last stage keeps its value).
     pub(super) fn shift(&mut self) {
         fn rot<T: Copy>(v: &mut [T]) {
@@ -263,15 +288,27 @@ impl Work {
                 v.copy_within(m - 2 * ng..m - ng, m - ng);
             }
         }
+        let v = &mut self.g_was_on;
+        if ng > 0 && v.len() > ng {
+            v.rotate_left(ng);
+            let m = v.len();
+            v.copy_within(m - 2 * ng..m - ng, m - ng);
+        }
     }
 
     /// Warm start: zero primal step (the plan already holds the last step), the stored equality
     /// multipliers, slacks at the bounds' distances and stored bound multipliers, both floored.
-    pub(super) fn warm_start(&mut self, qp: &OcpQp, floor: f64) {
+    pub(super) fn warm_start(&mut self, qp: &OcpQp, floor: f64, st: &super::RiccatiSettings) {
         let n = self.n;
         let rho = qp.soft_l1;
         for i in 0..self.g_s.len() {
             if qp.gd[i].is_finite() {
+                let viol = -(qp.gd[i] + self.g_sig[i]);
+                if st.warm_center > 0.0 && (!self.g_was_on[i] || viol > 0.0) {
+                    let mu = st.warm_center * rho * viol.max(st.mu0_violation);
+                    self.center_row(i, qp.gd[i], rho, mu);
+                    continue;
+                }
                 // multipliers kept within (0, rho); slacks at the row's distance at dw = 0.
                 // The l1 slack's multiplier is about rho where the row holds, so its slack
                 // starts at a floor scaled by 1/rho: the product sig nu starts near the floor
@@ -310,10 +347,22 @@ impl Work {
     }
 
     /// Cold start: zero primal and equality multipliers, unit-scale slacks and multipliers.
-    pub(super) fn cold_start(&mut self, qp: &OcpQp) {
+    pub(super) fn cold_start(&mut self, qp: &OcpQp, st: &super::RiccatiSettings) {
         let n = self.n;
+        let rho = qp.soft_l1;
+        let vmax = qp
+            .gd
+            .iter()
+            .filter(|d| d.is_finite())
+            .fold(0.0f64, |a, d| a.max(-d));
+        let mu0 = st.mu0_scale * rho * vmax.max(st.mu0_violation);
+        let centered = st.mu0_scale > 0.0 && qp.ng > 0;
         for i in 0..self.g_s.len() {
             if qp.gd[i].is_finite() {
+                if centered {
+                    self.center_row(i, qp.gd[i], rho, mu0);
+                    continue;
+                }
                 self.g_sig[i] = 1.0;
                 self.g_s[i] = (qp.gd[i] + 1.0).max(1.0);
                 self.g_l[i] = 0.5 * qp.soft_l1;

@@ -66,9 +66,10 @@ fn deadline_misses_are_counted_and_gated() {
 /// The first 1.6-2 s of stairs and two-tunnels carry rows the linearization cannot all hold
 /// (the l1 penalty active): one step length for slacks and multipliers took up to 36 and 34
 /// QP iterations in a step there; split primal and dual steps and giving up a creeping warm
-/// start after two short steps take at most 26 and 27.
+/// start after two short steps took at most 26 and 27, the cold start on the rows' central
+/// path takes at most 18 and 15 (in the whole run).
 #[test]
-fn stairs_and_two_tunnels_under_constraints_take_at_most_27_qp_iterations_per_step() {
+fn stairs_and_two_tunnels_under_constraints_take_at_most_25_qp_iterations_per_step() {
     for name in ["stairs.toml", "two-tunnels.toml"] {
         let w = world(
             name,
@@ -82,7 +83,7 @@ fn stairs_and_two_tunnels_under_constraints_take_at_most_27_qp_iterations_per_st
             .map(|s| s.info.qp_iterations)
             .max()
             .unwrap();
-        assert!(worst <= 27, "{name}: {worst} QP iterations in a step");
+        assert!(worst <= 25, "{name}: {worst} QP iterations in a step");
         assert!(
             r.samples.iter().all(|s| s.info.qp_status.is_usable()),
             "{name}"
@@ -93,7 +94,7 @@ fn stairs_and_two_tunnels_under_constraints_take_at_most_27_qp_iterations_per_st
 /// low-tunnel-30cm under constraints: from 0.88 s on its warm starts stalled and went cold, 25
 /// to 30 QP iterations a step from the old cold start (unit slacks, multipliers at rho / 2);
 /// the cold start on the rows' central path at a barrier from rho and the violation, and the
-/// rows that switch on warm-started on theirs, take at most 21.
+/// rows that switch on warm-started on theirs, take at most 22 (in the whole run).
 #[test]
 fn low_tunnel_30cm_under_constraints_takes_at_most_25_qp_iterations_per_step() {
     let w = world(

@@ -86,7 +86,7 @@ impl RiccatiQp {
             w.warm_start(qp, st.warm_floor, st);
         }
         if !w.started_warm {
-            w.cold_start(qp, st);
+            w.cold_start(qp, st, false);
         }
         w.transpose_dynamics(qp);
         w
@@ -130,7 +130,7 @@ impl QpSolver for RiccatiQp {
         if !out.status.is_usable() && warm_started {
             // a warm start can sit in a bad corner (a row switched on far from its old value):
             // the same QP once more from a cold start
-            w.cold_start(qp, &st);
+            w.cold_start(qp, &st, true);
             w.started_warm = false;
             cold_restart = true;
             let iterations = out.iterations;
@@ -186,9 +186,21 @@ impl Work {
         };
         let split = st.split_steps && qp.ng > 0;
         let mut short = 0;
+        let mut merit0 = f64::NAN;
         for it in 0..=st.max_iter {
             let (rs, re, mu) = w.residuals(qp);
             (out.stationarity, out.equality, out.mu) = (rs, re, mu);
+            // a warm start whose residuals and mu have not halved in a few iterations will not
+            // converge soon: a cold start gets there sooner
+            let merit = (rs / gscale).max(re).max(mu);
+            if it == 0 {
+                merit0 = merit;
+            } else if stall > 0
+                && it == st.probe_iterations
+                && !(merit <= st.probe_decrease * merit0)
+            {
+                break;
+            }
             if !(rs.is_finite() && re.is_finite() && mu.is_finite()) {
                 out.status = QpStatus::NumericalError;
                 break;

@@ -34,6 +34,14 @@ pub struct RiccatiSettings {
     pub stall_iterations: u32,
     /// See `stall_iterations`.
     pub stall_step: f64,
+    /// A warm start (of a QP with rows) is also given up when after this many iterations the
+    /// largest of its scaled residuals and `mu` has not fallen below `probe_decrease` times its
+    /// start (0: never): one that creeps at long steps, which the stall rule misses. With
+    /// `mu0_gap` 3 it took realistic-fig2's worst step from 76 QP iterations (60 of them warm)
+    /// to 22; 5 missed it.
+    pub probe_iterations: u32,
+    /// See `probe_iterations`.
+    pub probe_decrease: f64,
     /// Separate step lengths for the primal variables and slacks, and for the multipliers
     /// (as Ipopt's `alpha_pr`, `alpha_du`), in QPs with general rows: a soft row whose
     /// multiplier swings between its two barriers then no longer holds back the primal step
@@ -42,15 +50,21 @@ pub struct RiccatiSettings {
     pub split_steps: bool,
     /// The cold start puts each row on the central path of its own one-row problem at
     /// `dw = 0` (`s l = sig nu = mu0`, `l + nu = rho`, `s - sig = d`) with
-    /// `mu0 = mu0_scale rho max(v, mu0_violation)`, `v` the largest violation of a row at
-    /// `dw = 0`: the barrier scaled by the l1 penalty and by how far the rows are from holding,
-    /// as HPIPM's `mu0` (0: the old unit slacks and `rho / 2` multipliers). Measured on the
+    /// `mu0 = mu0_scale rho max(v, mu0_gap e, mu0_violation)`, `v` the largest violation of a
+    /// row at `dw = 0` and `e` the equality residual there (`x0`, the gaps `c_k`): the barrier
+    /// scaled by the l1 penalty and by how far the rows are from holding, as HPIPM's `mu0`
+    /// (`mu0_scale` 0: the old unit slacks and `rho / 2` multipliers). Measured on the
     /// constrained worlds (`quadpulley run W --set mpc.obstacle_method=constraints`, the max
-    /// QP iterations in a step): 0.1 takes low-tunnel-30cm from 27 to 21 with `warm_center`,
-    /// 0.01-0.3 all within 2 of it.
+    /// QP iterations in a step): 0.1 takes low-tunnel-30cm from 27 to 21-22 with
+    /// `warm_center`, 0.01-0.3 all within 2 of it.
     pub mu0_scale: f64,
     /// See `mu0_scale` (m, or the row's unit).
     pub mu0_violation: f64,
+    /// See `mu0_scale`. Without it (0) realistic-fig2, whose plant jumps away from the plan
+    /// (the equality residual 2 at a cold restart), takes up to 39 QP iterations in a step
+    /// from mu0 = 1 (24 with the old cold start); 2 takes it to 23. Sensitive: 1 and 3 let one
+    /// step of low-tunnel-30cm cut at 1.8 s take 33 and 35 (2: 23).
+    pub mu0_gap: f64,
     /// The warm start puts rows that just switched on, or are violated at `dw = 0` beyond
     /// their kept slack, on their own central path at `mu = warm_center rho max(v_i,
     /// mu0_violation)` (`v_i` the row's violation) instead of at the floors, which are far
@@ -72,9 +86,12 @@ impl Default for RiccatiSettings {
             cold_violation: 0.05,
             stall_iterations: 2,
             stall_step: 0.2,
+            probe_iterations: 3,
+            probe_decrease: 0.5,
             split_steps: true,
             mu0_scale: 0.1,
             mu0_violation: 0.01,
+            mu0_gap: 2.0,
             warm_center: 0.1,
         }
     }

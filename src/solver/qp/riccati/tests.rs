@@ -308,13 +308,16 @@ fn the_cold_start_s_barrier_grows_with_rho_and_the_rows_violation() {
         on.iter().map(|&i| w.g_s[i] * w.g_l[i]).sum::<f64>() / on.len() as f64
     };
     rq.prepare(&qp);
-    // the rows' largest violation at dw = 0
+    // the rows' largest violation at dw = 0, or twice the largest gap (not x0: `prepare`
+    // comes before the measurement)
     let v = qp
         .gd
         .iter()
         .filter(|d| d.is_finite())
         .fold(0.0f64, |a, d| a.max(-d));
+    let gap = qp.c.iter().map(|c| c.amax()).fold(0.0, f64::max);
     assert!(v >= 2.0, "{v}");
+    let v = v.max(2.0 * gap);
     let mu = mean_row_mu(&rq, &qp);
     assert!(
         (mu - 0.1 * 5.0 * v).abs() < 1e-9 * mu,

@@ -347,7 +347,9 @@ impl Work {
     }
 
     /// Cold start: zero primal and equality multipliers, unit-scale slacks and multipliers.
-    pub(super) fn cold_start(&mut self, qp: &OcpQp, st: &super::RiccatiSettings) {
+    /// `read_x0`: the barrier may depend on `x0` (not in the start that `prepare` makes,
+    /// before the measurement).
+    pub(super) fn cold_start(&mut self, qp: &OcpQp, st: &super::RiccatiSettings, read_x0: bool) {
         let n = self.n;
         let rho = qp.soft_l1;
         let vmax = qp
@@ -355,7 +357,12 @@ impl Work {
             .iter()
             .filter(|d| d.is_finite())
             .fold(0.0f64, |a, d| a.max(-d));
-        let mu0 = st.mu0_scale * rho * vmax.max(st.mu0_violation);
+        // the equality residual at dw = 0 (the shooting gaps, and the measurement's jump from
+        // the plan where `x0` may be read): a step that long crosses rows that hold at dw = 0
+        let x0 = if read_x0 { qp.x0.amax() } else { 0.0 };
+        let gap = qp.c.iter().map(|c| c.amax()).fold(x0, f64::max);
+        let v = vmax.max(st.mu0_gap * gap).max(st.mu0_violation);
+        let mu0 = st.mu0_scale * rho * v;
         let centered = st.mu0_scale > 0.0 && qp.ng > 0;
         for i in 0..self.g_s.len() {
             if qp.gd[i].is_finite() {

@@ -345,6 +345,37 @@ fn a_controller_that_is_not_there_or_never_says_hello_exits_2_before_the_run() {
     let o = run(&w, &out, &[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("controller.command"), "{}", stderr(&o));
+    // a search with a controller that cannot start stops before its first run
+    let w = world(&dir, 0.4, "");
+    let m = bin()
+        .args(["margin"])
+        .arg(&w)
+        .args(["--path", "disturbances.wind_force_n[1]", "--hi", "1"])
+        .args(["--controller", "/nonexistent/my_mpc"])
+        .output()
+        .unwrap();
+    assert_eq!(m.status.code(), Some(2), "{}", stderr(&m));
+    assert!(stderr(&m).contains("not found"), "{}", stderr(&m));
+    let spec = dir.join("spec.toml");
+    std::fs::write(
+        &spec,
+        format!(
+            "name = \"f\"\nbase = {:?}\n[falsify]\nbudget = 9\n[[parameters]]\nname = \"wy\"\npath = \"disturbances.wind_force_n[1]\"\nuniform = [-0.1, 0.1]\n",
+            w.display().to_string()
+        ),
+    )
+    .unwrap();
+    let f = bin()
+        .args(["falsify"])
+        .arg(&spec)
+        .arg("--out")
+        .arg(dir.join("fz"))
+        .args(["--controller", "/nonexistent/my_mpc"])
+        .output()
+        .unwrap();
+    assert_eq!(f.status.code(), Some(2), "{}", stderr(&f));
+    assert!(stderr(&f).contains("not found"), "{}", stderr(&f));
+    assert!(!dir.join("fz").exists(), "no outputs");
 }
 
 #[test]

@@ -43,6 +43,7 @@ pub fn run(a: FalsifyArgs) -> Result<bool, CliError> {
     let mut sets = a.sets.clone();
     sets.extend(super::controller_set(a.controller.as_deref())?);
     let mut problem = falsify::load(&a.spec, &sets).map_err(CliError::World)?;
+    super::probe_controller(&problem.base)?;
     if let Some(b) = a.budget {
         problem.set_budget(b).map_err(CliError::Input)?;
     }

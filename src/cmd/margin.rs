@@ -40,6 +40,7 @@ pub fn run(a: MarginArgs) -> Result<bool, CliError> {
     let w = load_world(a.world.as_ref())?;
     let mut w = quadpulley::sweep::with_overrides(&w, &a.sets).map_err(CliError::World)?;
     super::with_controller(&mut w, a.controller.as_deref())?;
+    super::probe_controller(&w)?;
     // the world's own value, and the path checked, before any run
     let current = serde_json::to_value(&w.spec).ok().and_then(|v| {
         let mut cur = &v;

@@ -19,6 +19,20 @@ use crate::CliError;
 use quadpulley::world::World;
 use std::path::PathBuf;
 
+/// Where a world flies an external controller, starts it once and says goodbye, so that a
+/// search (`falsify`, `margin`) with a controller that cannot start ends with exit 2 before any
+/// run instead of counting every run as failed.
+pub fn probe_controller(w: &World) -> Result<(), CliError> {
+    use quadpulley::controller::Controller;
+    if w.spec.controller.is_none() {
+        return Ok(());
+    }
+    let mut e =
+        quadpulley::controller::external::External::start(w, None).map_err(CliError::Input)?;
+    e.finish(&serde_json::json!({ "outcome": "probe", "verdict": null }));
+    Ok(())
+}
+
 /// Puts the command line's `--controller 'CMD ARGS'` (split as a POSIX shell does) into the
 /// world, run in the current folder; the world's own `timeout_s` and `late` are kept.
 pub fn with_controller(w: &mut World, command: Option<&str>) -> Result<(), CliError> {

@@ -3,7 +3,7 @@
 //!
 //! The planner's model applies its input at once and holds it over the control period `dt`.
 //! Real motors follow their command `c` through a first-order lag, `a' = (c - a) / tau` (the
-//! plant's [`crate::sim::rotors`]; in wrench space `[f, M]` too, since the mixer is linear below
+//! plant's rotors, `src/sim/rotors.rs`; in wrench space `[f, M]` too, since the mixer is linear below
 //! saturation). Over a period with `c` held, exactly:
 //! ```text
 //! a_{k+1} = c_k + (a_k - c_k) e^{-dt/tau}

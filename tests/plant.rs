@@ -270,27 +270,31 @@ fn plant_options_are_checked_with_the_field_named() {
     }
 }
 
+/// Runs shipped world `name` under ours (`mpc.obstacle_method = "constraints"`) with `sets`;
+/// its exit code and report.
+fn run_constrained(name: &str, tag: &str, sets: &[&str]) -> (Option<i32>, serde_json::Value) {
+    let dir = tmp(&format!("{tag}-{}", sets.len()));
+    let o = bin()
+        .arg("run")
+        .arg(worlds(name))
+        .args(["--out"])
+        .arg(&dir)
+        .args(["-q", "--set", "mpc.obstacle_method=constraints"])
+        .args(sets)
+        .output()
+        .unwrap();
+    let rep: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    (o.status.code(), rep)
+}
+
 /// `mpc.motor_time_constant_s`: the planner that sends the command whose delivered mean is its
 /// input passes the realistic world (X500 motors, 25 ms; the world compensates 18 ms) that it
 /// fails without it.
 #[test]
 fn the_planner_that_compensates_the_motors_lag_passes_the_realistic_world() {
-    let run = |sets: &[&str]| {
-        let dir = tmp(&format!("lag-{}", sets.len()));
-        let o = bin()
-            .arg("run")
-            .arg(worlds("realistic-fig2.toml"))
-            .args(["--out"])
-            .arg(&dir)
-            .args(["-q", "--set", "mpc.obstacle_method=constraints"])
-            .args(sets)
-            .output()
-            .unwrap();
-        let rep: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
-        let _ = std::fs::remove_dir_all(&dir);
-        (o.status.code(), rep)
-    };
+    let run = |sets: &[&str]| run_constrained("realistic-fig2.toml", "lag", sets);
     let (code, rep) = run(&[]);
     let clearance = rep["clearance"]["min_m"].as_f64().unwrap();
     assert_eq!(code, Some(0), "compensated: {}", rep["verdict"]);
@@ -312,31 +316,15 @@ fn the_planner_that_compensates_the_motors_lag_passes_the_realistic_world() {
 #[test]
 fn the_planner_that_knows_the_attachment_offset_predicts_the_plant_and_reaches_the_goal() {
     let run = |sets: &[&str]| {
-        let dir = tmp(&format!("offset-{}", sets.len()));
-        let o = bin()
-            .arg("run")
-            .arg(worlds("paper-fig2.toml"))
-            .args(["--out"])
-            .arg(&dir)
-            .args(["-q", "--set", "mpc.obstacle_method=constraints"])
-            .args(["--set", "plant_vehicle.attachment_offset=[0.0, 0.0, -0.05]"])
-            .args(sets)
-            .output()
-            .unwrap();
-        assert!(matches!(o.status.code(), Some(0 | 1)), "{o:?}");
-        let rep: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
-        let _ = std::fs::remove_dir_all(&dir);
+        let offset = ["--set", "plant_vehicle.attachment_offset=[0.0, 0.0, -0.05]"];
+        let all: Vec<&str> = offset.iter().chain(sets).copied().collect();
+        let (code, rep) = run_constrained("paper-fig2.toml", "offset", &all);
+        assert!(matches!(code, Some(0 | 1)), "{}", rep["verdict"]);
         let mismatch = rep["model_mismatch"]["one_step"]["load_position_m"]["rms"]
             .as_f64()
             .unwrap();
         let goal = rep["goal"]["final_load_error_m"].as_f64().unwrap();
-        (
-            mismatch,
-            goal,
-            o.status.code(),
-            rep["clearance"]["min_m"].as_f64(),
-        )
+        (mismatch, goal, code, rep["clearance"]["min_m"].as_f64())
     };
     let (m_known, goal_known, code, clearance) =
         run(&["--set", "mpc.attachment_offset=[0.0, 0.0, -0.05]"]);

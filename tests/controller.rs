@@ -378,17 +378,25 @@ fn a_controller_that_is_not_there_or_never_says_hello_exits_2_before_the_run() {
     assert!(!dir.join("fz").exists(), "no outputs");
 }
 
-#[test]
-fn the_python_lqr_client_flies_paper_fig2() {
+/// Whether `python3` imports `modules`; if not, test `name` is reported skipped with `why`.
+fn python_has(modules: &str, name: &str, why: &str) -> bool {
     let ok = std::process::Command::new("python3")
-        .args(["-c", "import numpy"])
+        .args(["-c", &format!("import {modules}")])
         .output()
         .is_ok_and(|o| o.status.success());
     if !ok {
-        skip(
-            "the_python_lqr_client_flies_paper_fig2",
-            "python3 with NumPy is not installed",
-        );
+        skip(name, why);
+    }
+    ok
+}
+
+#[test]
+fn the_python_lqr_client_flies_paper_fig2() {
+    if !python_has(
+        "numpy",
+        "the_python_lqr_client_flies_paper_fig2",
+        "python3 with NumPy is not installed",
+    ) {
         return;
     }
     let dir = tmp("lqr");
@@ -413,15 +421,11 @@ fn the_python_lqr_client_flies_paper_fig2() {
 
 #[test]
 fn the_python_casadi_nmpc_client_flies_paper_fig2_to_its_goal() {
-    let ok = std::process::Command::new("python3")
-        .args(["-c", "import casadi, numpy"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !ok {
-        skip(
-            "the_python_casadi_nmpc_client_flies_paper_fig2_to_its_goal",
-            "python3 with CasADi and NumPy is not installed (pip install casadi numpy)",
-        );
+    if !python_has(
+        "casadi, numpy",
+        "the_python_casadi_nmpc_client_flies_paper_fig2_to_its_goal",
+        "python3 with CasADi and NumPy is not installed (pip install casadi numpy)",
+    ) {
         return;
     }
     let dir = tmp("casadi-nmpc");
@@ -494,15 +498,11 @@ line(hang, m.hover_input(v))
 
 #[test]
 fn the_casadi_nmpc_model_agrees_with_quadpulley_model_on_a_vehicle_unlike_the_papers() {
-    let ok = std::process::Command::new("python3")
-        .args(["-c", "import casadi, numpy"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !ok {
-        skip(
-            "the_casadi_nmpc_model_agrees_with_quadpulley_model_on_a_vehicle_unlike_the_papers",
-            "python3 with CasADi and NumPy is not installed (pip install casadi numpy)",
-        );
+    if !python_has(
+        "casadi, numpy",
+        "the_casadi_nmpc_model_agrees_with_quadpulley_model_on_a_vehicle_unlike_the_papers",
+        "python3 with CasADi and NumPy is not installed (pip install casadi numpy)",
+    ) {
         return;
     }
     let dir = tmp("casadi-model");

@@ -471,7 +471,8 @@ fn offset_terms<T: Scalar>(
     *a = std::array::from_fn(|i| (p[i] * t * -1.0 + fl[i]) / ml);
     a[2] = a[2] - prm.g;
     let a_q: [T; 3] = std::array::from_fn(|i| (fq_t[i] + p[i] * t) / mq);
-    let e_b: [T; 3] = std::array::from_fn(|i| cross(om_dot, &dv)[i] + om_om_d[i]);
+    let om_dot_d = cross(om_dot, &dv);
+    let e_b: [T; 3] = std::array::from_fn(|i| om_dot_d[i] + om_om_d[i]);
     let e = to_i(&e_b);
     // a_L - a_Q - e, with the gravity of both cancelling
     let rel: [T; 3] =

@@ -247,7 +247,13 @@ fn the_pages_render_in_chromium_and_the_replay_moves_the_bodies() {
     let (dom, log) = render(&chrome, &sw.join("report.html"), "", &root.join("profile"));
     assert!(page_errors(&log).is_empty(), "{:?}", page_errors(&log));
     assert!(dom.contains("runs/"), "the sweep page links its runs");
-    assert!(dom.contains("side_view.svg"), "and shows their thumbnails");
+    assert!(dom.contains("thumb.svg"), "and shows their thumbnails");
+    // the thumbnails are text-free (a 160 px image of a 1000 px figure draws its text at 3
+    // px), and each one is there (the dead-link check below)
+    for e in std::fs::read_dir(sw.join("runs")).unwrap().flatten() {
+        let t = std::fs::read_to_string(e.path().join("thumb.svg")).unwrap();
+        assert!(t.starts_with("<svg") && !t.contains("<text"), "{}", e.path().display());
+    }
     assert!(
         dead_links(&dom, &sw).is_empty(),
         "{:?}",

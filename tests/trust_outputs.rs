@@ -299,7 +299,11 @@ fn restart_discards_a_killed_sweep_that_finished_runs() {
         .filter(|p| p.join("report.html").is_file())
         .collect();
     assert!(!pages.is_empty());
-    assert!(pages.iter().all(|p| p.join("side_view.svg").is_file()));
+    assert!(
+        pages
+            .iter()
+            .all(|p| p.join("side_view.svg").is_file() && p.join("thumb.svg").is_file())
+    );
     // another plan into the same folder, discarding the unfinished one
     let o = quad(&[
         os("sweep"),

@@ -414,8 +414,11 @@ pub fn page(info: &FalsifyInfo, evals: &[Evaluation], convergence: &str) -> Stri
         ));
     if !evals[pictured.1].margins.is_empty() {
         h += &format!(
-            "<figure class=fig><a href=\"runs/{0}/report.html\"><img class=shot src=\"runs/{0}/side_view.svg\" alt=\"side view of {1}\" style=\"max-width:100%\"></a><figcaption>side view of {1} (evaluation {2}); its page has the replay</figcaption></figure>",
-            pictured.0, pictured.2, evals[pictured.1].index
+            "<figure class=fig><a href=\"runs/{0}/report.html\"><img class=shot src=\"runs/{0}/{3}\" alt=\"side view of {1}\" style=\"max-width:100%\"></a><figcaption>side view of {1} (evaluation {2}); its page has the replay</figcaption></figure>",
+            pictured.0,
+            pictured.2,
+            evals[pictured.1].index,
+            super::RUN_PAGE_SIDE_VIEW
         );
     }
     h += &shrink_section(info, evals);

@@ -905,8 +905,9 @@ pub fn sweep_page(info: &ShardInfo, summaries: &[RunSummary], ok: bool) -> Strin
             esc(&s.id),
             if s.metrics.is_some() {
                 format!(
-                    "<a href=\"runs/{0}/report.html\"><img src=\"runs/{0}/side_view.svg\" width=160 loading=lazy alt=\"side view of {0}\"></a>",
-                    esc(&s.id)
+                    "<a href=\"runs/{0}/report.html\"><img src=\"runs/{0}/{1}\" width=160 loading=lazy alt=\"side view of {0}\"></a>",
+                    esc(&s.id),
+                    super::RUN_PAGE_THUMB
                 )
             } else {
                 String::new()

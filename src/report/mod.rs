@@ -452,16 +452,23 @@ pub fn write_outputs_in(
 
 /// A sweep run page's report (its `sweep` object names the plan and the run, for `merge`).
 pub const RUN_PAGE_JSON: &str = "report.json";
-/// A sweep run page's side view, the sweep page's thumbnail.
-pub const RUN_PAGE_THUMB: &str = "side_view.svg";
+/// A sweep run page's side view, with its labels (the falsify page shows it full width).
+pub const RUN_PAGE_SIDE_VIEW: &str = "side_view.svg";
+/// The sweep page's thumbnail of a run: the side view without text ([`plot::thumbnail`]).
+pub const RUN_PAGE_THUMB: &str = "thumb.svg";
 /// A sweep run page.
 pub const RUN_PAGE_HTML: &str = "report.html";
 /// Every file [`write_run_page`] writes into a sweep run's folder `runs/<id>/`: the one list
 /// that resuming, `--restart` and `merge` go by.
-pub const RUN_PAGE_FILES: [&str; 3] = [RUN_PAGE_JSON, RUN_PAGE_THUMB, RUN_PAGE_HTML];
+pub const RUN_PAGE_FILES: [&str; 4] = [
+    RUN_PAGE_JSON,
+    RUN_PAGE_SIDE_VIEW,
+    RUN_PAGE_THUMB,
+    RUN_PAGE_HTML,
+];
 
 /// Writes a sweep run's page folder `dir`: [`RUN_PAGE_FILES`], the report with `sweep` (the
-/// plan and run it belongs to) added, the side view, the page; the page last.
+/// plan and run it belongs to) added, the side view, its thumbnail, the page; the page last.
 pub fn write_run_page(
     dir: &Path,
     world: &World,
@@ -477,8 +484,11 @@ pub fn write_run_page(
     text.push('\n');
     write_atomic(&dir.join(RUN_PAGE_JSON), text.as_bytes())?;
     let figs = plot::figures(world, r);
-    if let Some((_, f)) = figs.iter().flatten().find(|(n, _)| *n == RUN_PAGE_THUMB) {
-        write_atomic(&dir.join(RUN_PAGE_THUMB), f.svg.as_bytes())?;
+    if let Some((_, f)) = figs.iter().flatten().find(|(n, _)| *n == RUN_PAGE_SIDE_VIEW) {
+        write_atomic(&dir.join(RUN_PAGE_SIDE_VIEW), f.svg.as_bytes())?;
+    }
+    if let Ok(svg) = plot::thumbnail(world, r) {
+        write_atomic(&dir.join(RUN_PAGE_THUMB), svg.as_bytes())?;
     }
     write_atomic(
         &dir.join(RUN_PAGE_HTML),

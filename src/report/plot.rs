@@ -162,6 +162,92 @@ pub fn figures(world: &World, r: &RunResult) -> Result<Figures, String> {
     ])
 }
 
+/// Width of [`thumbnail`]'s SVG (px): drawn at 160 px on the sweep page, so its strokes show
+/// at half their width.
+pub const THUMB_WIDTH: u32 = 320;
+
+/// A sweep page's thumbnail of a run: the side view (x-z) with no text at all (no title, ticks,
+/// legend or labels, which a 160 px image would shrink to 3 px), only what reads at that size:
+/// the plates, the load's path (blue), the quadrotor's (red), and a cross where a body met a
+/// plate. The same frame and scale as the side view.
+pub fn thumbnail(world: &World, r: &RunResult) -> Result<String, String> {
+    let (h, v) = (0, 2);
+    let (load, quad, hs, vs) = projected(world, r, h, v);
+    let (mut x0, mut x1) = bounds(&hs, 0.3);
+    let (mut y0, mut y1) = bounds(&vs, 0.3);
+    let width = THUMB_WIDTH as f64;
+    // a metre as long across as up, between a third and three quarters of the width high; the
+    // scene centred in the room that adds
+    let mut height = width * (y1 - y0) / (x1 - x0);
+    let (lo, hi) = (width / 3.0, 0.75 * width);
+    if height < lo {
+        let extra = (lo - height) / width * (x1 - x0);
+        y0 -= 0.5 * extra;
+        y1 += 0.5 * extra;
+        height = lo;
+    } else if height > hi {
+        let extra = (y1 - y0) * width / hi - (x1 - x0);
+        x0 -= 0.5 * extra;
+        x1 += 0.5 * extra;
+        height = hi;
+    }
+    let frame: Frame = [x0, x1, y0, y1];
+    let mut s = String::new();
+    {
+        let root = SVGBackend::with_string(&mut s, (THUMB_WIDTH, height as u32)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut c = ChartBuilder::on(&root)
+            .margin(4)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(err)?;
+        let edge = ShapeStyle {
+            color: BLACK.mix(0.8),
+            filled: true,
+            stroke_width: 5,
+        };
+        for p in &world.plates {
+            let sp = p.span_at(0.0);
+            let [a, _] = p.normal.in_plane();
+            let span = |axis: usize| if axis == a { sp[0] } else { sp[1] };
+            let n = p.normal.index();
+            if n == h {
+                c.draw_series(LineSeries::new([(p.at, span(v)[0]), (p.at, span(v)[1])], edge))
+                    .map_err(err)?;
+            } else if n == v {
+                c.draw_series(LineSeries::new([(span(h)[0], p.at), (span(h)[1], p.at)], edge))
+                    .map_err(err)?;
+            } else {
+                let (sh, sv) = (span(h), span(v));
+                c.draw_series([Rectangle::new(
+                    [(sh[0], sv[0]), (sh[1], sv[1])],
+                    BLACK.mix(0.2).filled(),
+                )])
+                .map_err(err)?;
+            }
+        }
+        for (path, colour) in [(&load, BLUE), (&quad, RED)] {
+            for piece in clip_path(path, frame) {
+                c.draw_series(LineSeries::new(piece, colour.stroke_width(3)))
+                    .map_err(err)?;
+            }
+        }
+        for k in &r.collisions {
+            let at = (k.at_obstacle[h], k.at_obstacle[v]);
+            if inside(at, frame) {
+                let col = match k.body.as_str() {
+                    "quadrotor" => RED,
+                    "load" => BLUE,
+                    _ => RGBColor(90, 90, 90),
+                };
+                c.draw_series([Cross::new(at, 7, col.stroke_width(3))])
+                    .map_err(err)?;
+            }
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(s)
+}
+
 /// Load and quadrotor paths projected on axes `h` (horizontal) and `v` (vertical), and the values
 /// along each axis that a view must show (paths and plate extents).
 fn projected(

@@ -252,7 +252,11 @@ fn the_pages_render_in_chromium_and_the_replay_moves_the_bodies() {
     // px), and each one is there (the dead-link check below)
     for e in std::fs::read_dir(sw.join("runs")).unwrap().flatten() {
         let t = std::fs::read_to_string(e.path().join("thumb.svg")).unwrap();
-        assert!(t.starts_with("<svg") && !t.contains("<text"), "{}", e.path().display());
+        assert!(
+            t.starts_with("<svg") && !t.contains("<text"),
+            "{}",
+            e.path().display()
+        );
     }
     assert!(
         dead_links(&dom, &sw).is_empty(),

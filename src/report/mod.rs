@@ -484,7 +484,11 @@ pub fn write_run_page(
     text.push('\n');
     write_atomic(&dir.join(RUN_PAGE_JSON), text.as_bytes())?;
     let figs = plot::figures(world, r);
-    if let Some((_, f)) = figs.iter().flatten().find(|(n, _)| *n == RUN_PAGE_SIDE_VIEW) {
+    if let Some((_, f)) = figs
+        .iter()
+        .flatten()
+        .find(|(n, _)| *n == RUN_PAGE_SIDE_VIEW)
+    {
         write_atomic(&dir.join(RUN_PAGE_SIDE_VIEW), f.svg.as_bytes())?;
     }
     if let Ok(svg) = plot::thumbnail(world, r) {

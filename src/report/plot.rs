@@ -194,7 +194,8 @@ pub fn thumbnail(world: &World, r: &RunResult) -> Result<String, String> {
     let frame: Frame = [x0, x1, y0, y1];
     let mut s = String::new();
     {
-        let root = SVGBackend::with_string(&mut s, (THUMB_WIDTH, height as u32)).into_drawing_area();
+        let root =
+            SVGBackend::with_string(&mut s, (THUMB_WIDTH, height as u32)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
         let mut c = ChartBuilder::on(&root)
             .margin(4)
@@ -211,11 +212,17 @@ pub fn thumbnail(world: &World, r: &RunResult) -> Result<String, String> {
             let span = |axis: usize| if axis == a { sp[0] } else { sp[1] };
             let n = p.normal.index();
             if n == h {
-                c.draw_series(LineSeries::new([(p.at, span(v)[0]), (p.at, span(v)[1])], edge))
-                    .map_err(err)?;
+                c.draw_series(LineSeries::new(
+                    [(p.at, span(v)[0]), (p.at, span(v)[1])],
+                    edge,
+                ))
+                .map_err(err)?;
             } else if n == v {
-                c.draw_series(LineSeries::new([(span(h)[0], p.at), (span(h)[1], p.at)], edge))
-                    .map_err(err)?;
+                c.draw_series(LineSeries::new(
+                    [(span(h)[0], p.at), (span(h)[1], p.at)],
+                    edge,
+                ))
+                .map_err(err)?;
             } else {
                 let (sh, sv) = (span(h), span(v));
                 c.draw_series([Rectangle::new(

@@ -168,8 +168,8 @@ pub const THUMB_WIDTH: u32 = 320;
 
 /// A sweep page's thumbnail of a run: the side view (x-z) with no text at all (no title, ticks,
 /// legend or labels, which a 160 px image would shrink to 3 px), only what reads at that size:
-/// the plates, the load's path (blue), the quadrotor's (red), and a cross where a body met a
-/// plate. The same frame and scale as the side view.
+/// the plates, the load's path (blue) and the quadrotor's (red) with a dot where each ended,
+/// and a cross where a body met a plate. The same frame and scale as the side view.
 pub fn thumbnail(world: &World, r: &RunResult) -> Result<String, String> {
     let (h, v) = (0, 2);
     let (load, quad, hs, vs) = projected(world, r, h, v);
@@ -235,6 +235,11 @@ pub fn thumbnail(world: &World, r: &RunResult) -> Result<String, String> {
         for (path, colour) in [(&load, BLUE), (&quad, RED)] {
             for piece in clip_path(path, frame) {
                 c.draw_series(LineSeries::new(piece, colour.stroke_width(3)))
+                    .map_err(err)?;
+            }
+            // where it ended, so that a hover that barely moves still shows
+            if let Some(&end) = path.last().filter(|p| inside(**p, frame)) {
+                c.draw_series([Circle::new(end, 5, colour.filled())])
                     .map_err(err)?;
             }
         }

@@ -59,6 +59,9 @@ pub struct Collision {
     /// The cable's attachment point from the box's centre (m, body frame;
     /// `mpc.attachment_offset`): the state's `x_L - L p` is the attachment point.
     offset: [f64; 3],
+    /// Leave out the rows that others imply, and keep rows on with hysteresis ([`Self::node_rows`]); `false`: every row within the
+    /// activation distance, as before (for tests and comparisons).
+    pub lean: bool,
 }
 
 fn v(a: [f64; 3]) -> Vector {
@@ -137,6 +140,27 @@ const ALIGNED: f64 = 0.05;
 /// Ranks a face the plan is already beyond by the margin above every other (m).
 const BEYOND: f64 = 1e3;
 
+/// A face of a plate that a body is kept beyond: outward normal `n` (an axis), `n' y >= off`
+/// outside, and the plan's support point beyond it by `sup` (m; negative: not beyond).
+#[derive(Clone, Copy, Debug)]
+struct Face {
+    n: [f64; 3],
+    off: f64,
+    sup: f64,
+}
+
+impl Face {
+    /// The same plane (the support aside).
+    fn same(&self, o: &Face) -> bool {
+        self.n == o.n && self.off == o.off
+    }
+}
+
+/// A row that was on in the last linearization stays on until its pair is this much farther
+/// than `activation_distance` (m): rows do not switch on and off from step to step at the
+/// activation distance.
+const HYSTERESIS_M: f64 = 0.1;
+
 /// One linearized distance: the value `d` and the row `g = -dd/dx` (so that `g' dx <= d - m`
 /// keeps `d + dd/dx dx >= m`).
 struct Lin {
@@ -181,6 +205,7 @@ impl Collision {
             tilt_cos: tilt.map(f64::cos),
             rate,
             offset: w.params().attachment_offset,
+            lean: true,
         })
     }
 
@@ -193,30 +218,19 @@ impl Collision {
         }
     }
 
-    /// The corridor rows of one plate: separating planes between the plate and each body of
-    /// the route's pose at the sample's progress (`n' y >= c`, `n` from the plate toward the
-    /// body), and each body of `x` kept on the planes' far side by the margin through its
-    /// support points: the ball's lowest point, both ends of the cable, the box's corner
-    /// lowest along `n`. Exact for the convex bodies: a body beyond the plane cannot touch the
-    /// plate. Writes up to [`ROWS_PER_PLATE`] linearized rows through `put(slot, Lin)`.
-    #[allow(clippy::too_many_arguments)]
-    fn corridor_rows(
+    /// The face of plate `pi` that each body of the plan's pose `ps` (at `t`) is kept beyond,
+    /// `[ball, cable, box]`: the plate is a box, and a body is clear of it when it is beyond one
+    /// of its six faces. Each body takes the face that the route's pose is farthest beyond (the
+    /// route is clear, so it is beyond one by the margin), axis-aligned, so that a body sliding
+    /// under a plate's edge meets the face it will be under, not a tilted plane through the edge.
+    fn corridor_faces(
         &self,
-        x: &State,
         ps: &Pose3,
         route: &super::Route,
         pi: usize,
         t: f64,
-        mut put: impl FnMut(usize, Lin),
-    ) {
+    ) -> [Option<Face>; 3] {
         let plate = &self.plates[pi];
-        let l = x[idx::L];
-        let p = [x[3], x[4], x[5]];
-        // the plate is a box: a body is clear of it when it is beyond one of its six faces.
-        // Each body takes the face that the route's pose is farthest beyond (the route is
-        // clear, so it is beyond one by the margin), and is kept beyond it through its support
-        // point: axis-aligned planes, so that a body sliding under a plate's edge meets the
-        // face it will be under, not a tilted plane through the edge.
         let c = plate.center(t);
         let h = plate.half_extents();
         let bh = [
@@ -243,7 +257,7 @@ impl Collision {
         // beyond
         let face = |body: Body| {
             let (rh, rq) = poses[body.index()];
-            let mut best: Option<([f64; 3], f64, f64, f64)> = None;
+            let mut best: Option<(Face, f64)> = None;
             for a in 0..3 {
                 for sg in [-1.0, 1.0] {
                     let mut n = [0.0; 3];
@@ -263,15 +277,49 @@ impl Collision {
                     } else {
                         route_sup
                     };
-                    if best.is_none_or(|b| score > b.2) {
-                        best = Some((n, off, score, plan_sup));
+                    if best.is_none_or(|b| score > b.1) {
+                        best = Some((
+                            Face {
+                                n,
+                                off,
+                                sup: plan_sup,
+                            },
+                            score,
+                        ));
                     }
                 }
             }
-            best.filter(|b| b.3 <= self.activation + self.margin)
-                .map(|(n, off, ..)| (n, off))
+            best.map(|b| b.0)
         };
-        let (ball, cable, boxp) = (face(Body::Load), face(Body::Cable), face(Body::Quadrotor));
+        [face(Body::Load), face(Body::Cable), face(Body::Quadrotor)]
+    }
+
+    /// The corridor rows of one plate: separating planes between the plate and each body of
+    /// the route's pose at the sample's progress (`n' y >= c`, `n` from the plate toward the
+    /// body, [`Self::corridor_faces`]), and each body of `x` kept on the planes' far side by the
+    /// margin through its support points: the ball's lowest point, both ends of the cable, the
+    /// box's corner lowest along `n`. Exact for the convex bodies: a body beyond the plane cannot
+    /// touch the plate. A body whose support is beyond its face by more than `reach` (per body)
+    /// gets no row. Writes up to [`ROWS_PER_PLATE`] linearized rows through `put(slot, Lin)`.
+    ///
+    /// Rows that other rows imply are left out: the cable's load end where the ball is kept
+    /// beyond the same face (the ball is the wider: its row is the stronger one), and the ball
+    /// itself when `ball_implied` (a sample whose two nodes keep the ball beyond the same face,
+    /// [`Self::node_rows`]).
+    #[allow(clippy::too_many_arguments)]
+    fn corridor_rows(
+        &self,
+        x: &State,
+        ps: &Pose3,
+        faces: &[Option<Face>; 3],
+        reach: [f64; 3],
+        ball_implied: bool,
+        mut put: impl FnMut(usize, Lin),
+    ) {
+        let l = x[idx::L];
+        let p = [x[3], x[4], x[5]];
+        let on = |b: usize| faces[b].filter(|f| f.sup <= reach[b]);
+        let (ball, cable, boxp) = (on(0), on(1), on(2));
         // f(x) = n' y(x) - c - m >= 0 as the row g = -df/dx, bound f
         let point_row = |n: &[f64; 3], c: f64, y: &[f64; 3], at_quad: bool, extra: f64| {
             let mut g = SVector::<f64, NX>::zeros();
@@ -289,14 +337,25 @@ impl Collision {
                 g,
             }
         };
-        if let Some((n, c)) = ball {
-            put(0, point_row(&n, c, &ps.load, false, self.load.radius));
+        if let Some(f) = ball
+            && !ball_implied
+        {
+            put(0, point_row(&f.n, f.off, &ps.load, false, self.load.radius));
         }
-        if let Some((n, c)) = cable {
-            put(1, point_row(&n, c, &ps.load, false, self.cable_radius));
-            put(2, point_row(&n, c, &ps.q, true, self.cable_radius));
+        if let Some(f) = cable {
+            // the same point and normal as the ball's row, by a smaller radius: implied
+            let implied = self.lean
+                && ball.is_some_and(|b| b.same(&f))
+                && self.load.radius >= self.cable_radius;
+            if !implied {
+                put(
+                    1,
+                    point_row(&f.n, f.off, &ps.load, false, self.cable_radius),
+                );
+            }
+            put(2, point_row(&f.n, f.off, &ps.q, true, self.cable_radius));
         }
-        if let Some((n, c)) = boxp {
+        if let Some(Face { n, off: c, .. }) = boxp {
             // the corner of the box lowest along n, at the current attitude
             let h = [
                 self.body.half_extents.x,
@@ -336,6 +395,15 @@ impl Collision {
         }
     }
 
+    /// Whether plate `pi`'s position at the sample `t = t_k + s dt` is the interpolation of its
+    /// positions at the two nodes (a plate at rest or at a constant velocity), so that the
+    /// sample's faces are too.
+    fn interpolates(&self, pi: usize, t_k: f64, t: f64, dt: f64, s: f64) -> bool {
+        let p = &self.plates[pi];
+        let (a, b, m) = (p.center(t_k), p.center(t_k + dt), p.center(t));
+        (0..3).all(|i| ((1.0 - s) * a[i] + s * b[i] - m[i]).abs() <= 1e-9)
+    }
+
     /// Rows per node: the node and its samples, the tilt row, the six rate rows.
     pub fn rows_per_node(&self) -> usize {
         (1 + self.samples) * self.rows_per_sample()
@@ -345,6 +413,7 @@ impl Collision {
 
     /// Linearized signed distance of body `b` to plate `pi` at `t`, or `None` when the pair is
     /// beyond the activation distance.
+    #[cfg(test)]
     fn body_plate(&self, x: &State, ps: &Pose3, b: Body, pi: usize, t: f64) -> Option<Lin> {
         self.body_plate_within(x, ps, b, pi, t, self.activation)
     }
@@ -465,6 +534,7 @@ impl Collision {
     }
 
     /// Linearized signed distance of the load's ball to the quadrotor's box.
+    #[cfg(test)]
     fn load_box(&self, x: &State, ps: &Pose3) -> Option<Lin> {
         self.load_box_within(x, ps, self.activation)
     }
@@ -508,13 +578,21 @@ impl Collision {
     /// [`Self::rows_per_node`]; a row that is off gets `d = inf`). `next` holds what the
     /// samples between node `k` and `k + 1` need: `x_{k+1}`, `A_k`, `B_k`, `c_k`, `dt`.
     /// `tube` (robust margins) holds the deviation ellipsoids of nodes `k` and `k + 1` and the
-    /// settings: each clearance row is tightened by its back-off. Returns the largest back-off.
+    /// settings: each clearance row is tightened by its back-off. `was_on` says which of the
+    /// slots were on at this node's time in the last linearization (empty: none), for the
+    /// hysteresis ([`HYSTERESIS_M`]). Returns the largest back-off.
+    ///
+    /// A sample's ball row is left out where both its nodes keep the ball beyond the same face
+    /// (the corridor rows): the ball's support `n' x_L - r` is linear in the state, the sample is
+    /// `(1 - s) dx_k + s dx_{k+1}` on the linearized dynamics and its back-off is interpolated
+    /// alike, so its row is `(1 - s)` times node `k`'s plus `s` times node `k + 1`'s: implied.
     #[allow(clippy::too_many_arguments)]
     pub fn node_rows(
         &self,
         route: Option<&super::Route>,
         t_k: f64,
         k: usize,
+        was_on: &[bool],
         x_k: &State,
         next: Option<(
             &State,
@@ -535,7 +613,16 @@ impl Collision {
         for v in d.iter_mut() {
             *v = f64::INFINITY;
         }
+        let old = !self.lean;
+        let was = |slot: usize| was_on.get(slot).copied().unwrap_or(false);
         let per = self.rows_per_sample();
+        let on_reach = self.activation + self.margin;
+        // the ball's faces at the two nodes where the ball's row is on whatever the hysteresis
+        // (both nodes carry rows: not node 0, which is the measurement)
+        let node_ball = |xs: &State, t: f64, pi: usize, r: &super::Route| {
+            let ps = Pose3::of(xs, &self.offset);
+            self.corridor_faces(&ps, r, pi, t)[0].filter(|f| f.sup <= on_reach)
+        };
         let mut at = 0;
         for j in 0..=self.samples {
             let base = at;
@@ -593,12 +680,31 @@ impl Collision {
                 rows[slot] = row;
                 d[slot] = bound;
             };
+            let reach = |slots: &[usize]| {
+                let slot_on = slots.iter().any(|&q| was(base + q));
+                on_reach + if slot_on && !old { HYSTERESIS_M } else { 0.0 }
+            };
             match route {
                 Some(r) => {
                     // the faces the route's poses are beyond
                     for pi in 0..self.plates.len() {
-                        self.corridor_rows(&xs, &ps, r, pi, t, |slot, lin| {
-                            put(base + ROWS_PER_PLATE * pi + slot, lin)
+                        let q = ROWS_PER_PLATE * pi;
+                        let faces = self.corridor_faces(&ps, r, pi, t);
+                        let reach = [reach(&[q]), reach(&[q + 1, q + 2]), reach(&[q + 3])];
+                        // a sample between two nodes that keep the ball beyond its face
+                        let implied = !old
+                            && j > 0
+                            && k > 0
+                            && faces[0].is_some_and(|f| {
+                                f.sup <= reach[0]
+                                    && self.interpolates(pi, t_k, t, dtn.map_or(0.0, |v| v.3), s)
+                                    && node_ball(x_k, t_k, pi, r).is_some_and(|a| a.same(&f))
+                                    && next.is_some_and(|(x1, .., dt)| {
+                                        node_ball(x1, t_k + dt, pi, r).is_some_and(|b| b.same(&f))
+                                    })
+                            });
+                        self.corridor_rows(&xs, &ps, &faces, reach, implied, |slot, lin| {
+                            put(base + q + slot, lin)
                         });
                     }
                 }
@@ -606,15 +712,19 @@ impl Collision {
                     // TrajOpt's linearization at the plan itself
                     for pi in 0..self.plates.len() {
                         for body in Body::ALL {
-                            if let Some(lin) = self.body_plate(&xs, &ps, body, pi, t) {
-                                put(base + ROWS_PER_PLATE * pi + body.index(), lin);
+                            let slot = base + ROWS_PER_PLATE * pi + body.index();
+                            let reach = reach(&[ROWS_PER_PLATE * pi + body.index()]) - self.margin;
+                            if let Some(lin) = self.body_plate_within(&xs, &ps, body, pi, t, reach)
+                            {
+                                put(slot, lin);
                             }
                         }
                     }
                 }
             }
-            if let Some(lin) = self.load_box(&xs, &ps) {
-                put(base + ROWS_PER_PLATE * self.plates.len(), lin);
+            let q = ROWS_PER_PLATE * self.plates.len();
+            if let Some(lin) = self.load_box_within(&xs, &ps, reach(&[q]) - self.margin) {
+                put(base + q, lin);
             }
         }
         if k == 0 {
@@ -820,10 +930,185 @@ mod tests {
         let mut rows = vec![SVector::<f64, NZ>::zeros(); c.rows_per_node()];
         let mut d = vec![0.0; c.rows_per_node()];
         // node 0 without a next node: nothing to constrain
-        c.node_rows(None, 0.0, 0, &state(), None, &mut rows, &mut d, None);
+        c.node_rows(None, 0.0, 0, &[], &state(), None, &mut rows, &mut d, None);
         assert!(d.iter().all(|v| v.is_infinite()));
-        c.node_rows(None, 0.0, 3, &state(), None, &mut rows, &mut d, None);
+        c.node_rows(None, 0.0, 3, &[], &state(), None, &mut rows, &mut d, None);
         // 7 rows of the shapes, and the tilt row and the six rate rows
         assert_eq!(d.iter().filter(|v| v.is_finite()).count(), 7 + 7);
+    }
+
+    /// paper-fig2 under constraints: its route and rows, and two consecutive nodes on the route
+    /// inside the tunnel, a little off it, with made-up dynamics (the implication holds for any).
+    fn tunnel_nodes() -> (
+        crate::ocp::Ocp,
+        State,
+        State,
+        SMatrix<f64, NX, NX>,
+        SMatrix<f64, NX, NU>,
+        SVector<f64, NX>,
+    ) {
+        let w = World::from_str(
+            &crate::world::DEFAULT_WORLD
+                .replace("[mpc]\n", "[mpc]\nobstacle_method = \"constraints\"\n"),
+            "paper-fig2",
+        )
+        .unwrap();
+        let ocp = crate::ocp::Ocp::from_world(&w);
+        let r = ocp.route.as_ref().expect("paper-fig2 has a route");
+        let (t, dt) = (4.0, ocp.dt);
+        let mut x0 = r.state_at(t);
+        let mut x1 = r.state_at(t + dt);
+        x0[2] += 0.03;
+        x1[0] += 0.02;
+        x1[idx::PHI] += 0.05;
+        let a = SMatrix::<f64, NX, NX>::from_fn(|i, j| {
+            if i == j {
+                1.0
+            } else {
+                0.01 * ((i * 7 + j * 3) % 5) as f64 - 0.02
+            }
+        });
+        let b = SMatrix::<f64, NX, NU>::from_fn(|i, j| 0.02 * ((i + 2 * j) % 3) as f64 - 0.01);
+        let c = SVector::<f64, NX>::from_fn(|i, _| 1e-3 * (i as f64 - 9.5));
+        (ocp, x0, x1, a, b, c)
+    }
+
+    #[test]
+    fn every_row_the_lean_rows_leave_out_is_implied_by_rows_they_keep() {
+        let (ocp, x0, x1, a, b, c) = tunnel_nodes();
+        let lean = ocp.collision.clone().unwrap();
+        assert!(lean.lean);
+        let mut full = lean.clone();
+        full.lean = false;
+        let route = ocp.route.as_ref();
+        let (t, dt) = (4.0, ocp.dt);
+        let per = lean.rows_per_node();
+        let rows_of = |col: &Collision, k: usize, x: &State, next: bool, t: f64| {
+            let mut rows = vec![SVector::<f64, NZ>::zeros(); per];
+            let mut d = vec![0.0; per];
+            let nx = next.then_some((&x1, &a, &b, &c, dt));
+            col.node_rows(route, t, k, &[], x, nx, &mut rows, &mut d, None);
+            (rows, d)
+        };
+        let (lr, ld) = rows_of(&lean, 5, &x0, true, t);
+        let (fr, fd) = rows_of(&full, 5, &x0, true, t);
+        // node k + 1's own rows (its samples need a next node, which does not matter here)
+        let (nr, nd) = rows_of(&full, 6, &x1, false, t + dt);
+        let (lnr, lnd) = rows_of(&lean, 6, &x1, false, t + dt);
+        let sample = lean.rows_per_sample();
+        let plates = lean.plates.len();
+        let mut left_out = [0; 2];
+        for slot in 0..per {
+            if ld[slot].is_finite() {
+                // what is kept is the row as it was
+                assert_eq!(ld[slot], fd[slot], "slot {slot}");
+                assert_eq!(lr[slot], fr[slot], "slot {slot}");
+                continue;
+            }
+            // (the bounds' rows after the shapes' have their own test)
+            if !fd[slot].is_finite() || slot >= (1 + lean.samples) * lean.rows_per_sample() {
+                continue;
+            }
+            let (j, q) = (slot / sample, slot % sample);
+            assert!(
+                q < ROWS_PER_PLATE * plates,
+                "only plate rows are left out here: slot {slot}"
+            );
+            match q % ROWS_PER_PLATE {
+                0 => {
+                    // a sample's ball row: (1 - s) node k's + s node k + 1's through the dynamics
+                    assert!(j > 0);
+                    let s = j as f64 / (lean.samples + 1) as f64;
+                    let (gk, dk) = (fr[q], fd[q]);
+                    let (gn, dn) = (nr[q], nd[q]);
+                    assert!(
+                        dk.is_finite() && dn.is_finite(),
+                        "both nodes keep the ball's row"
+                    );
+                    // both nodes' rows are kept by the lean set too
+                    assert!(ld[q].is_finite() && lnd[q].is_finite());
+                    assert_eq!(lnr[q], gn);
+                    let gnx = gn.fixed_rows::<NX>(0).into_owned();
+                    let mut want = (1.0 - s) * gk;
+                    let ga = a.tr_mul(&gnx);
+                    let gb = b.tr_mul(&gnx);
+                    for i in 0..NX {
+                        want[i] += s * ga[i];
+                    }
+                    for i in 0..NU {
+                        want[NX + i] += s * gb[i];
+                    }
+                    let bound = (1.0 - s) * dk + s * (dn - gnx.dot(&c));
+                    assert!(
+                        (fr[slot] - want).amax() < 1e-12,
+                        "slot {slot}: row {} vs {} (node {})",
+                        fr[slot].transpose(),
+                        want.transpose(),
+                        gk.transpose()
+                    );
+                    assert!(
+                        (fd[slot] - bound).abs() < 1e-12,
+                        "slot {slot}: {} vs {bound}",
+                        fd[slot]
+                    );
+                    left_out[0] += 1;
+                }
+                1 => {
+                    // the cable's load end: the ball's row of the same sample, with room to spare
+                    let ball = slot - 1;
+                    assert!(fd[ball].is_finite());
+                    assert_eq!(fr[slot], fr[ball]);
+                    assert!(fd[slot] >= fd[ball]);
+                    left_out[1] += 1;
+                }
+                other => panic!("slot {slot} (body row {other}) left out"),
+            }
+        }
+        assert!(left_out[0] > 0 && left_out[1] > 0, "{left_out:?}");
+    }
+
+    #[test]
+    fn a_row_that_was_on_stays_on_a_little_beyond_the_activation_distance() {
+        let (ocp, x0, x1, a, b, c) = tunnel_nodes();
+        let mut col = ocp.collision.clone().unwrap();
+        // an activation distance that cuts through the pairs of this pose
+        col.activation = 0.3;
+        let per = col.rows_per_node();
+        let rows_of = |col: &Collision, was_on: &[bool]| {
+            let mut rows = vec![SVector::<f64, NZ>::zeros(); per];
+            let mut d = vec![0.0; per];
+            let next = Some((&x1, &a, &b, &c, ocp.dt));
+            col.node_rows(
+                ocp.route.as_ref(),
+                4.0,
+                5,
+                was_on,
+                &x0,
+                next,
+                &mut rows,
+                &mut d,
+                None,
+            );
+            d
+        };
+        let cold = rows_of(&col, &[]);
+        let warm = rows_of(&col, &vec![true; per]);
+        let mut kept = 0;
+        for slot in 0..per {
+            if cold[slot].is_finite() {
+                assert_eq!(cold[slot], warm[slot], "slot {slot}");
+            } else if warm[slot].is_finite() {
+                kept += 1;
+            }
+        }
+        assert!(kept > 0, "some rows within the hysteresis band");
+        // and nothing farther: with a band as wide again, more rows
+        col.activation = 0.3 + HYSTERESIS_M;
+        let wider = rows_of(&col, &[]);
+        let (n_warm, n_wider) = (
+            warm.iter().filter(|v| v.is_finite()).count(),
+            wider.iter().filter(|v| v.is_finite()).count(),
+        );
+        assert!(n_warm <= n_wider, "{n_warm} {n_wider}");
     }
 }

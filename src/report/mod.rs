@@ -332,6 +332,7 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
             "constraint_slack",
             "qp_cold_restarts",
             "deadline_missed",
+            "qp_rows",
         ]
         .iter()
         .map(|s| s.to_string()),
@@ -390,6 +391,7 @@ pub fn trajectory_csv(r: &RunResult) -> Result<Vec<u8>, csv::Error> {
         row.push(format!("{:.3e}", s.info.max_slack));
         row.push(s.info.qp_cold_restarts.to_string());
         row.push(u8::from(s.info.time_ms > r.period_ms).to_string());
+        row.push(s.info.qp_rows.to_string());
         if realistic {
             row.push(format!("{:.6}", s.saturation_n));
         }

@@ -114,6 +114,8 @@ pub struct StepInfo {
     /// Largest back-off of a clearance row in the step's last linearization (m; robust margins,
     /// `mpc.robust`; 0 without).
     pub max_backoff: f64,
+    /// Rows on in the step's last QP (over all nodes; 0 without rows).
+    pub qp_rows: usize,
 }
 
 impl StepInfo {
@@ -138,6 +140,7 @@ impl StepInfo {
             max_slack: 0.0,
             shift_held: false,
             max_backoff: 0.0,
+            qp_rows: 0,
         }
     }
 }
@@ -157,6 +160,9 @@ pub struct Workspace {
     tube: Vec<crate::ocp::robust::StateMatrix>,
     /// Largest back-off of the last linearization (m).
     max_backoff: f64,
+    /// Which row slots were on in the last linearization, at each node's time (the bounds
+    /// `qp.gd` shifted with the plan): the rows' hysteresis.
+    row_was_on: Vec<bool>,
 }
 
 /// The model predictive controller: OCP, settings, QP backend and workspace.
@@ -205,6 +211,7 @@ impl Mpc {
                 Vec::new()
             },
             max_backoff: 0.0,
+            row_was_on: vec![false; ng * (n + 1)],
         };
         // the constrained planner starts on its route through the free space
         if let Some(r) = &ocp.route {
@@ -455,6 +462,9 @@ impl Mpc {
         ws.max_backoff = 0.0;
         if let Some(col) = &ocp.collision {
             let ng = ws.qp.ng;
+            for (on, d) in ws.row_was_on.iter_mut().zip(&ws.qp.gd) {
+                *on = d.is_finite();
+            }
             for k in 0..=n {
                 let next =
                     (k < n).then(|| (&ws.x[k + 1], &ws.qp.a[k], &ws.qp.b[k], &ws.qp.c[k], ocp.dt));
@@ -470,6 +480,7 @@ impl Mpc {
                     ocp.route.as_ref(),
                     t + k as f64 * ocp.dt,
                     k,
+                    &ws.row_was_on[k * ng..(k + 1) * ng],
                     &ws.x[k],
                     next,
                     rows,
@@ -496,6 +507,7 @@ impl Mpc {
         info.qp_iterations += q.iterations;
         info.qp_cold_restarts += usize::from(q.cold_restart);
         info.qp_status = q.status;
+        info.qp_rows = self.ws.qp.gd.iter().filter(|d| d.is_finite()).count();
         if q.status.is_usable() && self.ws.qp.ng > 0 && self.step_norm() > MAX_STEP {
             // with soft rows, a solution that moves the plan by more than the world's size is
             // numerically solved and physically meaningless (an infeasible linearization bought
@@ -605,6 +617,14 @@ impl Mpc {
         let n = ws.u.len();
         ws.x.rotate_left(1);
         ws.u.rotate_left(1);
+        // the rows' bounds follow their nodes (the hysteresis reads which were on); the new last
+        // node's are off
+        let ng = ws.qp.ng;
+        if ng > 0 {
+            ws.qp.gd.rotate_left(ng);
+            let len = ws.qp.gd.len();
+            ws.qp.gd[len - ng..].fill(f64::INFINITY);
+        }
         if n >= 2 {
             ws.u[n - 1] = ws.u[n - 2];
         }

@@ -13,6 +13,10 @@ use nalgebra::SMatrix;
 /// A row whose barrier curvature `S` is below this adds nothing to the Newton matrix.
 const ROW_CURVATURE_FLOOR: f64 = 1e-10;
 
+/// Rows with at most this many entries are added to the Newton matrix one by one over their
+/// entries (`nnz (nnz + 1) / 2` products, against `NZ (NZ + 1) / 2 = 325` in the rank-k update).
+const SPARSE_ROW: usize = 12;
+
 /// In-place Cholesky of a small SPD matrix (lower factor); `false` if not positive definite.
 fn cholesky<const D: usize>(a: &mut SMatrix<f64, D, D>) -> bool {
     for j in 0..D {
@@ -220,9 +224,29 @@ impl Work {
     }
 
     /// `h_eff = H + G' S G` per stage and `hn_eff` at node N (only the x part of its rows).
+    ///
+    /// A sparse row (a node's clearance row touches position, cable and attitude, a bound's
+    /// row one or two states: at most [`SPARSE_ROW`] entries) is added as its own rank-1
+    /// update over its entries; the dense rows (a sample's, through `A_k` and `B_k`) together
+    /// as one rank-k update.
     pub(super) fn add_row_curvature(&mut self, qp: &OcpQp) {
         let n = self.n;
+        // out of the workspace while the rows are read from it (no allocation: a Vec moved)
+        let mut h_eff = std::mem::take(&mut self.h_eff);
+        let mut hn_tmp = [[0.0; NZ]; NX];
         for k in 0..=n {
+            let dim = if k < n { NZ } else { NX };
+            let h: &mut [[f64; NZ]] = if k < n {
+                h_eff[k] = qp.h[k];
+                &mut h_eff[k].data.0
+            } else {
+                self.hn_eff = qp.h_n;
+                // the terminal Hessian is NX x NX: view its columns through the first NX entries
+                for (d, s) in hn_tmp.iter_mut().zip(self.hn_eff.data.0.iter()) {
+                    d[..NX].copy_from_slice(s);
+                }
+                &mut hn_tmp
+            };
             // the rows that matter, scaled by sqrt(S): H += W'W on the lower triangle, mirrored
             let mut m = 0;
             for r in 0..self.ng {
@@ -236,27 +260,39 @@ impl Work {
                 if !(sv > ROW_CURVATURE_FLOOR) {
                     continue;
                 }
-                let q = sv.sqrt();
                 let row = &qp.gc[i];
+                let mut at = [0usize; SPARSE_ROW];
+                let mut nnz = 0;
+                for (c, &v) in row.as_slice()[..dim].iter().enumerate() {
+                    if v != 0.0 {
+                        if nnz == SPARSE_ROW {
+                            nnz += 1;
+                            break;
+                        }
+                        at[nnz] = c;
+                        nnz += 1;
+                    }
+                }
+                if nnz <= SPARSE_ROW {
+                    for (a, &ca) in at[..nnz].iter().enumerate() {
+                        let wa = sv * row[ca];
+                        for &cb in &at[a..nnz] {
+                            let v = wa * row[cb];
+                            h[ca][cb] += v;
+                            if cb != ca {
+                                h[cb][ca] += v;
+                            }
+                        }
+                    }
+                    continue;
+                }
+                let q = sv.sqrt();
                 let dst = &mut self.g_w[m];
                 for c in 0..NZ {
                     dst[c] = q * row[c];
                 }
                 m += 1;
             }
-            let dim = if k < n { NZ } else { NX };
-            let h: &mut [[f64; NZ]] = if k < n {
-                self.h_eff[k] = qp.h[k];
-                &mut self.h_eff[k].data.0
-            } else {
-                self.hn_eff = qp.h_n;
-                // the terminal Hessian is NX x NX: view its columns through the first NX entries
-                self.hn_tmp = [[0.0; NZ]; NX];
-                for (d, s) in self.hn_tmp.iter_mut().zip(self.hn_eff.data.0.iter()) {
-                    d[..NX].copy_from_slice(s);
-                }
-                &mut self.hn_tmp
-            };
             for c in 0..dim {
                 for rr in c..dim {
                     let mut acc = 0.0;
@@ -270,11 +306,12 @@ impl Work {
                 }
             }
             if k == n {
-                for (d, s) in self.hn_eff.data.0.iter_mut().zip(self.hn_tmp.iter()) {
+                for (d, s) in self.hn_eff.data.0.iter_mut().zip(hn_tmp.iter()) {
                     d.copy_from_slice(&s[..NX]);
                 }
             }
         }
+        self.h_eff = h_eff;
     }
 
     /// Caches `[A_k B_k]'` (its columns are the rows of `[A_k B_k]`), `A_k'` and the sparse

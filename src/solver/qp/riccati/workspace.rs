@@ -146,7 +146,6 @@ pub(super) struct Work {
     // Hessians with `G' S G` added (used only when there are rows), and their scratch
     pub(super) h_eff: Vec<StageHessian>,
     pub(super) hn_eff: Mx,
-    pub(super) hn_tmp: [[f64; NZ]; NX],
     pub(super) g_w: Vec<[f64; NZ]>,
     // whether the iterate holds a usable previous solution
     pub(super) warm: bool,
@@ -175,7 +174,6 @@ impl Work {
             g_was_on: vec![false; m],
             h_eff: vec![StageHessian::zeros(); if ng > 0 { n } else { 0 }],
             hn_eff: Mx::zeros(),
-            hn_tmp: [[0.0; NZ]; NX],
             g_w: vec![[0.0; NZ]; ng],
             dx: vec![Vx::zeros(); n + 1],
             du: vec![Vu::zeros(); n],

@@ -26,6 +26,10 @@ use std::time::Instant;
 /// infinity norm): the plan of one horizon spans a few metres, newtons and radians.
 const MAX_STEP: f64 = 1e3;
 
+/// The SQP iteration cap of the convergence at setup ([`SqpSettings::converge_at_setup`]) when
+/// the converged mode's cap is lower: the paper's problem takes about 52 from the hover guess.
+pub const SETUP_ITERATIONS: usize = 200;
+
 /// SQP settings.
 #[derive(Clone, Debug)]
 pub struct SqpSettings {
@@ -40,6 +44,12 @@ pub struct SqpSettings {
     /// RTI: solve the first control step to convergence (converged-mode settings), so that the
     /// real-time iterations start from an optimal plan instead of the hover guess.
     pub converge_first_step: bool,
+    /// RTI: [`Mpc::new`] converges the SQP at the initial state (at `t = 0`, at least
+    /// [`SETUP_ITERATIONS`] iterations allowed), as a real system initializes its solver before
+    /// take-off: the first control steps are then real-time iterations from an optimal plan.
+    /// From the hover guess the RTI's first 10 steps are the SQP converging across the steps
+    /// (6-18 QP iterations each, every later step 2-3): they were the p99 of the RTI step.
+    pub converge_at_setup: bool,
     /// RTI: evaluate the NLP cost of the new plan in every step ([`StepInfo::cost`]). Off in
     /// the tool (no output reads it): it is about 0.07 ms, 6 % of an RTI step at N = 60.
     pub evaluate_cost: bool,
@@ -212,7 +222,7 @@ impl Mpc {
                 ws.x[k] = r.state_at(k as f64 * ocp.dt);
             }
         }
-        Mpc {
+        let mut mpc = Mpc {
             ocp,
             settings,
             backend,
@@ -220,7 +230,27 @@ impl Mpc {
             merit_mu: 0.0,
             started: false,
             hover: None,
+        };
+        if mpc.settings.mode == SolverMode::Rti && mpc.settings.converge_at_setup {
+            mpc.converge_at_setup(x_init);
         }
+        mpc
+    }
+
+    /// The SQP converged at `x_init` at `t = 0` into the plan (and the QP backend's warm
+    /// start), without a shift: the first control step linearizes at the optimum. A failed
+    /// convergence leaves the initial guess. Returns the convergence's info.
+    fn converge_at_setup(&mut self, x_init: &State) -> StepInfo {
+        let guess = (self.ws.x.clone(), self.ws.u.clone());
+        let cap = self.settings.max_iterations;
+        self.settings.max_iterations = cap.max(SETUP_ITERATIONS);
+        let mut info = StepInfo::ok(0.0);
+        self.converged(0.0, x_init, &mut info);
+        self.settings.max_iterations = cap;
+        if !matches!(info.status, StepStatus::Ok | StepStatus::NotConverged) {
+            (self.ws.x, self.ws.u) = guess;
+        }
+        info
     }
 
     /// Name of the QP backend.
@@ -638,6 +668,7 @@ pub fn settings(w: &crate::world::World) -> SqpSettings {
         tolerance: m.converged.tolerance,
         parallel_sensitivities: m.parallel_sensitivities,
         converge_first_step: m.converge_first_step,
+        converge_at_setup: m.converge_at_setup,
         evaluate_cost: false,
     }
 }

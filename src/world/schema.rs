@@ -229,6 +229,10 @@ pub struct MpcSpec {
     /// RTI: solve the first control step to convergence before the real-time iterations
     /// (the paper's RTI starts from the hover guess: `false`).
     pub converge_first_step: bool,
+    /// RTI: before the flight (setup, not a control step), converge the SQP at the initial
+    /// state, so that the first real-time iterations start from an optimal plan instead of the
+    /// hover guess (`false`: the paper's).
+    pub converge_at_setup: bool,
     /// How the planner avoids the plates: the paper's potential (default), constraints on the
     /// true shapes, or both.
     pub obstacle_method: ObstacleMethod,
@@ -401,6 +405,7 @@ impl Default for MpcSpec {
             converged: ConvergedSpec::default(),
             parallel_sensitivities: false,
             converge_first_step: false,
+            converge_at_setup: false,
             obstacle_method: ObstacleMethod::Potential,
             safety_margin: 0.02,
             constraint_samples: 3,

@@ -6,20 +6,67 @@
 //! products of nalgebra's `tr_mul` form a serial chain per entry. The summation order is fixed,
 //! so the results do not depend on the target's vector width.
 
-/// `c += a b`: `c` is M x N, `a` is M x K, `b` is K x N.
+/// `c += a b`: `c` is M x N, `a` is M x K, `b` is K x N. Two columns of `c` at a time (register
+/// blocking: each column of `a` is loaded once for both), each entry summed in the order of
+/// [`gemv_acc`], so the result is the same to the bit.
 #[inline(always)]
 pub fn gemm_acc<const M: usize, const K: usize, const N: usize>(
     c: &mut [[f64; M]; N],
     a: &[[f64; M]; K],
     b: &[[f64; K]; N],
 ) {
-    for (cj, bj) in c.iter_mut().zip(b) {
-        gemv_acc(cj, a, bj);
+    let mut pairs = c.chunks_exact_mut(2).zip(b.chunks_exact(2));
+    for (cc, bb) in pairs.by_ref() {
+        let (c0, c1) = cc.split_at_mut(1);
+        gemv2_acc::<0, M, K>(&mut c0[0], &mut c1[0], a, &bb[0], &bb[1]);
     }
+    if N % 2 == 1 {
+        gemv_acc(&mut c[N - 1], a, &b[N - 1]);
+    }
+}
+
+/// `y0 += a x0`, `y1 += a x1` on the rows `F..M` only (the rows above are left as they are),
+/// each entry summed in the order of [`gemv_acc`].
+#[inline(always)]
+pub fn gemv2_acc<const F: usize, const M: usize, const K: usize>(
+    y0: &mut [f64; M],
+    y1: &mut [f64; M],
+    a: &[[f64; M]; K],
+    x0: &[f64; K],
+    x1: &[f64; K],
+) {
+    let (mut acc0, mut acc1) = (*y0, *y1);
+    for ((ar, &s0), &s1) in a.iter().zip(x0).zip(x1) {
+        for i in F..M {
+            acc0[i] += ar[i] * s0;
+            acc1[i] += ar[i] * s1;
+        }
+    }
+    *y0 = acc0;
+    *y1 = acc1;
+}
+
+/// `y += a x` on the rows `F..M` only, each entry summed in the order of [`gemv_acc`].
+#[inline(always)]
+pub fn gemv_from_acc<const F: usize, const M: usize, const K: usize>(
+    y: &mut [f64; M],
+    a: &[[f64; M]; K],
+    x: &[f64; K],
+) {
+    let mut acc = *y;
+    for (ar, &s) in a.iter().zip(x) {
+        for i in F..M {
+            acc[i] += ar[i] * s;
+        }
+    }
+    *y = acc;
 }
 
 /// `c += a bt'`: `c` is M x N, `a` is M x K, `bt` is N x K (K columns of length N), so that
 /// `c_ij += sum_r a_ir bt_jr` without forming the transpose.
+/// (The factorization's reference in the tests; the factorization itself takes `Z'Z` by
+/// [`gemv2_acc`] on the lower triangle.)
+#[cfg(test)]
 #[inline(always)]
 pub fn gemm_nt_acc<const M: usize, const K: usize, const N: usize>(
     c: &mut [[f64; M]; N],
@@ -85,12 +132,41 @@ mod tests {
             (SMatrix::<f64, 7, 3>::from_data(nalgebra::ArrayStorage(c2)) - want_nt).amax() < 1e-14
         );
 
+        // an even and an odd number of columns (the pairs and the last one)
+        let b4 = m::<5, 4>(5);
+        let c4 = m::<7, 4>(6);
+        let mut c = c4.data.0;
+        gemm_acc(&mut c, &a.data.0, &b4.data.0);
+        let want = c4 + a * b4;
+        assert!((SMatrix::<f64, 7, 4>::from_data(nalgebra::ArrayStorage(c)) - want).amax() < 1e-14);
+
         let x = m::<5, 1>(4);
         let mut y = [0.5; 7];
         gemv_acc(&mut y, &a.data.0, &x.data.0[0]);
         let want_v = a * x + SMatrix::<f64, 7, 1>::repeat(0.5);
         for i in 0..7 {
             assert!((y[i] - want_v[i]).abs() < 1e-14);
+        }
+
+        // rows from 3 on only: the rows above keep their value; the pair gives the same bits
+        // as one column at a time
+        let x1 = m::<5, 1>(7);
+        let (mut y0, mut y1) = ([0.25; 7], [-0.5; 7]);
+        gemv2_acc::<3, 7, 5>(&mut y0, &mut y1, &a.data.0, &x.data.0[0], &x1.data.0[0]);
+        let mut z0 = [0.25; 7];
+        gemv_from_acc::<3, 7, 5>(&mut z0, &a.data.0, &x.data.0[0]);
+        let mut full1 = [-0.5; 7];
+        gemv_acc(&mut full1, &a.data.0, &x1.data.0[0]);
+        let want1 = a * x1 + SMatrix::<f64, 7, 1>::repeat(-0.5);
+        for i in 0..7 {
+            if i < 3 {
+                assert_eq!((y0[i], y1[i], z0[i]), (0.25, -0.5, 0.25));
+            } else {
+                assert!((y0[i] - (want_v[i] - 0.25)).abs() < 1e-14);
+                assert!((y1[i] - want1[i]).abs() < 1e-14);
+                assert_eq!(y0[i].to_bits(), z0[i].to_bits());
+                assert_eq!(y1[i].to_bits(), full1[i].to_bits());
+            }
         }
     }
 }

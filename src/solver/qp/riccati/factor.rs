@@ -3,7 +3,7 @@
 //! steps.
 
 use super::super::OcpQp;
-use super::super::kernels::{gemm_acc, gemm_nt_acc, gemv_acc};
+use super::super::kernels::{gemm_acc, gemv_acc, gemv_from_acc, gemv2_acc};
 use super::workspace::{RowNewton, SparseColumn, Work};
 use super::{Vu, Vx};
 use crate::model::{NU, NX};
@@ -14,7 +14,7 @@ use nalgebra::SMatrix;
 const ROW_CURVATURE_FLOOR: f64 = 1e-10;
 
 /// In-place Cholesky of a small SPD matrix (lower factor); `false` if not positive definite.
-fn cholesky<const D: usize>(a: &mut SMatrix<f64, D, D>) -> bool {
+pub(super) fn cholesky<const D: usize>(a: &mut SMatrix<f64, D, D>) -> bool {
     for j in 0..D {
         let mut d = a[(j, j)];
         for k in 0..j {
@@ -59,6 +59,74 @@ fn chol_solve<const D: usize, const C: usize>(l: &SMatrix<f64, D, D>, b: &mut SM
     }
 }
 
+/// One stage's operands of `P_k`'s lower triangle ([`Stage::lower_block`]).
+struct Stage<'a> {
+    h: &'a [[f64; NZ]; NZ],
+    at: &'a [[f64; NX]; NX],
+    ma: &'a [[f64; NX]; NX],
+    sparse: &'a [SparseColumn; NX],
+    zt: &'a [[f64; NX]; NU],
+    zn: &'a [[f64; NX]; NU],
+}
+
+// the blocks of `factorize` cover the columns 0..20
+const _: () = assert!(NX <= 20);
+
+impl Stage<'_> {
+    /// Columns `F..F+4` of `Q_xx - Z'Z` on the rows from `F` (the rows above, in the upper
+    /// triangle, are not computed): each entry summed in the same order as the full products
+    /// `H_xx + A' M_A` then `- Z'Z`, so the lower triangle is the same to the bit; the dense
+    /// columns two at a time.
+    #[inline(always)]
+    fn lower_block<const F: usize>(&self, qxx: &mut [[f64; NX]; NX]) {
+        if F >= NX {
+            return;
+        }
+        let end = (F + 4).min(NX);
+        let (ma, at) = (self.ma, self.at);
+        let mut dense = [0usize; 4];
+        let mut nd = 0;
+        for j in F..end {
+            let qj = &mut qxx[j];
+            qj.copy_from_slice(&self.h[j][..NX]);
+            let sc = &self.sparse[j];
+            if sc.sparse {
+                // by symmetry, Q e_j = M' A e_j: a few rows of M
+                for t in 0..sc.len {
+                    let (r, v) = (sc.rows[t], sc.vals[t]);
+                    for i in F..NX {
+                        qj[i] += ma[i][r] * v;
+                    }
+                }
+            } else {
+                dense[nd] = j;
+                nd += 1;
+            }
+        }
+        for pair in dense[..nd].chunks(2) {
+            if let [j0, j1] = *pair {
+                let (mut y0, mut y1) = (qxx[j0], qxx[j1]);
+                gemv2_acc::<F, NX, NX>(&mut y0, &mut y1, at, &ma[j0], &ma[j1]);
+                (qxx[j0], qxx[j1]) = (y0, y1);
+            } else {
+                gemv_from_acc::<F, NX, NX>(&mut qxx[pair[0]], at, &ma[pair[0]]);
+            }
+        }
+        // - Z'Z: column j takes the columns of Z' weighted by -Z' e_j
+        let col = |j: usize| -> [f64; NU] { std::array::from_fn(|c| self.zn[c][j]) };
+        let mut j = F;
+        while j + 1 < end {
+            let (mut y0, mut y1) = (qxx[j], qxx[j + 1]);
+            gemv2_acc::<F, NX, NU>(&mut y0, &mut y1, self.zt, &col(j), &col(j + 1));
+            (qxx[j], qxx[j + 1]) = (y0, y1);
+            j += 2;
+        }
+        if j < end {
+            gemv_from_acc::<F, NX, NU>(&mut qxx[j], self.zt, &col(j));
+        }
+    }
+}
+
 impl Work {
     /// Riccati factorization with the barrier diagonals; `false` on a non-SPD `Q_uu`.
     ///
@@ -98,12 +166,16 @@ impl Work {
             let (a, b) = (&qp.a[k].data.0, &qp.b[k].data.0);
             let abt = &self.abt[k];
             let pn = &self.p[k + 1].data.0;
-            // M = P [A B], by columns (a sparse column of A takes a few columns of P)
+            // M = P [A B], by columns (a sparse column of A takes a few columns of P), the
+            // dense ones two at a time
             let sparse = &self.sparse[k];
             let mut ma = [[0.0; NX]; NX];
             let mut mb = [[0.0; NX]; NU];
-            for ((mj, aj), sc) in ma.iter_mut().zip(a).zip(sparse) {
+            let mut dense = [0usize; NX];
+            let mut nd = 0;
+            for (j, sc) in sparse.iter().enumerate() {
                 if sc.sparse {
+                    let mj = &mut ma[j];
                     for t in 0..sc.len {
                         let (r, v) = (sc.rows[t], sc.vals[t]);
                         for i in 0..NX {
@@ -111,33 +183,25 @@ impl Work {
                         }
                     }
                 } else {
-                    gemv_acc(mj, pn, aj);
+                    dense[nd] = j;
+                    nd += 1;
+                }
+            }
+            for pair in dense[..nd].chunks(2) {
+                if let [j0, j1] = *pair {
+                    let (mut y0, mut y1) = (ma[j0], ma[j1]);
+                    gemv2_acc::<0, NX, NX>(&mut y0, &mut y1, pn, &a[j0], &a[j1]);
+                    (ma[j0], ma[j1]) = (y0, y1);
+                } else {
+                    gemv_acc(&mut ma[pair[0]], pn, &a[pair[0]]);
                 }
             }
             gemm_acc(&mut mb, pn, b);
-            // Q_xx = H_xx + A' M_A (Q_ux is not needed: Z' comes from Q_xu)
             let h = if rows {
                 &self.h_eff[k].data.0
             } else {
                 &qp.h[k].data.0
             };
-            let at = &self.at[k];
-            let mut qxx = [[0.0; NX]; NX];
-            for (j, qj) in qxx.iter_mut().enumerate() {
-                qj.copy_from_slice(&h[j][..NX]);
-                let sc = &sparse[j];
-                if sc.sparse {
-                    // by symmetry, Q e_j = M' A e_j: a few rows of M
-                    for t in 0..sc.len {
-                        let (r, v) = (sc.rows[t], sc.vals[t]);
-                        for i in 0..NX {
-                            qj[i] += ma[i][r] * v;
-                        }
-                    }
-                } else {
-                    gemv_acc(qj, at, &ma[j]);
-                }
-            }
             // [Q_xu; Q_uu] = H_:u + [A B]' M_B
             let mut qu: [[f64; NZ]; NU] = h[NX..].try_into().expect("NU columns");
             gemm_acc(&mut qu, abt, &mb);
@@ -196,14 +260,28 @@ impl Work {
                     kj[c] = kc[j];
                 }
             }
-            // P_k = Q_xx - Z'Z
+            // P_k = Q_xx - Z'Z with Q_xx = H_xx + A' M_A (Q_ux is not needed: Z' comes from
+            // Q_xu), on the lower triangle only, by blocks of 4 columns from their diagonal row
             let mut zn = zt;
             for col in &mut zn {
                 for v in col {
                     *v = -*v;
                 }
             }
-            gemm_nt_acc(&mut qxx, &zt, &zn);
+            let mut qxx = [[0.0; NX]; NX];
+            let stage = Stage {
+                h,
+                at: &self.at[k],
+                ma: &ma,
+                sparse,
+                zt: &zt,
+                zn: &zn,
+            };
+            stage.lower_block::<0>(&mut qxx);
+            stage.lower_block::<4>(&mut qxx);
+            stage.lower_block::<8>(&mut qxx);
+            stage.lower_block::<12>(&mut qxx);
+            stage.lower_block::<16>(&mut qxx);
             // symmetric by construction (the lower triangle mirrored)
             let pk = &mut self.p[k].data.0;
             for j in 0..NX {

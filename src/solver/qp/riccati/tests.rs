@@ -1,3 +1,5 @@
+use super::super::kernels::{gemm_acc, gemm_nt_acc, gemv_acc};
+use super::factor::cholesky;
 use super::*;
 use crate::ocp::NZ;
 use crate::solver::qp::clarabel::{ClarabelQp, tests::random_qp};
@@ -339,4 +341,285 @@ fn the_cold_start_s_barrier_grows_with_rho_and_the_rows_violation() {
     for k in 0..n {
         assert!((a.du[k] - b.du[k]).amax() < 1e-4, "du[{k}]");
     }
+}
+
+/// The factorization as it was before the blocked kernels (full products `P A`, `A' M_A`,
+/// `Z'Z` by [`gemm_nt_acc`], both triangles): the reference of
+/// `factorization_matches_the_full_products_and_nalgebra`.
+impl Work {
+    fn factorize_reference(&mut self, qp: &OcpQp) -> bool {
+        let n = self.n;
+        for k in 0..=n {
+            self.sig_x[k] = nalgebra::zero();
+            if k >= 1 {
+                for &i in &qp.x_bounded {
+                    self.sig_x[k][i] = self.xb.l_lo[k][i] / self.xb.s_lo[k][i]
+                        + self.xb.l_hi[k][i] / self.xb.s_hi[k][i];
+                }
+            }
+            if k < n {
+                self.sig_u[k] = nalgebra::zero();
+                for &j in &qp.u_bounded {
+                    self.sig_u[k][j] = self.ub.l_lo[k][j] / self.ub.s_lo[k][j]
+                        + self.ub.l_hi[k][j] / self.ub.s_hi[k][j];
+                }
+            }
+        }
+        let rows = self.ng > 0;
+        if rows {
+            self.add_row_curvature(qp);
+            self.p[n] = self.hn_eff;
+        } else {
+            self.p[n] = qp.h_n;
+        }
+        for i in 0..NX {
+            self.p[n][(i, i)] += self.sig_x[n][i];
+        }
+        for k in (0..n).rev() {
+            let (a, b) = (&qp.a[k].data.0, &qp.b[k].data.0);
+            let abt = &self.abt[k];
+            let pn = &self.p[k + 1].data.0;
+            // M = P [A B], by columns (a sparse column of A takes a few columns of P)
+            let sparse = &self.sparse[k];
+            let mut ma = [[0.0; NX]; NX];
+            let mut mb = [[0.0; NX]; NU];
+            for ((mj, aj), sc) in ma.iter_mut().zip(a).zip(sparse) {
+                if sc.sparse {
+                    for t in 0..sc.len {
+                        let (r, v) = (sc.rows[t], sc.vals[t]);
+                        for i in 0..NX {
+                            mj[i] += pn[r][i] * v;
+                        }
+                    }
+                } else {
+                    gemv_acc(mj, pn, aj);
+                }
+            }
+            gemm_acc(&mut mb, pn, b);
+            // Q_xx = H_xx + A' M_A (Q_ux is not needed: Z' comes from Q_xu)
+            let h = if rows {
+                &self.h_eff[k].data.0
+            } else {
+                &qp.h[k].data.0
+            };
+            let at = &self.at[k];
+            let mut qxx = [[0.0; NX]; NX];
+            for (j, qj) in qxx.iter_mut().enumerate() {
+                qj.copy_from_slice(&h[j][..NX]);
+                let sc = &sparse[j];
+                if sc.sparse {
+                    // by symmetry, Q e_j = M' A e_j: a few rows of M
+                    for t in 0..sc.len {
+                        let (r, v) = (sc.rows[t], sc.vals[t]);
+                        for i in 0..NX {
+                            qj[i] += ma[i][r] * v;
+                        }
+                    }
+                } else {
+                    gemv_acc(qj, at, &ma[j]);
+                }
+            }
+            // [Q_xu; Q_uu] = H_:u + [A B]' M_B
+            let mut qu: [[f64; NZ]; NU] = h[NX..].try_into().expect("NU columns");
+            gemm_acc(&mut qu, abt, &mb);
+            let mut quu = SMatrix::<f64, NU, NU>::zeros();
+            for j in 0..NU {
+                for i in 0..NU {
+                    quu[(i, j)] = 0.5 * (qu[j][NX + i] + qu[i][NX + j]);
+                }
+                quu[(j, j)] += self.sig_u[k][j];
+            }
+            let mut qxu = [[0.0; NX]; NU];
+            for (d, src) in qxu.iter_mut().zip(qu.iter()) {
+                d.copy_from_slice(&src[..NX]);
+            }
+            if !cholesky(&mut quu) {
+                return false;
+            }
+            // Z' = Q_xu L^-T, column by column
+            let mut zt = [[0.0; NX]; NU];
+            for c in 0..NU {
+                let mut acc = qxu[c];
+                for m in 0..c {
+                    let l = quu[(c, m)];
+                    for i in 0..NX {
+                        acc[i] -= zt[m][i] * l;
+                    }
+                }
+                let inv = 1.0 / quu[(c, c)];
+                for v in &mut acc {
+                    *v *= inv;
+                }
+                zt[c] = acc;
+            }
+            // K' L = -Z', from the last column back
+            let kt = &mut self.k[k].data.0;
+            let mut ktc = [[0.0; NX]; NU];
+            for c in (0..NU).rev() {
+                let mut acc = zt[c];
+                for v in &mut acc {
+                    *v = -*v;
+                }
+                for m in c + 1..NU {
+                    let l = quu[(m, c)];
+                    for i in 0..NX {
+                        acc[i] -= ktc[m][i] * l;
+                    }
+                }
+                let inv = 1.0 / quu[(c, c)];
+                for v in &mut acc {
+                    *v *= inv;
+                }
+                ktc[c] = acc;
+            }
+            for (j, kj) in kt.iter_mut().enumerate() {
+                for (c, kc) in ktc.iter().enumerate() {
+                    kj[c] = kc[j];
+                }
+            }
+            // P_k = Q_xx - Z'Z
+            let mut zn = zt;
+            for col in &mut zn {
+                for v in col {
+                    *v = -*v;
+                }
+            }
+            gemm_nt_acc(&mut qxx, &zt, &zn);
+            // symmetric by construction (the lower triangle mirrored)
+            let pk = &mut self.p[k].data.0;
+            for j in 0..NX {
+                for i in j..NX {
+                    let v = qxx[j][i];
+                    pk[j][i] = v;
+                    pk[i][j] = v;
+                }
+                pk[j][j] += self.sig_x[k][j];
+            }
+            self.quu_l[k] = quu;
+        }
+        true
+    }
+}
+
+/// `random_qp` (or with rows) whose `A_k` have columns with a few nonzeros (as the model's load
+/// position: `[I3; 0]`), so both paths of the factorization run.
+fn qp_with_sparse_columns(n: usize, seed: u64, ng: usize) -> OcpQp {
+    let mut qp = if ng > 0 {
+        random_constrained_qp(n, seed, ng, 100.0)
+    } else {
+        random_qp(n, seed)
+    };
+    for (k, a) in qp.a.iter_mut().enumerate() {
+        for j in [1, 6, 7, 13 + k % 5] {
+            let keep = (j + k) % NX;
+            for i in 0..NX {
+                if i != j && i != keep {
+                    a[(i, j)] = 0.0;
+                }
+            }
+        }
+    }
+    qp
+}
+
+#[test]
+fn factorization_matches_the_full_products_and_nalgebra() {
+    use nalgebra::SMatrix;
+    for (seed, ng) in [(3, 0), (8, 0), (5, 4)] {
+        let n = 9;
+        let qp = qp_with_sparse_columns(n, seed, ng);
+        let mut w = Work::new(n, qp.ng);
+        let st = RiccatiSettings::default();
+        w.cold_start(&qp, &st, true);
+        // bound multipliers off their unit start, so the barrier diagonals differ per stage
+        for k in 0..n {
+            for &j in &qp.u_bounded {
+                w.ub.l_lo[k][j] = 0.1 + 0.3 * ((k + j) % 4) as f64;
+            }
+        }
+        w.transpose_dynamics(&qp);
+        assert!(w.sparse.iter().flatten().any(|c| c.sparse));
+        assert!(w.sparse.iter().flatten().any(|c| !c.sparse));
+        assert!(w.factorize(&qp));
+        let (p, k, l) = (w.p.clone(), w.k.clone(), w.quu_l.clone());
+        assert!(w.factorize_reference(&qp));
+        // the same sums in the same order: the same bits
+        for s in 0..=n {
+            for (x, y) in p[s].iter().zip(w.p[s].iter()) {
+                assert_eq!(x.to_bits(), y.to_bits(), "P_{s} (seed {seed})");
+            }
+        }
+        for s in 0..n {
+            assert_eq!(k[s], w.k[s], "K_{s} (seed {seed})");
+            assert_eq!(l[s], w.quu_l[s], "L_{s} (seed {seed})");
+        }
+        // and the Riccati recursion by nalgebra's dense products and Cholesky
+        for s in 0..n {
+            let h = if qp.ng > 0 { w.h_eff[s] } else { qp.h[s] };
+            let mut ab = SMatrix::<f64, NX, NZ>::zeros();
+            ab.fixed_columns_mut::<NX>(0).copy_from(&qp.a[s]);
+            ab.fixed_columns_mut::<NU>(NX).copy_from(&qp.b[s]);
+            let mut q = h + ab.transpose() * p[s + 1] * ab;
+            for j in 0..NU {
+                q[(NX + j, NX + j)] += w.sig_u[s][j];
+            }
+            let quu = q.fixed_view::<NU, NU>(NX, NX).into_owned();
+            let qux = q.fixed_view::<NU, NX>(NX, 0).into_owned();
+            let chol = quu.cholesky().expect("Q_uu is SPD");
+            let k_ref = -chol.solve(&qux);
+            let mut p_ref = q.fixed_view::<NX, NX>(0, 0) + qux.transpose() * k_ref;
+            for i in 0..NX {
+                p_ref[(i, i)] += w.sig_x[s][i];
+            }
+            let scale = 1.0 + p_ref.amax();
+            assert!((p[s] - p_ref).amax() < 1e-11 * scale, "P_{s} (seed {seed})");
+            assert!(
+                (k[s] - k_ref).amax() < 1e-11 * (1.0 + k_ref.amax()),
+                "K_{s}"
+            );
+            assert!((l[s] * l[s].transpose() - quu).amax() < 1e-11 * (1.0 + quu.amax()));
+        }
+    }
+}
+
+/// Times the factorization against the reference on the default world's QP after 20 steps
+/// (alternating, median of 15 rounds of 200): `cargo test --release --lib factorization_time
+/// -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn factorization_time() {
+    let w = crate::world::World::default_world();
+    let mut mpc = crate::sim::controller(&w);
+    let x0 = w.spec.initial.state();
+    for s in 0..20 {
+        let _ = mpc.step(s as f64 * w.spec.mpc.dt, &x0);
+    }
+    let qp = mpc.last_qp().clone();
+    let mut work = Work::new(qp.horizon, qp.ng);
+    work.cold_start(&qp, &RiccatiSettings::default(), true);
+    work.transpose_dynamics(&qp);
+    let (mut new, mut old) = (Vec::new(), Vec::new());
+    for _ in 0..15 {
+        let t = std::time::Instant::now();
+        for _ in 0..200 {
+            assert!(work.factorize(std::hint::black_box(&qp)));
+        }
+        new.push(t.elapsed().as_secs_f64() / 200.0 * 1e3);
+        let t = std::time::Instant::now();
+        for _ in 0..200 {
+            assert!(work.factorize_reference(std::hint::black_box(&qp)));
+        }
+        old.push(t.elapsed().as_secs_f64() / 200.0 * 1e3);
+    }
+    new.sort_by(f64::total_cmp);
+    old.sort_by(f64::total_cmp);
+    let sparse = work.sparse.iter().flatten().filter(|c| c.sparse).count();
+    println!(
+        "factorize, N = {}: {:.4} ms (reference {:.4} ms, ratio {:.3}); sparse columns of A: {sparse} of {}",
+        qp.horizon,
+        new[7],
+        old[7],
+        new[7] / old[7],
+        qp.horizon * NX
+    );
 }

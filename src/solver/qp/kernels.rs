@@ -4,7 +4,22 @@
 //! Every kernel is written as column updates `c_j += a_r b_rj`: the inner loop runs down a
 //! contiguous column of fixed length, which the compiler unrolls and vectorizes, where the dot
 //! products of nalgebra's `tr_mul` form a serial chain per entry. The summation order is fixed,
-//! so the results do not depend on the target's vector width.
+//! so the results do not depend on the target's vector width; each term is added by [`fma`],
+//! fused where the target has FMA, so a build for a target without it (`-C
+//! target-cpu=x86-64`) rounds differently in the last bits (the golden flight moved by about
+//! 1e-14 m when the kernels became fused).
+
+/// `c + a b`, fused (one rounding) where the target has FMA (`-C target-cpu=native` on the
+/// project's machine), else as a product and a sum: the fused form is one instruction instead
+/// of two, where the kernels' time goes.
+#[inline(always)]
+pub fn fma(a: f64, b: f64, c: f64) -> f64 {
+    if cfg!(target_feature = "fma") {
+        a.mul_add(b, c)
+    } else {
+        c + a * b
+    }
+}
 
 /// `c += a b`: `c` is M x N, `a` is M x K, `b` is K x N. Two columns of `c` at a time (register
 /// blocking: each column of `a` is loaded once for both), each entry summed in the order of
@@ -38,8 +53,8 @@ pub fn gemv2_acc<const F: usize, const M: usize, const K: usize>(
     let (mut acc0, mut acc1) = (*y0, *y1);
     for ((ar, &s0), &s1) in a.iter().zip(x0).zip(x1) {
         for i in F..M {
-            acc0[i] += ar[i] * s0;
-            acc1[i] += ar[i] * s1;
+            acc0[i] = fma(ar[i], s0, acc0[i]);
+            acc1[i] = fma(ar[i], s1, acc1[i]);
         }
     }
     *y0 = acc0;
@@ -56,7 +71,7 @@ pub fn gemv_from_acc<const F: usize, const M: usize, const K: usize>(
     let mut acc = *y;
     for (ar, &s) in a.iter().zip(x) {
         for i in F..M {
-            acc[i] += ar[i] * s;
+            acc[i] = fma(ar[i], s, acc[i]);
         }
     }
     *y = acc;
@@ -78,7 +93,7 @@ pub fn gemm_nt_acc<const M: usize, const K: usize, const N: usize>(
         for (ar, btr) in a.iter().zip(bt) {
             let s = btr[j];
             for i in 0..M {
-                acc[i] += ar[i] * s;
+                acc[i] = fma(ar[i], s, acc[i]);
             }
         }
         *cj = acc;
@@ -91,7 +106,7 @@ pub fn gemv_acc<const M: usize, const K: usize>(y: &mut [f64; M], a: &[[f64; M];
     let mut acc = *y;
     for (ar, &s) in a.iter().zip(x) {
         for i in 0..M {
-            acc[i] += ar[i] * s;
+            acc[i] = fma(ar[i], s, acc[i]);
         }
     }
     *y = acc;

@@ -86,8 +86,7 @@ impl Stage<'_> {
         let (ma, at) = (self.ma, self.at);
         let mut dense = [0usize; 4];
         let mut nd = 0;
-        for j in F..end {
-            let qj = &mut qxx[j];
+        for (j, qj) in qxx.iter_mut().enumerate().take(end).skip(F) {
             qj.copy_from_slice(&self.h[j][..NX]);
             let sc = &self.sparse[j];
             if sc.sparse {

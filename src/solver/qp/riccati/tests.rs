@@ -544,8 +544,8 @@ fn factorization_matches_the_full_products_and_nalgebra() {
         let (p, k, l) = (w.p.clone(), w.k.clone(), w.quu_l.clone());
         assert!(w.factorize_reference(&qp));
         // the same sums in the same order: the same bits
-        for s in 0..=n {
-            for (x, y) in p[s].iter().zip(w.p[s].iter()) {
+        for (s, (ps, ws)) in p.iter().zip(&w.p).enumerate() {
+            for (x, y) in ps.iter().zip(ws.iter()) {
                 assert_eq!(x.to_bits(), y.to_bits(), "P_{s} (seed {seed})");
             }
         }

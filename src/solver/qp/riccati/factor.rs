@@ -259,6 +259,7 @@ impl Work {
                     kj[c] = kc[j];
                 }
             }
+            self.kt[k] = ktc;
             // P_k = Q_xx - Z'Z with Q_xx = H_xx + A' M_A (Q_ux is not needed: Z' comes from
             // Q_xu), on the lower triangle only, by blocks of 4 columns from their diagonal row
             let mut zn = zt;
@@ -431,30 +432,40 @@ impl Work {
         // backward vector pass; c~ = -r_dyn
         self.pv[n] = self.q_x[n];
         for k in (0..n).rev() {
-            let t: Vx = self.pv[k + 1] - self.p[k + 1] * self.r_dyn[k + 1];
+            // t = p_{k+1} - P_{k+1} r_{k+1}
+            let mut t = self.pv[k + 1].data.0[0];
+            let neg_r = self.r_dyn[k + 1].data.0[0].map(|v| -v);
+            gemv_acc(&mut t, &self.p[k + 1].data.0, &neg_r);
             // [qx; qu] = [q_x; q_u] + [A B]' t
             let mut q = [0.0; NZ];
             q[..NX].copy_from_slice(self.q_x[k].as_slice());
             q[NX..].copy_from_slice(self.q_u[k].as_slice());
-            gemv_acc(&mut q, &self.abt[k], &t.data.0[0]);
-            let qx = Vx::from_column_slice(&q[..NX]);
+            gemv_acc(&mut q, &self.abt[k], &t);
             let qu = Vu::from_column_slice(&q[NX..]);
             let mut kff = -qu;
             chol_solve(&self.quu_l[k], &mut kff);
             self.kff[k] = kff;
             // p_k = q_x + Q_ux' k = q_x + K' q_u
-            let kq: Vx = self.k[k].tr_mul(&qu);
-            self.pv[k] = qx + kq;
+            let mut pk = [0.0; NX];
+            pk.copy_from_slice(&q[..NX]);
+            gemv_acc(&mut pk, &self.kt[k], &qu.data.0[0]);
+            self.pv[k] = Vx::from(pk);
         }
         // forward pass
         self.stp_x[0] = -self.r_dyn[0];
         for k in 0..n {
-            let du = self.k[k] * self.stp_x[k] + self.kff[k];
-            self.stp_u[k] = du;
-            self.stp_x[k + 1] = qp.a[k] * self.stp_x[k] + qp.b[k] * du - self.r_dyn[k + 1];
+            let mut du = self.kff[k].data.0[0];
+            gemv_acc(&mut du, &self.k[k].data.0, &self.stp_x[k].data.0[0]);
+            self.stp_u[k] = Vu::from(du);
+            let mut x = self.r_dyn[k + 1].data.0[0].map(|v| -v);
+            gemv_acc(&mut x, &qp.a[k].data.0, &self.stp_x[k].data.0[0]);
+            gemv_acc(&mut x, &qp.b[k].data.0, &du);
+            self.stp_x[k + 1] = Vx::from(x);
         }
         for k in 0..=n {
-            self.stp_lam[k] = -(self.p[k] * self.stp_x[k] + self.pv[k]);
+            let mut l = self.pv[k].data.0[0];
+            gemv_acc(&mut l, &self.p[k].data.0, &self.stp_x[k].data.0[0]);
+            self.stp_lam[k] = -Vx::from(l);
         }
         // slack and multiplier steps
         for k in 1..=n {

@@ -122,6 +122,8 @@ pub(super) struct Work {
     pub(super) sparse: Vec<[SparseColumn; NX]>,
     pub(super) p: Vec<Mx>,
     pub(super) k: Vec<SMatrix<f64, NU, NX>>,
+    /// `K_k'` by columns (the rows of `K_k`), for `K' q_u` in the Newton solve.
+    pub(super) kt: Vec<[[f64; NX]; NU]>,
     pub(super) quu_l: Vec<SMatrix<f64, NU, NU>>,
     pub(super) pv: Vec<Vx>,
     pub(super) kff: Vec<Vu>,
@@ -195,6 +197,7 @@ impl Work {
             sparse: vec![[SparseColumn::default(); NX]; n],
             p: vec![Mx::zeros(); n + 1],
             k: vec![SMatrix::zeros(); n],
+            kt: vec![[[0.0; NX]; NU]; n],
             quu_l: vec![SMatrix::zeros(); n],
             pv: vec![Vx::zeros(); n + 1],
             kff: vec![Vu::zeros(); n],

@@ -672,3 +672,60 @@ pub fn settings(w: &crate::world::World) -> SqpSettings {
         evaluate_cost: false,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::World;
+
+    /// The convergence at setup is the converged first step moved out of the flight: the same
+    /// first input (up to the SQP's tolerance), and the real-time iterations that follow it are
+    /// short from the first step on, where from the hover guess they take 6-18 QP iterations.
+    #[test]
+    fn converging_at_setup_gives_the_converged_first_input_and_short_first_steps() {
+        let base = World::default_world();
+        let x0 = base.spec.initial.state();
+        let dt = base.spec.mpc.dt;
+        let mut w = base.clone();
+        w.spec.mpc.converge_first_step = true;
+        w.spec.mpc.converged.max_iterations = SETUP_ITERATIONS;
+        let (u_conv, first) = crate::sim::controller(&w).step(0.0, &x0);
+        assert!(first.sqp_iterations > 1, "{first:?}");
+        let mut w = base.clone();
+        w.spec.mpc.converge_at_setup = true;
+        let mut at_setup = crate::sim::controller(&w);
+        let mut hover = crate::sim::controller(&base);
+        let mut worst = (0, 0);
+        // each flies its own inputs on the planner's model
+        let (mut xa, mut xh) = (x0, x0);
+        for s in 0..10 {
+            let t = s as f64 * dt;
+            let (u, info) = at_setup.step(t, &xa);
+            let (uh, info_hover) = hover.step(t, &xh);
+            xa = model::rk4(&at_setup.ocp.params, &xa, &u, dt).unwrap();
+            xh = model::rk4(&hover.ocp.params, &xh, &uh, dt).unwrap();
+            assert_eq!(info.sqp_iterations, 1);
+            if s == 0 {
+                for j in 0..NU {
+                    let scale = 1.0 + u_conv[j].abs();
+                    assert!(
+                        (u[j] - u_conv[j]).abs() < 1e-3 * scale,
+                        "input {j}: {} vs converged {}",
+                        u[j],
+                        u_conv[j]
+                    );
+                }
+            }
+            worst.0 = worst.0.max(info.qp_iterations);
+            worst.1 = worst.1.max(info_hover.qp_iterations);
+        }
+        println!("most QP iterations in the first 10 steps: {worst:?} (at setup, hover)");
+        assert!(
+            worst.0 <= 5 && worst.1 >= 2 * worst.0,
+            "QP iterations in the first 10 steps: at most {} from the converged plan, {} from \
+             the hover guess",
+            worst.0,
+            worst.1
+        );
+    }
+}

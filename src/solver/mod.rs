@@ -26,6 +26,10 @@ use std::time::Instant;
 /// infinity norm): the plan of one horizon spans a few metres, newtons and radians.
 const MAX_STEP: f64 = 1e3;
 
+/// The SQP iteration cap of the convergence at setup ([`SqpSettings::converge_at_setup`]) when
+/// the converged mode's cap is lower: the paper's problem takes about 52 from the hover guess.
+pub const SETUP_ITERATIONS: usize = 200;
+
 /// SQP settings.
 #[derive(Clone, Debug)]
 pub struct SqpSettings {
@@ -40,6 +44,12 @@ pub struct SqpSettings {
     /// RTI: solve the first control step to convergence (converged-mode settings), so that the
     /// real-time iterations start from an optimal plan instead of the hover guess.
     pub converge_first_step: bool,
+    /// RTI: [`Mpc::new`] converges the SQP at the initial state (at `t = 0`, at least
+    /// [`SETUP_ITERATIONS`] iterations allowed), as a real system initializes its solver before
+    /// take-off: the first control steps are then real-time iterations from an optimal plan.
+    /// From the hover guess the RTI's first 10 steps are the SQP converging across the steps
+    /// (6-18 QP iterations each, every later step 2-3): they were the p99 of the RTI step.
+    pub converge_at_setup: bool,
     /// RTI: evaluate the NLP cost of the new plan in every step ([`StepInfo::cost`]). Off in
     /// the tool (no output reads it): it is about 0.07 ms, 6 % of an RTI step at N = 60.
     pub evaluate_cost: bool,
@@ -219,7 +229,7 @@ impl Mpc {
                 ws.x[k] = r.state_at(k as f64 * ocp.dt);
             }
         }
-        Mpc {
+        let mut mpc = Mpc {
             ocp,
             settings,
             backend,
@@ -227,7 +237,27 @@ impl Mpc {
             merit_mu: 0.0,
             started: false,
             hover: None,
+        };
+        if mpc.settings.mode == SolverMode::Rti && mpc.settings.converge_at_setup {
+            mpc.converge_at_setup(x_init);
         }
+        mpc
+    }
+
+    /// The SQP converged at `x_init` at `t = 0` into the plan (and the QP backend's warm
+    /// start), without a shift: the first control step linearizes at the optimum. A failed
+    /// convergence leaves the initial guess. Returns the convergence's info.
+    fn converge_at_setup(&mut self, x_init: &State) -> StepInfo {
+        let guess = (self.ws.x.clone(), self.ws.u.clone());
+        let cap = self.settings.max_iterations;
+        self.settings.max_iterations = cap.max(SETUP_ITERATIONS);
+        let mut info = StepInfo::ok(0.0);
+        self.converged(0.0, x_init, &mut info);
+        self.settings.max_iterations = cap;
+        if !matches!(info.status, StepStatus::Ok | StepStatus::NotConverged) {
+            (self.ws.x, self.ws.u) = guess;
+        }
+        info
     }
 
     /// Name of the QP backend.
@@ -658,6 +688,64 @@ pub fn settings(w: &crate::world::World) -> SqpSettings {
         tolerance: m.converged.tolerance,
         parallel_sensitivities: m.parallel_sensitivities,
         converge_first_step: m.converge_first_step,
+        converge_at_setup: m.converge_at_setup,
         evaluate_cost: false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::World;
+
+    /// The convergence at setup is the converged first step moved out of the flight: the same
+    /// first input (up to the SQP's tolerance), and the real-time iterations that follow it are
+    /// short from the first step on, where from the hover guess they take 6-18 QP iterations.
+    #[test]
+    fn converging_at_setup_gives_the_converged_first_input_and_short_first_steps() {
+        let base = World::default_world();
+        let x0 = base.spec.initial.state();
+        let dt = base.spec.mpc.dt;
+        let mut w = base.clone();
+        w.spec.mpc.converge_first_step = true;
+        w.spec.mpc.converged.max_iterations = SETUP_ITERATIONS;
+        let (u_conv, first) = crate::sim::controller(&w).step(0.0, &x0);
+        assert!(first.sqp_iterations > 1, "{first:?}");
+        let mut w = base.clone();
+        w.spec.mpc.converge_at_setup = true;
+        let mut at_setup = crate::sim::controller(&w);
+        let mut hover = crate::sim::controller(&base);
+        let mut worst = (0, 0);
+        // each flies its own inputs on the planner's model
+        let (mut xa, mut xh) = (x0, x0);
+        for s in 0..10 {
+            let t = s as f64 * dt;
+            let (u, info) = at_setup.step(t, &xa);
+            let (uh, info_hover) = hover.step(t, &xh);
+            xa = model::rk4(&at_setup.ocp.params, &xa, &u, dt).unwrap();
+            xh = model::rk4(&hover.ocp.params, &xh, &uh, dt).unwrap();
+            assert_eq!(info.sqp_iterations, 1);
+            if s == 0 {
+                for j in 0..NU {
+                    let scale = 1.0 + u_conv[j].abs();
+                    assert!(
+                        (u[j] - u_conv[j]).abs() < 1e-3 * scale,
+                        "input {j}: {} vs converged {}",
+                        u[j],
+                        u_conv[j]
+                    );
+                }
+            }
+            worst.0 = worst.0.max(info.qp_iterations);
+            worst.1 = worst.1.max(info_hover.qp_iterations);
+        }
+        println!("most QP iterations in the first 10 steps: {worst:?} (at setup, hover)");
+        assert!(
+            worst.0 <= 5 && worst.1 >= 2 * worst.0,
+            "QP iterations in the first 10 steps: at most {} from the converged plan, {} from \
+             the hover guess",
+            worst.0,
+            worst.1
+        );
     }
 }

@@ -113,8 +113,9 @@ fn run_writes_outputs_and_passes() {
     let csv = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
     let mut lines = csv.lines();
     let head: Vec<&str> = lines.next().unwrap().split(',').collect();
-    assert_eq!(head.len(), 1 + 20 + 5 + 18);
+    assert_eq!(head.len(), 1 + 20 + 5 + 19);
     assert!(head.contains(&"qp_cold_restarts") && head.contains(&"deadline_missed"));
+    assert!(head.contains(&"qp_rows"));
     assert!(head.contains(&"constraint_slack"));
     assert!(head.contains(&"clearance_quadrotor_m") && head.contains(&"mismatch_load_position_m"));
     assert_eq!(lines.count(), 10); // 0.4 s / 0.04 s

@@ -29,13 +29,14 @@ pub const MAX_PLAN_NODES: usize = 10_000;
 /// Characters of a bad line quoted in an error.
 pub const QUOTE_CHARS: usize = 200;
 /// The optional fields of a reply's `solver` object.
-pub const SOLVER_FIELDS: [&str; 10] = [
+pub const SOLVER_FIELDS: [&str; 11] = [
     "status",
     "qp_status",
     "sqp_iterations",
     "qp_iterations",
     "qp_failures",
     "qp_cold_restarts",
+    "qp_rows",
     "max_slack",
     "linearize_ms",
     "qp_ms",
@@ -75,8 +76,8 @@ pub struct SolverReport {
     pub status: Option<StepStatus>,
     /// `qp_status`.
     pub qp_status: Option<QpStatus>,
-    /// `sqp_iterations`, `qp_iterations`, `qp_failures`, `qp_cold_restarts`.
-    pub counts: [u64; 4],
+    /// `sqp_iterations`, `qp_iterations`, `qp_failures`, `qp_cold_restarts`, `qp_rows`.
+    pub counts: [u64; 5],
     /// `max_slack`, `linearize_ms`, `qp_ms`.
     pub values: [f64; 3],
     /// `fallback`.
@@ -93,6 +94,7 @@ impl SolverReport {
         i.qp_iterations = self.counts[1].min(u32::MAX as u64) as u32;
         i.qp_failures = self.counts[2] as usize;
         i.qp_cold_restarts = self.counts[3] as usize;
+        i.qp_rows = self.counts[4] as usize;
         [i.max_slack, i.linearize_ms, i.qp_ms] = self.values;
         i
     }
@@ -106,6 +108,7 @@ impl SolverReport {
             "qp_iterations": info.qp_iterations,
             "qp_failures": info.qp_failures,
             "qp_cold_restarts": info.qp_cold_restarts,
+            "qp_rows": info.qp_rows,
             "max_slack": info.max_slack,
             "linearize_ms": info.linearize_ms,
             "qp_ms": info.qp_ms,
@@ -247,8 +250,8 @@ fn solver(v: &Value) -> Result<SolverReport, String> {
                         })?,
                 );
             }
-            "sqp_iterations" | "qp_iterations" | "qp_failures" | "qp_cold_restarts" => {
-                let i = SOLVER_FIELDS[2..6]
+            "sqp_iterations" | "qp_iterations" | "qp_failures" | "qp_cold_restarts" | "qp_rows" => {
+                let i = SOLVER_FIELDS[2..7]
                     .iter()
                     .position(|f| f == k)
                     .expect("listed");
@@ -258,7 +261,7 @@ fn solver(v: &Value) -> Result<SolverReport, String> {
                     .ok_or_else(|| bad("a whole number from 0 to 2^32"))?;
             }
             "max_slack" | "linearize_ms" | "qp_ms" => {
-                let i = SOLVER_FIELDS[6..9]
+                let i = SOLVER_FIELDS[7..10]
                     .iter()
                     .position(|f| f == k)
                     .expect("listed");

@@ -13,15 +13,7 @@ use std::io::{BufRead, Write};
 
 /// The planner a world asks for, with its initial plan.
 pub fn planner(world: &World) -> crate::solver::Mpc {
-    let ocp = crate::ocp::Ocp::from_world(world);
-    let u_init = ocp.u_des;
-    crate::solver::Mpc::new(
-        ocp,
-        crate::solver::settings(world),
-        crate::solver::backend(world.spec.mpc.qp),
-        &world.spec.initial.state(),
-        &u_init,
-    )
+    crate::solver::Mpc::of_world(world)
 }
 
 /// Serves one run: the hello, the steps, until `bye` or the end of `input`. An error is a

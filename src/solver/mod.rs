@@ -190,6 +190,20 @@ pub struct Mpc {
 }
 
 impl Mpc {
+    /// The world's own planner: its OCP, SQP settings and QP backend, from its initial state
+    /// with `u_des` at every node.
+    pub fn of_world(world: &crate::world::World) -> Self {
+        let ocp = crate::ocp::Ocp::from_world(world);
+        let u_init = ocp.u_des;
+        Mpc::new(
+            ocp,
+            settings(world),
+            backend(world.spec.mpc.qp),
+            &world.spec.initial.state(),
+            &u_init,
+        )
+    }
+
     /// A controller whose initial plan is `x_init` held and `u_init` applied at every node.
     pub fn new(
         ocp: Ocp,
@@ -709,12 +723,12 @@ mod tests {
         let mut w = base.clone();
         w.spec.mpc.converge_first_step = true;
         w.spec.mpc.converged.max_iterations = SETUP_ITERATIONS;
-        let (u_conv, first) = crate::sim::controller(&w).step(0.0, &x0);
+        let (u_conv, first) = Mpc::of_world(&w).step(0.0, &x0);
         assert!(first.sqp_iterations > 1, "{first:?}");
         let mut w = base.clone();
         w.spec.mpc.converge_at_setup = true;
-        let mut at_setup = crate::sim::controller(&w);
-        let mut hover = crate::sim::controller(&base);
+        let mut at_setup = Mpc::of_world(&w);
+        let mut hover = Mpc::of_world(&base);
         let mut worst = (0, 0);
         // each flies its own inputs on the planner's model
         let (mut xa, mut xh) = (x0, x0);

@@ -589,7 +589,7 @@ fn factorization_matches_the_full_products_and_nalgebra() {
 #[ignore]
 fn factorization_time() {
     let w = crate::world::World::default_world();
-    let mut mpc = crate::sim::controller(&w);
+    let mut mpc = crate::solver::Mpc::of_world(&w);
     let x0 = w.spec.initial.state();
     for s in 0..20 {
         let _ = mpc.step(s as f64 * w.spec.mpc.dt, &x0);

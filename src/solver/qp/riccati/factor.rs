@@ -303,10 +303,9 @@ impl Work {
 
     /// `h_eff = H + G' S G` per stage and `hn_eff` at node N (only the x part of its rows).
     ///
-    /// A sparse row (a node's clearance row touches position, cable and attitude, a bound's
-    /// row one or two states: at most [`SPARSE_ROW`] entries) is added as its own rank-1
-    /// update over its entries; the dense rows (a sample's, through `A_k` and `B_k`) together
-    /// as one rank-k update.
+    /// Each row is its own rank-1 update `S g g'`: a sparse row (a node's clearance row touches
+    /// position, cable and attitude, a bound's row one or two states: at most [`SPARSE_ROW`]
+    /// entries) over its entries, a dense one (a sample's, through `A_k` and `B_k`) by columns.
     pub(super) fn add_row_curvature(&mut self, qp: &OcpQp) {
         let n = self.n;
         // out of the workspace while the rows are read from it (no allocation: a Vec moved)
@@ -325,8 +324,7 @@ impl Work {
                 }
                 &mut hn_tmp
             };
-            // the rows that matter, scaled by sqrt(S): H += W'W on the lower triangle, mirrored
-            let mut m = 0;
+            // the rows that matter: H += S g g' on the lower triangle, mirrored
             for r in 0..self.ng {
                 let i = k * self.ng + r;
                 if !qp.gd[i].is_finite() {
@@ -351,36 +349,33 @@ impl Work {
                         nnz += 1;
                     }
                 }
+                // the lower triangle only (column c, rows from c on), mirrored below
                 if nnz <= SPARSE_ROW {
                     for (a, &ca) in at[..nnz].iter().enumerate() {
                         let wa = sv * row[ca];
                         for &cb in &at[a..nnz] {
-                            let v = wa * row[cb];
-                            h[ca][cb] += v;
-                            if cb != ca {
-                                h[cb][ca] += v;
-                            }
+                            h[ca][cb] += wa * row[cb];
                         }
                     }
                     continue;
                 }
-                let q = sv.sqrt();
-                let dst = &mut self.g_w[m];
-                for c in 0..NZ {
-                    dst[c] = q * row[c];
+                // a dense row by columns: each a contiguous update that vectorizes, where the
+                // sum over the rows per entry was a dependent chain
+                let row = row.as_slice();
+                for c in 0..dim {
+                    let wc = sv * row[c];
+                    if wc == 0.0 {
+                        continue;
+                    }
+                    let col = &mut h[c];
+                    for rr in c..dim {
+                        col[rr] += wc * row[rr];
+                    }
                 }
-                m += 1;
             }
             for c in 0..dim {
-                for rr in c..dim {
-                    let mut acc = 0.0;
-                    for w in &self.g_w[..m] {
-                        acc += w[c] * w[rr];
-                    }
-                    h[c][rr] += acc;
-                    if rr != c {
-                        h[rr][c] += acc;
-                    }
+                for rr in c + 1..dim {
+                    h[rr][c] = h[c][rr];
                 }
             }
             if k == n {

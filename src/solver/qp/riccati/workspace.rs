@@ -145,10 +145,9 @@ pub(super) struct Work {
     pub(super) g_dnu: Vec<f64>,
     // whether each row was on in the last solve (shifted with the multipliers)
     pub(super) g_was_on: Vec<bool>,
-    // Hessians with `G' S G` added (used only when there are rows), and their scratch
+    // Hessians with `G' S G` added (used only when there are rows)
     pub(super) h_eff: Vec<StageHessian>,
     pub(super) hn_eff: Mx,
-    pub(super) g_w: Vec<[f64; NZ]>,
     // whether the iterate holds a usable previous solution
     pub(super) warm: bool,
     // whether this solve started from it
@@ -176,7 +175,6 @@ impl Work {
             g_was_on: vec![false; m],
             h_eff: vec![StageHessian::zeros(); if ng > 0 { n } else { 0 }],
             hn_eff: Mx::zeros(),
-            g_w: vec![[0.0; NZ]; ng],
             dx: vec![Vx::zeros(); n + 1],
             du: vec![Vu::zeros(); n],
             lam: vec![Vx::zeros(); n + 1],

@@ -162,6 +162,54 @@ pub fn figures(world: &World, r: &RunResult) -> Result<Figures, String> {
     ])
 }
 
+/// The plates in a view on axes `h` (across) and `v` (up) at `t = 0`: a plate that the view
+/// sees edge-on as a line of `stroke` px, one that faces it as a rectangle shaded `shade`.
+fn draw_plates<DB: DrawingBackend>(
+    c: &mut ChartContext<
+        '_,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    world: &World,
+    h: usize,
+    v: usize,
+    stroke: u32,
+    shade: f64,
+) -> Result<(), String> {
+    let edge = ShapeStyle {
+        color: BLACK.mix(0.8),
+        filled: true,
+        stroke_width: stroke,
+    };
+    for p in &world.plates {
+        let sp = p.span_at(0.0);
+        let [a, _] = p.normal.in_plane();
+        let span = |axis: usize| if axis == a { sp[0] } else { sp[1] };
+        let n = p.normal.index();
+        if n == h {
+            c.draw_series(LineSeries::new(
+                [(p.at, span(v)[0]), (p.at, span(v)[1])],
+                edge,
+            ))
+            .map_err(err)?;
+        } else if n == v {
+            c.draw_series(LineSeries::new(
+                [(span(h)[0], p.at), (span(h)[1], p.at)],
+                edge,
+            ))
+            .map_err(err)?;
+        } else {
+            let (sh, sv) = (span(h), span(v));
+            c.draw_series([Rectangle::new(
+                [(sh[0], sv[0]), (sh[1], sv[1])],
+                BLACK.mix(shade).filled(),
+            )])
+            .map_err(err)?;
+        }
+    }
+    Ok(())
+}
+
 /// Width of [`thumbnail`]'s SVG (px): drawn at 160 px on the sweep page, so its strokes show
 /// at half their width.
 pub const THUMB_WIDTH: u32 = 320;
@@ -201,37 +249,7 @@ pub fn thumbnail(world: &World, r: &RunResult) -> Result<String, String> {
             .margin(4)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(err)?;
-        let edge = ShapeStyle {
-            color: BLACK.mix(0.8),
-            filled: true,
-            stroke_width: 5,
-        };
-        for p in &world.plates {
-            let sp = p.span_at(0.0);
-            let [a, _] = p.normal.in_plane();
-            let span = |axis: usize| if axis == a { sp[0] } else { sp[1] };
-            let n = p.normal.index();
-            if n == h {
-                c.draw_series(LineSeries::new(
-                    [(p.at, span(v)[0]), (p.at, span(v)[1])],
-                    edge,
-                ))
-                .map_err(err)?;
-            } else if n == v {
-                c.draw_series(LineSeries::new(
-                    [(span(h)[0], p.at), (span(h)[1], p.at)],
-                    edge,
-                ))
-                .map_err(err)?;
-            } else {
-                let (sh, sv) = (span(h), span(v));
-                c.draw_series([Rectangle::new(
-                    [(sh[0], sv[0]), (sh[1], sv[1])],
-                    BLACK.mix(0.2).filled(),
-                )])
-                .map_err(err)?;
-            }
-        }
+        draw_plates(&mut c, world, h, v, 5, 0.2)?;
         for (path, colour) in [(&load, BLUE), (&quad, RED)] {
             for piece in clip_path(path, frame) {
                 c.draw_series(LineSeries::new(piece, colour.stroke_width(3)))
@@ -476,37 +494,7 @@ fn plan_view(
             .y_desc(AXES[v])
             .draw()
             .map_err(err)?;
-        let edge = ShapeStyle {
-            color: BLACK.mix(0.8),
-            filled: true,
-            stroke_width: 4,
-        };
-        for p in &world.plates {
-            let sp = p.span_at(0.0);
-            let [a, _] = p.normal.in_plane();
-            let span = |axis: usize| if axis == a { sp[0] } else { sp[1] };
-            let n = p.normal.index();
-            if n == h {
-                c.draw_series(LineSeries::new(
-                    [(p.at, span(v)[0]), (p.at, span(v)[1])],
-                    edge,
-                ))
-                .map_err(err)?;
-            } else if n == v {
-                c.draw_series(LineSeries::new(
-                    [(span(h)[0], p.at), (span(h)[1], p.at)],
-                    edge,
-                ))
-                .map_err(err)?;
-            } else {
-                let (sh, sv) = (span(h), span(v));
-                c.draw_series([Rectangle::new(
-                    [(sh[0], sv[0]), (sh[1], sv[1])],
-                    BLACK.mix(0.15).filled(),
-                )])
-                .map_err(err)?;
-            }
-        }
+        draw_plates(&mut c, world, h, v, 4, 0.15)?;
         let spec = c.as_coord_spec().clone();
         let to_px = |p: (f64, f64)| spec.translate(&p);
         let (xr, yr) = c.plotting_area().get_pixel_range();

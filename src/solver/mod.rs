@@ -260,8 +260,8 @@ impl Mpc {
 
     /// The SQP converged at `x_init` at `t = 0` into the plan (and the QP backend's warm
     /// start), without a shift: the first control step linearizes at the optimum. A failed
-    /// convergence leaves the initial guess. Returns the convergence's info.
-    fn converge_at_setup(&mut self, x_init: &State) -> StepInfo {
+    /// convergence leaves the initial guess.
+    fn converge_at_setup(&mut self, x_init: &State) {
         let guess = (self.ws.x.clone(), self.ws.u.clone());
         let cap = self.settings.max_iterations;
         self.settings.max_iterations = cap.max(SETUP_ITERATIONS);
@@ -271,7 +271,6 @@ impl Mpc {
         if !matches!(info.status, StepStatus::Ok | StepStatus::NotConverged) {
             (self.ws.x, self.ws.u) = guess;
         }
-        info
     }
 
     /// Name of the QP backend.

@@ -13,10 +13,6 @@ use nalgebra::SMatrix;
 /// A row whose barrier curvature `S` is below this adds nothing to the Newton matrix.
 const ROW_CURVATURE_FLOOR: f64 = 1e-10;
 
-/// Rows with at most this many entries are added to the Newton matrix one by one over their
-/// entries (`nnz (nnz + 1) / 2` products, against `NZ (NZ + 1) / 2 = 325` in the rank-k update).
-const SPARSE_ROW: usize = 12;
-
 /// In-place Cholesky of a small SPD matrix (lower factor); `false` if not positive definite.
 pub(super) fn cholesky<const D: usize>(a: &mut SMatrix<f64, D, D>) -> bool {
     for j in 0..D {
@@ -303,9 +299,9 @@ impl Work {
 
     /// `h_eff = H + G' S G` per stage and `hn_eff` at node N (only the x part of its rows).
     ///
-    /// Each row is its own rank-1 update `S g g'`: a sparse row (a node's clearance row touches
-    /// position, cable and attitude, a bound's row one or two states: at most [`SPARSE_ROW`]
-    /// entries) over its entries, a dense one (a sample's, through `A_k` and `B_k`) by columns.
+    /// Each row is its own rank-1 update `S g g'`, by columns: a node's or a bound's row (a few
+    /// entries: position, cable, attitude; one or two states) touches only its entries' columns,
+    /// a sample's (through `A_k` and `B_k`) all of them.
     pub(super) fn add_row_curvature(&mut self, qp: &OcpQp) {
         let n = self.n;
         // out of the workspace while the rows are read from it (no allocation: a Vec moved)
@@ -336,32 +332,10 @@ impl Work {
                 if !(sv > ROW_CURVATURE_FLOOR) {
                     continue;
                 }
-                let row = &qp.gc[i];
-                let mut at = [0usize; SPARSE_ROW];
-                let mut nnz = 0;
-                for (c, &v) in row.as_slice()[..dim].iter().enumerate() {
-                    if v != 0.0 {
-                        if nnz == SPARSE_ROW {
-                            nnz += 1;
-                            break;
-                        }
-                        at[nnz] = c;
-                        nnz += 1;
-                    }
-                }
-                // the lower triangle only (column c, rows from c on), mirrored below
-                if nnz <= SPARSE_ROW {
-                    for (a, &ca) in at[..nnz].iter().enumerate() {
-                        let wa = sv * row[ca];
-                        for &cb in &at[a..nnz] {
-                            h[ca][cb] += wa * row[cb];
-                        }
-                    }
-                    continue;
-                }
-                // a dense row by columns: each a contiguous update that vectorizes, where the
-                // sum over the rows per entry was a dependent chain
-                let row = row.as_slice();
+                // by columns, the lower triangle only (column c, rows from c on), mirrored
+                // below: each a contiguous update that vectorizes; a sparse row's zero entries
+                // skip their columns
+                let row = qp.gc[i].as_slice();
                 for c in 0..dim {
                     let wc = sv * row[c];
                     if wc == 0.0 {

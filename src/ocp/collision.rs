@@ -59,8 +59,9 @@ pub struct Collision {
     /// The cable's attachment point from the box's centre (m, body frame;
     /// `mpc.attachment_offset`): the state's `x_L - L p` is the attachment point.
     offset: [f64; 3],
-    /// Leave out the rows that others imply, and keep rows on with hysteresis ([`Self::node_rows`]); `false`: every row within the
-    /// activation distance, as before (for tests and comparisons).
+    /// Leave out the rows that others imply, and keep rows on with hysteresis
+    /// ([`Self::node_rows`]); `false`: every row within the activation distance, as before (for
+    /// tests and comparisons).
     pub lean: bool,
 }
 
@@ -613,15 +614,20 @@ impl Collision {
         for v in d.iter_mut() {
             *v = f64::INFINITY;
         }
-        let old = !self.lean;
         let was = |slot: usize| was_on.get(slot).copied().unwrap_or(false);
         let per = self.rows_per_sample();
         let on_reach = self.activation + self.margin;
         // the ball's faces at the two nodes where the ball's row is on whatever the hysteresis
         // (both nodes carry rows: not node 0, which is the measurement)
-        let node_ball = |xs: &State, t: f64, pi: usize, r: &super::Route| {
-            let ps = Pose3::of(xs, &self.offset);
-            self.corridor_faces(&ps, r, pi, t)[0].filter(|f| f.sup <= on_reach)
+        let ends = next.map(|(x1, .., dt)| {
+            (
+                Pose3::of(x_k, &self.offset),
+                Pose3::of(x1, &self.offset),
+                t_k + dt,
+            )
+        });
+        let node_ball = |ps: &Pose3, t: f64, pi: usize, r: &super::Route| {
+            self.corridor_faces(ps, r, pi, t)[0].filter(|f| f.sup <= on_reach)
         };
         let mut at = 0;
         for j in 0..=self.samples {
@@ -682,7 +688,12 @@ impl Collision {
             };
             let reach = |slots: &[usize]| {
                 let slot_on = slots.iter().any(|&q| was(base + q));
-                on_reach + if slot_on && !old { HYSTERESIS_M } else { 0.0 }
+                on_reach
+                    + if slot_on && self.lean {
+                        HYSTERESIS_M
+                    } else {
+                        0.0
+                    }
             };
             match route {
                 Some(r) => {
@@ -692,15 +703,15 @@ impl Collision {
                         let faces = self.corridor_faces(&ps, r, pi, t);
                         let reach = [reach(&[q]), reach(&[q + 1, q + 2]), reach(&[q + 3])];
                         // a sample between two nodes that keep the ball beyond its face
-                        let implied = !old
+                        let implied = self.lean
                             && j > 0
                             && k > 0
                             && faces[0].is_some_and(|f| {
                                 f.sup <= reach[0]
-                                    && self.interpolates(pi, t_k, t, dtn.map_or(0.0, |v| v.3), s)
-                                    && node_ball(x_k, t_k, pi, r).is_some_and(|a| a.same(&f))
-                                    && next.is_some_and(|(x1, .., dt)| {
-                                        node_ball(x1, t_k + dt, pi, r).is_some_and(|b| b.same(&f))
+                                    && ends.as_ref().is_some_and(|(p0, p1, t1)| {
+                                        self.interpolates(pi, t_k, t, t1 - t_k, s)
+                                            && node_ball(p0, t_k, pi, r).is_some_and(|a| a.same(&f))
+                                            && node_ball(p1, *t1, pi, r).is_some_and(|b| b.same(&f))
                                     })
                             });
                         self.corridor_rows(&xs, &ps, &faces, reach, implied, |slot, lin| {

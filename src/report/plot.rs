@@ -210,6 +210,15 @@ fn draw_plates<DB: DrawingBackend>(
     Ok(())
 }
 
+/// A body's colour in the views: the quadrotor red, the load blue, the cable grey.
+fn body_colour(body: &str) -> RGBColor {
+    match body {
+        "quadrotor" => RED,
+        "load" => BLUE,
+        _ => RGBColor(90, 90, 90),
+    }
+}
+
 /// Width of [`thumbnail`]'s SVG (px): drawn at 160 px on the sweep page, so its strokes show
 /// at half their width.
 pub const THUMB_WIDTH: u32 = 320;
@@ -217,7 +226,8 @@ pub const THUMB_WIDTH: u32 = 320;
 /// A sweep page's thumbnail of a run: the side view (x-z) with no text at all (no title, ticks,
 /// legend or labels, which a 160 px image would shrink to 3 px), only what reads at that size:
 /// the plates, the load's path (blue) and the quadrotor's (red) with a dot where each ended,
-/// and a cross where a body met a plate. The same frame and scale as the side view.
+/// and a cross where a body met a plate. It spans what the side view spans (the paths and
+/// the plates, 30 % beyond), at one scale across and up.
 pub fn thumbnail(world: &World, r: &RunResult) -> Result<String, String> {
     let (h, v) = (0, 2);
     let (load, quad, hs, vs) = projected(world, r, h, v);
@@ -264,11 +274,7 @@ pub fn thumbnail(world: &World, r: &RunResult) -> Result<String, String> {
         for k in &r.collisions {
             let at = (k.at_obstacle[h], k.at_obstacle[v]);
             if inside(at, frame) {
-                let col = match k.body.as_str() {
-                    "quadrotor" => RED,
-                    "load" => BLUE,
-                    _ => RGBColor(90, 90, 90),
-                };
+                let col = body_colour(&k.body);
                 c.draw_series([Cross::new(at, 7, col.stroke_width(3))])
                     .map_err(err)?;
             }
@@ -599,11 +605,7 @@ fn plan_view(
             }
         }
         // each collision marked where the body met the obstacle, in the body's colour
-        let colour = |body: &str| match body {
-            "quadrotor" => RED,
-            "load" => BLUE,
-            _ => RGBColor(90, 90, 90),
-        };
+        let colour = body_colour;
         for (body, name) in [
             ("quadrotor", "quadrotor collision"),
             ("cable", "cable collision"),

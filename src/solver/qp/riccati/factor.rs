@@ -4,7 +4,8 @@
 
 use super::super::OcpQp;
 use super::super::kernels::{gemm_acc, gemv_acc, gemv_from_acc, gemv2_acc};
-use super::workspace::{RowNewton, SparseColumn, Work};
+use super::rows::syrk_lower;
+use super::workspace::{SparseColumn, Work};
 use super::{Vu, Vx};
 use crate::model::{NU, NX};
 use crate::ocp::NZ;
@@ -153,15 +154,21 @@ impl Work {
         }
         let rows = self.ng > 0;
         if rows {
-            self.add_row_curvature(qp);
-            self.p[n] = self.hn_eff;
+            self.rows.barrier();
+            self.p[n] = self.terminal_hessian(qp);
         } else {
             self.p[n] = qp.h_n;
         }
         for i in 0..NX {
             self.p[n][(i, i)] += self.sig_x[n][i];
         }
+        // the stage's Hessian with its rows' curvature, made where it is used (a copy of all
+        // stages' would be 300 kB more to write and read back per factorization)
+        let mut h_rows = [[0.0; NZ]; NZ];
         for k in (0..n).rev() {
+            if rows {
+                self.stage_hessian(qp, k, &mut h_rows);
+            }
             let (a, b) = (&qp.a[k].data.0, &qp.b[k].data.0);
             let abt = &self.abt[k];
             let pn = &self.p[k + 1].data.0;
@@ -196,11 +203,7 @@ impl Work {
                 }
             }
             gemm_acc(&mut mb, pn, b);
-            let h = if rows {
-                &self.h_eff[k].data.0
-            } else {
-                &qp.h[k].data.0
-            };
+            let h = if rows { &h_rows } else { &qp.h[k].data.0 };
             // [Q_xu; Q_uu] = H_:u + [A B]' M_B
             let mut qu: [[f64; NZ]; NU] = h[NX..].try_into().expect("NU columns");
             gemm_acc(&mut qu, abt, &mb);
@@ -297,68 +300,61 @@ impl Work {
         true
     }
 
-    /// `h_eff = H + G' S G` per stage and `hn_eff` at node N (only the x part of its rows).
+    /// `H_k + G_k' S G_k` of stage `k < N` into `h`, with the barrier terms of
+    /// [`super::rows::Rows::barrier`].
+    pub(super) fn stage_hessian(&mut self, qp: &OcpQp, k: usize, h: &mut [[f64; NZ]; NZ]) {
+        *h = qp.h[k].data.0;
+        self.add_row_curvature(qp, k, NZ, h);
+    }
+
+    /// `H_N + G_N' S G_N` (the x part of node N's rows).
+    pub(super) fn terminal_hessian(&mut self, qp: &OcpQp) -> super::Mx {
+        // NX x NX: its columns viewed through the first NX entries of NZ
+        let mut t = [[0.0; NZ]; NX];
+        for (d, s) in t.iter_mut().zip(qp.h_n.data.0.iter()) {
+            d[..NX].copy_from_slice(s);
+        }
+        self.add_row_curvature(qp, self.n, NX, &mut t);
+        let mut out = qp.h_n;
+        for (d, s) in out.data.0.iter_mut().zip(t.iter()) {
+            d.copy_from_slice(&s[..NX]);
+        }
+        out
+    }
+
+    /// `h += G_k' S G_k` on the leading `dim x dim` block, symmetric.
     ///
-    /// Each row is its own rank-1 update `S g g'`, by columns: a node's or a bound's row (a few
-    /// entries: position, cable, attitude; one or two states) touches only its entries' columns,
-    /// a sample's (through `A_k` and `B_k`) all of them.
-    pub(super) fn add_row_curvature(&mut self, qp: &OcpQp) {
-        let n = self.n;
-        // out of the workspace while the rows are read from it (no allocation: a Vec moved)
-        let mut h_eff = std::mem::take(&mut self.h_eff);
-        let mut hn_tmp = [[0.0; NZ]; NX];
-        for k in 0..=n {
-            let dim = if k < n { NZ } else { NX };
-            let h: &mut [[f64; NZ]] = if k < n {
-                h_eff[k] = qp.h[k];
-                &mut h_eff[k].data.0
-            } else {
-                self.hn_eff = qp.h_n;
-                // the terminal Hessian is NX x NX: view its columns through the first NX entries
-                for (d, s) in hn_tmp.iter_mut().zip(self.hn_eff.data.0.iter()) {
-                    d[..NX].copy_from_slice(s);
-                }
-                &mut hn_tmp
-            };
-            // the rows that matter: H += S g g' on the lower triangle, mirrored
-            for r in 0..self.ng {
-                let i = k * self.ng + r;
-                if !qp.gd[i].is_finite() {
-                    continue;
-                }
-                let sv = self.row_newton(i, 0.0, false).curvature;
-                // a row far from active adds nothing the iteration can see (its residuals stay
-                // exact: only the Newton direction is approximate)
-                if !(sv > ROW_CURVATURE_FLOOR) {
-                    continue;
-                }
-                // by columns, the lower triangle only (column c, rows from c on), mirrored
-                // below: each a contiguous update that vectorizes; a sparse row's zero entries
-                // skip their columns
-                let row = qp.gc[i].as_slice();
-                for c in 0..dim {
-                    let wc = sv * row[c];
-                    if wc == 0.0 {
-                        continue;
-                    }
-                    let col = &mut h[c];
-                    for rr in c..dim {
-                        col[rr] += wc * row[rr];
-                    }
-                }
+    /// The rows whose curvature counts are copied, padded, as they are (`g`) and scaled
+    /// (`S g`), and their sum of rank-1 updates `sum S g g'` formed by blocks ([`syrk_lower`])
+    /// on the lower triangle, mirrored.
+    fn add_row_curvature(&mut self, qp: &OcpQp, k: usize, dim: usize, h: &mut [[f64; NZ]]) {
+        let mut m = 0;
+        let rw = &mut self.rows;
+        for c in rw.start[k]..rw.start[k + 1] {
+            let sv = rw.curv[c];
+            // a row far from active adds nothing the iteration can see (its residuals stay
+            // exact: only the Newton direction is approximate)
+            if !(sv > ROW_CURVATURE_FLOOR) {
+                continue;
             }
+            let row = qp.gc[rw.slot[c]].as_slice();
+            let g = &mut rw.g[m];
+            g[..NZ].copy_from_slice(row);
+            g[NZ..].fill(0.0);
+            if dim < NZ {
+                g[dim..].fill(0.0);
+            }
+            rw.sg[m] = g.map(|v| sv * v);
+            m += 1;
+        }
+        if m > 0 {
+            syrk_lower(h, &rw.sg[..m], &rw.g[..m], dim);
             for c in 0..dim {
                 for rr in c + 1..dim {
                     h[rr][c] = h[c][rr];
                 }
             }
-            if k == n {
-                for (d, s) in self.hn_eff.data.0.iter_mut().zip(hn_tmp.iter()) {
-                    d.copy_from_slice(&s[..NX]);
-                }
-            }
         }
-        self.h_eff = h_eff;
     }
 
     /// Caches `[A_k B_k]'` (its columns are the rows of `[A_k B_k]`), `A_k'` and the sparse
@@ -417,14 +413,11 @@ impl Work {
                 }
             }
         }
+        self.rows.newton_terms(sigma_mu, corrector);
         for k in 0..=n {
-            for r in 0..self.ng {
-                let i = k * self.ng + r;
-                if !qp.gd[i].is_finite() {
-                    continue;
-                }
-                let gamma = self.row_newton(i, sigma_mu, corrector).gamma;
-                let row = &qp.gc[i];
+            for c in self.rows.of_node(k) {
+                let gamma = self.rows.gamma[c];
+                let row = &qp.gc[self.rows.slot[c]];
                 for j in 0..NX {
                     self.q_x[k][j] += row[j] * gamma;
                 }
@@ -498,23 +491,11 @@ impl Work {
         }
         // the rows' slack and multiplier steps from G dw
         for k in 0..=n {
-            for r in 0..self.ng {
-                let i = k * self.ng + r;
-                if !qp.gd[i].is_finite() {
-                    continue;
-                }
-                let RowNewton {
-                    a,
-                    f,
-                    be,
-                    rc_s,
-                    rc_sig,
-                    ..
-                } = self.row_newton(i, sigma_mu, corrector);
-                let (s, l, sig, nu) = (self.g_s[i], self.g_l[i], self.g_sig[i], self.g_nu[i]);
+            for c in self.rows.of_node(k) {
+                let rw = &self.rows;
                 // G dw, from the step alone
                 let gdw = {
-                    let row = &qp.gc[i];
+                    let row = &qp.gc[rw.slot[c]];
                     let mut v = 0.0;
                     for j in 0..NX {
                         v += row[j] * self.stp_x[k][j];
@@ -526,12 +507,7 @@ impl Work {
                     }
                     v
                 };
-                let dsig = (a + (l / s) * gdw + f) / be;
-                let ds = -self.g_rp[i] - gdw + dsig;
-                self.g_dsig[i] = dsig;
-                self.g_ds[i] = ds;
-                self.g_dl[i] = (rc_s - l * ds) / s;
-                self.g_dnu[i] = (rc_sig - nu * dsig) / sig;
+                self.rows.steps(c, gdw);
             }
         }
     }

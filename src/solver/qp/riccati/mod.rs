@@ -23,6 +23,7 @@
 //! does the same elimination).
 
 mod factor;
+mod rows;
 mod settings;
 mod step;
 #[cfg(test)]
@@ -137,6 +138,7 @@ impl QpSolver for RiccatiQp {
             out = w.iterate(qp, &st, false);
             out.iterations += iterations;
         }
+        w.scatter_rows();
         w.export(qp, sol);
         for (on, d) in w.g_was_on.iter_mut().zip(&qp.gd) {
             *on = d.is_finite();

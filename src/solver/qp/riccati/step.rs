@@ -95,10 +95,8 @@ impl Work {
                 rs = rs.max(self.rs_u[k].amax());
             }
         }
-        for (k, r) in self.g_rsig.iter().enumerate() {
-            if qp.gd[k].is_finite() {
-                rs = rs.max(r.abs());
-            }
+        for r in &self.rows.rsig {
+            rs = rs.max(r.abs());
         }
         self.r_dyn[0] = self.dx[0] - qp.x0;
         re = re.max(self.r_dyn[0].amax());
@@ -117,16 +115,15 @@ impl Work {
                 m += 2;
             }
         }
-        for i in 0..self.g_s.len() {
-            if qp.gd[i].is_finite() {
-                sum += self.g_s[i] * self.g_l[i] + self.g_sig[i] * self.g_nu[i];
-                m += 2;
-            }
+        let rw = &self.rows;
+        for c in 0..rw.len() {
+            sum += rw.s[c] * rw.l[c] + rw.sig[c] * rw.nu[c];
         }
+        m += 2 * rw.len();
         (rs, re, if m > 0 { sum / m as f64 } else { 0.0 })
     }
 
-    /// `G_k [dx; du]` of row `i` (node `k`) at the current iterate.
+    /// `G_k [dx; du]` of the row in slot `i` (node `k`) at the current iterate.
     pub(super) fn row_value(&self, qp: &OcpQp, k: usize, i: usize) -> f64 {
         let row = &qp.gc[i];
         let mut v = 0.0;
@@ -146,14 +143,9 @@ impl Work {
     pub(super) fn row_residuals(&mut self, qp: &OcpQp) -> f64 {
         let mut re: f64 = 0.0;
         for k in 0..=self.n {
-            for r in 0..self.ng {
-                let i = k * self.ng + r;
-                if !qp.gd[i].is_finite() {
-                    self.g_rp[i] = 0.0;
-                    self.g_rsig[i] = 0.0;
-                    continue;
-                }
-                let (row, l) = (&qp.gc[i], self.g_l[i]);
+            for c in self.rows.of_node(k) {
+                let i = self.rows.slot[c];
+                let (row, l) = (&qp.gc[i], self.rows.l[c]);
                 for j in 0..NX {
                     self.rs_x[k][j] += row[j] * l;
                 }
@@ -163,9 +155,10 @@ impl Work {
                     }
                 }
                 let gw = self.row_value(qp, k, i);
-                self.g_rp[i] = gw + self.g_s[i] - self.g_sig[i] - qp.gd[i];
-                self.g_rsig[i] = qp.soft_l1 - l - self.g_nu[i];
-                re = re.max(self.g_rp[i].abs());
+                let rw = &mut self.rows;
+                rw.rp[c] = gw + rw.s[c] - rw.sig[c] - qp.gd[i];
+                rw.rsig[c] = qp.soft_l1 - l - rw.nu[c];
+                re = re.max(rw.rp[c].abs());
             }
         }
         re
@@ -185,18 +178,18 @@ impl Work {
         max_step(&self.ub.s_hi, &self.ub.ds_hi, us, &mut ap);
         max_step(&self.ub.l_lo, &self.ub.dl_lo, us, &mut ad);
         max_step(&self.ub.l_hi, &self.ub.dl_hi, us, &mut ad);
-        for i in 0..self.g_s.len() {
-            if qp.gd[i].is_finite() {
-                for (v, d, dual) in [
-                    (self.g_s[i], self.g_ds[i], false),
-                    (self.g_sig[i], self.g_dsig[i], false),
-                    (self.g_l[i], self.g_dl[i], true),
-                    (self.g_nu[i], self.g_dnu[i], true),
-                ] {
-                    if d < 0.0 {
-                        let a = if dual { &mut ad } else { &mut ap };
-                        *a = a.min(-v / d);
-                    }
+        let rw = &self.rows;
+        for (v, d) in [(&rw.s, &rw.ds), (&rw.sig, &rw.dsig)] {
+            for (v, d) in v.iter().zip(d) {
+                if *d < 0.0 {
+                    ap = ap.min(-v / d);
+                }
+            }
+        }
+        for (v, d) in [(&rw.l, &rw.dl), (&rw.nu, &rw.dnu)] {
+            for (v, d) in v.iter().zip(d) {
+                if *d < 0.0 {
+                    ad = ad.min(-v / d);
                 }
             }
         }
@@ -222,25 +215,23 @@ impl Work {
                 m += 2;
             }
         }
-        for i in 0..self.g_s.len() {
-            if qp.gd[i].is_finite() {
-                sum += (self.g_s[i] + a * self.g_ds[i]) * (self.g_l[i] + ad * self.g_dl[i]);
-                sum += (self.g_sig[i] + a * self.g_dsig[i]) * (self.g_nu[i] + ad * self.g_dnu[i]);
-                m += 2;
-            }
+        let rw = &self.rows;
+        for c in 0..rw.len() {
+            sum += (rw.s[c] + a * rw.ds[c]) * (rw.l[c] + ad * rw.dl[c]);
+            sum += (rw.sig[c] + a * rw.dsig[c]) * (rw.nu[c] + ad * rw.dnu[c]);
         }
+        m += 2 * rw.len();
         if m > 0 { sum / m as f64 } else { 0.0 }
     }
 
     pub(super) fn take_step(&mut self, qp: &OcpQp, a: f64, ad: f64) {
         let n = self.n;
-        for i in 0..self.g_s.len() {
-            if qp.gd[i].is_finite() {
-                self.g_s[i] += a * self.g_ds[i];
-                self.g_l[i] += ad * self.g_dl[i];
-                self.g_sig[i] += a * self.g_dsig[i];
-                self.g_nu[i] += ad * self.g_dnu[i];
-            }
+        let rw = &mut self.rows;
+        for c in 0..rw.len() {
+            rw.s[c] += a * rw.ds[c];
+            rw.l[c] += ad * rw.dl[c];
+            rw.sig[c] += a * rw.dsig[c];
+            rw.nu[c] += ad * rw.dnu[c];
         }
         for k in 0..=n {
             self.dx[k] += self.stp_x[k] * a;

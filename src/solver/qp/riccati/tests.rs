@@ -366,9 +366,15 @@ impl Work {
             }
         }
         let rows = self.ng > 0;
+        let mut h_eff = Vec::new();
         if rows {
-            self.add_row_curvature(qp);
-            self.p[n] = self.hn_eff;
+            self.rows.barrier();
+            for k in 0..n {
+                let mut h = [[0.0; NZ]; NZ];
+                self.stage_hessian(qp, k, &mut h);
+                h_eff.push(h);
+            }
+            self.p[n] = self.terminal_hessian(qp);
         } else {
             self.p[n] = qp.h_n;
         }
@@ -397,11 +403,7 @@ impl Work {
             }
             gemm_acc(&mut mb, pn, b);
             // Q_xx = H_xx + A' M_A (Q_ux is not needed: Z' comes from Q_xu)
-            let h = if rows {
-                &self.h_eff[k].data.0
-            } else {
-                &qp.h[k].data.0
-            };
+            let h = if rows { &h_eff[k] } else { &qp.h[k].data.0 };
             let at = &self.at[k];
             let mut qxx = [[0.0; NX]; NX];
             for (j, qj) in qxx.iter_mut().enumerate() {
@@ -553,9 +555,46 @@ fn factorization_matches_the_full_products_and_nalgebra() {
             assert_eq!(k[s], w.k[s], "K_{s} (seed {seed})");
             assert_eq!(l[s], w.quu_l[s], "L_{s} (seed {seed})");
         }
-        // and the Riccati recursion by nalgebra's dense products and Cholesky
+        // and the Riccati recursion by nalgebra's dense products and Cholesky, on the stage
+        // Hessians with each row's curvature `S g g'` added one by one, `S = b e/(b + e)` with
+        // `b = l/s`, `e = nu/sig` from the slots (the cold start's)
+        let (gs, gl, gsig, gnu) = (w.g_s.clone(), w.g_l.clone(), w.g_sig.clone(), w.g_nu.clone());
+        let row_hessian = |k: usize, mut h: SMatrix<f64, NZ, NZ>, dim: usize| {
+            for r in 0..qp.ng {
+                let i = k * qp.ng + r;
+                if qp.gd[i].is_finite() {
+                    let (b, e) = (gl[i] / gs[i], gnu[i] / gsig[i]);
+                    let g = qp.gc[i];
+                    for c in 0..dim {
+                        for r in 0..dim {
+                            h[(r, c)] += b * e / (b + e) * g[r] * g[c];
+                        }
+                    }
+                }
+            }
+            h
+        };
+        if qp.ng > 0 {
+            let mut want = SMatrix::<f64, NZ, NZ>::zeros();
+            want.fixed_view_mut::<NX, NX>(0, 0).copy_from(&qp.h_n);
+            let want = row_hessian(n, want, NX).fixed_view::<NX, NX>(0, 0).into_owned();
+            let scale = 1.0 + want.amax();
+            assert!((w.terminal_hessian(&qp) - want).amax() < 1e-12 * scale);
+        }
         for s in 0..n {
-            let h = if qp.ng > 0 { w.h_eff[s] } else { qp.h[s] };
+            let h = if qp.ng > 0 {
+                let want = row_hessian(s, qp.h[s], NZ);
+                let mut h = [[0.0; NZ]; NZ];
+                w.stage_hessian(&qp, s, &mut h);
+                let h = SMatrix::<f64, NZ, NZ>::from_data(nalgebra::ArrayStorage(h));
+                assert!(
+                    (h - want).amax() < 1e-12 * (1.0 + want.amax()),
+                    "H_{s} with its rows (seed {seed})"
+                );
+                h
+            } else {
+                qp.h[s]
+            };
             let mut ab = SMatrix::<f64, NX, NZ>::zeros();
             ab.fixed_columns_mut::<NX>(0).copy_from(&qp.a[s]);
             ab.fixed_columns_mut::<NU>(NX).copy_from(&qp.b[s]);
@@ -621,5 +660,60 @@ fn factorization_time() {
         old[7],
         new[7] / old[7],
         qp.horizon * NX
+    );
+}
+
+/// Times the passes of one interior-point iteration on a constrained QP of two-tunnels (about
+/// 1,100 rows on): `cargo test --release --lib row_passes_time -- --ignored --nocapture`.
+/// Asserts only that the factorizations succeed.
+#[test]
+#[ignore]
+fn row_passes_time() {
+    let text = std::fs::read_to_string("worlds/two-tunnels.toml").expect("run from the crate");
+    let mut w = crate::world::World::from_str(&text, "two-tunnels.toml").expect("a world");
+    w.spec.mpc.obstacle_method = crate::world::ObstacleMethod::Constraints;
+    let mut mpc = crate::solver::Mpc::of_world(&w);
+    let x0 = w.spec.initial.state();
+    for s in 0..10 {
+        let _ = mpc.step(s as f64 * w.spec.mpc.dt, &x0);
+    }
+    let qp = mpc.last_qp().clone();
+    let mut work = Work::new(qp.horizon, qp.ng);
+    work.cold_start(&qp, &RiccatiSettings::default(), true);
+    work.transpose_dynamics(&qp);
+    let _ = work.residuals(&qp);
+    let time = |f: &mut dyn FnMut()| {
+        let mut v: Vec<f64> = (0..15)
+            .map(|_| {
+                let t = std::time::Instant::now();
+                for _ in 0..100 {
+                    f();
+                }
+                t.elapsed().as_secs_f64() / 100.0 * 1e3
+            })
+            .collect();
+        // the fastest round: the least disturbed by the machine's other work
+        v.sort_by(f64::total_cmp);
+        v[0]
+    };
+    let qpr = &qp;
+    let w = &mut work;
+    let fac = time(&mut || assert!(w.factorize(std::hint::black_box(qpr))));
+    let mut h = [[0.0; NZ]; NZ];
+    let cur = time(&mut || {
+        for k in 0..qpr.horizon {
+            w.stage_hessian(std::hint::black_box(qpr), k, &mut h);
+        }
+    });
+    let newton = time(&mut || w.newton(std::hint::black_box(qpr), 0.1, true));
+    let res = time(&mut || {
+        let _ = w.residuals(std::hint::black_box(qpr));
+    });
+    let steps = time(&mut || {
+        let _ = w.step_lengths(std::hint::black_box(qpr));
+    });
+    println!(
+        "{} rows on: factorize {fac:.4} ms (curvature {cur:.4}), newton {newton:.4}, residuals {res:.4}, step lengths {steps:.4}",
+        w.rows.len()
     );
 }

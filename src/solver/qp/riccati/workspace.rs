@@ -1,23 +1,12 @@
 //! The workspace: the iterate, its residuals, steps and factorization buffers, allocated
 //! once per horizon, and its starting points (cold, warm after a shift).
 
-use super::super::{OcpQp, QpSolution, StageHessian};
+use super::super::{OcpQp, QpSolution};
+use super::rows::Rows;
 use super::{Mx, Vu, Vx};
 use crate::model::{NU, NX};
 use crate::ocp::NZ;
 use nalgebra::{SMatrix, SVector};
-
-/// A soft row's Newton coefficients (module docs): its curvature `S = b e/(b + e)`, gradient
-/// term `gamma`, and what its slack and multiplier steps need.
-pub(super) struct RowNewton {
-    pub(super) curvature: f64,
-    pub(super) gamma: f64,
-    pub(super) a: f64,
-    pub(super) f: f64,
-    pub(super) be: f64,
-    pub(super) rc_s: f64,
-    pub(super) rc_sig: f64,
-}
 
 /// Floor of the warm-started general-row multipliers.
 const ROW_FLOOR: f64 = 1e-4;
@@ -130,24 +119,17 @@ pub(super) struct Work {
     // barrier diagonals
     pub(super) sig_x: Vec<Vx>,
     pub(super) sig_u: Vec<Vu>,
-    // general soft rows, node-major (`ng` per node): slack, multiplier, l1 slack and its
-    // multiplier; residuals r_p, r_sig; steps
+    // general soft rows by slot, node-major (`ng` per node): slack, multiplier, l1 slack and
+    // its multiplier, as the last solve left them (a warm start's starting point)
     pub(super) ng: usize,
     pub(super) g_s: Vec<f64>,
     pub(super) g_l: Vec<f64>,
     pub(super) g_sig: Vec<f64>,
     pub(super) g_nu: Vec<f64>,
-    pub(super) g_rp: Vec<f64>,
-    pub(super) g_rsig: Vec<f64>,
-    pub(super) g_ds: Vec<f64>,
-    pub(super) g_dl: Vec<f64>,
-    pub(super) g_dsig: Vec<f64>,
-    pub(super) g_dnu: Vec<f64>,
+    // the rows on in this solve, compacted: the iterations work on these
+    pub(super) rows: Rows,
     // whether each row was on in the last solve (shifted with the multipliers)
     pub(super) g_was_on: Vec<bool>,
-    // Hessians with `G' S G` added (used only when there are rows)
-    pub(super) h_eff: Vec<StageHessian>,
-    pub(super) hn_eff: Mx,
     // whether the iterate holds a usable previous solution
     pub(super) warm: bool,
     // whether this solve started from it
@@ -166,15 +148,8 @@ impl Work {
             g_l: vec![0.0; m],
             g_sig: vec![0.0; m],
             g_nu: vec![0.0; m],
-            g_rp: vec![0.0; m],
-            g_rsig: vec![0.0; m],
-            g_ds: vec![0.0; m],
-            g_dl: vec![0.0; m],
-            g_dsig: vec![0.0; m],
-            g_dnu: vec![0.0; m],
+            rows: Rows::new(n, ng),
             g_was_on: vec![false; m],
-            h_eff: vec![StageHessian::zeros(); if ng > 0 { n } else { 0 }],
-            hn_eff: Mx::zeros(),
             dx: vec![Vx::zeros(); n + 1],
             du: vec![Vu::zeros(); n],
             lam: vec![Vx::zeros(); n + 1],
@@ -207,31 +182,6 @@ impl Work {
 }
 
 impl Work {
-    /// Row `i`'s Newton coefficients for the complementarity target `sigma_mu` (and the
-    /// predictor's steps when `corrector`), see the module docs.
-    pub(super) fn row_newton(&self, i: usize, sigma_mu: f64, corrector: bool) -> RowNewton {
-        let (s, l, sig, nu) = (self.g_s[i], self.g_l[i], self.g_sig[i], self.g_nu[i]);
-        let mut rc_s = sigma_mu - s * l;
-        let mut rc_sig = sigma_mu - sig * nu;
-        if corrector {
-            rc_s -= self.g_ds[i] * self.g_dl[i];
-            rc_sig -= self.g_dsig[i] * self.g_dnu[i];
-        }
-        let (b, e) = (l / s, nu / sig);
-        let a = (rc_s + l * self.g_rp[i]) / s;
-        let f = rc_sig / sig - self.g_rsig[i];
-        let be = b + e;
-        RowNewton {
-            curvature: b * e / be,
-            gamma: (a * e - b * f) / be,
-            a,
-            f,
-            be,
-            rc_s,
-            rc_sig,
-        }
-    }
-
     /// Rows on whose bound `d` is violated by more than `tol` beyond the slack kept from the
     /// last solution (rows that switched on, or a plan that jumped).
     pub(super) fn far_violated_rows(&self, qp: &OcpQp, tol: f64) -> usize {
@@ -343,6 +293,7 @@ impl Work {
                 b.l_hi[k][j] = b.l_hi[k][j].max(floor);
             }
         }
+        self.gather_rows(qp);
     }
 
     /// Cold start: zero primal and equality multipliers, unit-scale slacks and multipliers.
@@ -400,6 +351,26 @@ impl Work {
                 b.l_hi[k][j] = 1.0;
             }
         }
+        self.gather_rows(qp);
+    }
+
+    /// The rows on in `qp`, with their slots' iterate, into [`Rows`].
+    pub(super) fn gather_rows(&mut self, qp: &OcpQp) {
+        self.rows.gather(
+            &qp.gd,
+            self.ng,
+            (&self.g_s, &self.g_l, &self.g_sig, &self.g_nu),
+        );
+    }
+
+    /// The rows' iterate back to their slots (for the export and the next warm start).
+    pub(super) fn scatter_rows(&mut self) {
+        self.rows.scatter((
+            &mut self.g_s,
+            &mut self.g_l,
+            &mut self.g_sig,
+            &mut self.g_nu,
+        ));
     }
 
     pub(super) fn export(&self, qp: &OcpQp, sol: &mut QpSolution) {

@@ -1,0 +1,339 @@
+//! The general rows that are on in one QP, compacted node by node.
+//!
+//! A QP's row slots (`OcpQp::gd`, `ng` per node) are mostly off: two-tunnels has 4,575 slots
+//! and 1,100-1,900 rows on. The iterate of the rows that are on (slacks, multipliers, their
+//! residuals and steps) is gathered into contiguous arrays at the start of a solve and
+//! scattered back to the slots at its end, so that the dozen passes of an iteration over the
+//! rows run over the rows that are on only, without a test per slot. The slots keep what the
+//! next solve's warm start reads (shifted with the plan).
+//!
+//! The rows' curvature of a stage, `sum_i S_i g_i g_i'`, is one blocked product
+//! ([`syrk_lower`]): the 4 x 4 blocks of its lower triangle, each summed over the stage's rows
+//! in registers, where a rank-1 update per row would load and store the triangle once per row.
+
+use super::super::kernels::fma;
+use crate::ocp::NZ;
+
+/// `NZ` padded to whole blocks of 4.
+pub(super) const NZP: usize = NZ.div_ceil(4) * 4;
+
+/// The rows that are on, node-major, and their iterate.
+pub(super) struct Rows {
+    /// Each row's slot in `OcpQp::gc` and `OcpQp::gd`.
+    pub(super) slot: Vec<usize>,
+    /// Node `k`'s rows are `start[k]..start[k + 1]`.
+    pub(super) start: Vec<usize>,
+    /// Number of nodes, `N + 1`.
+    nodes: usize,
+    /// Slack `s`, multiplier `l`, l1 slack `sig` and its multiplier `nu`.
+    pub(super) s: Vec<f64>,
+    pub(super) l: Vec<f64>,
+    pub(super) sig: Vec<f64>,
+    pub(super) nu: Vec<f64>,
+    /// Residuals `r_p = G w + s - sig - d` and `r_sig = rho - l - nu`.
+    pub(super) rp: Vec<f64>,
+    pub(super) rsig: Vec<f64>,
+    /// Steps.
+    pub(super) ds: Vec<f64>,
+    pub(super) dl: Vec<f64>,
+    pub(super) dsig: Vec<f64>,
+    pub(super) dnu: Vec<f64>,
+    /// The barrier terms of the iterate ([`Rows::barrier`]): `1/s`, `1/sig`, `b = l/s`,
+    /// `e = nu/sig`, `1/(b + e)` and the curvature `S = b e/(b + e)`.
+    pub(super) inv_s: Vec<f64>,
+    pub(super) inv_sig: Vec<f64>,
+    pub(super) b: Vec<f64>,
+    pub(super) e: Vec<f64>,
+    pub(super) inv_be: Vec<f64>,
+    pub(super) curv: Vec<f64>,
+    /// One Newton solve's terms ([`Rows::newton_terms`]): the complementarity targets
+    /// `rc_s`, `rc_sig`, `a`, `f` and the gradient term `gamma`.
+    pub(super) rc_s: Vec<f64>,
+    pub(super) rc_sig: Vec<f64>,
+    pub(super) a: Vec<f64>,
+    pub(super) f: Vec<f64>,
+    pub(super) gamma: Vec<f64>,
+    /// One stage's rows scaled by their curvature (`S g`) and as they are, padded.
+    pub(super) sg: Vec<[f64; NZP]>,
+    pub(super) g: Vec<[f64; NZP]>,
+}
+
+impl Rows {
+    /// Room for `m` rows in all, at most `ng` per node, `n + 1` nodes: a solve allocates
+    /// nothing.
+    pub(super) fn new(n: usize, ng: usize) -> Self {
+        let m = ng * (n + 1);
+        let v = || Vec::with_capacity(m);
+        Self {
+            slot: Vec::with_capacity(m),
+            start: Vec::with_capacity(n + 2),
+            nodes: n + 1,
+            s: v(),
+            l: v(),
+            sig: v(),
+            nu: v(),
+            rp: v(),
+            rsig: v(),
+            ds: v(),
+            dl: v(),
+            dsig: v(),
+            dnu: v(),
+            inv_s: v(),
+            inv_sig: v(),
+            b: v(),
+            e: v(),
+            inv_be: v(),
+            curv: v(),
+            rc_s: v(),
+            rc_sig: v(),
+            a: v(),
+            f: v(),
+            gamma: v(),
+            sg: vec![[0.0; NZP]; ng],
+            g: vec![[0.0; NZP]; ng],
+        }
+    }
+
+    /// Number of rows on.
+    pub(super) fn len(&self) -> usize {
+        self.slot.len()
+    }
+
+    /// Node `k`'s rows.
+    pub(super) fn of_node(&self, k: usize) -> std::ops::Range<usize> {
+        self.start[k]..self.start[k + 1]
+    }
+
+    /// Compacts the rows that are on in `gd` (`ng` per node) with their slots' iterate.
+    pub(super) fn gather(
+        &mut self,
+        gd: &[f64],
+        ng: usize,
+        (s, l, sig, nu): (&[f64], &[f64], &[f64], &[f64]),
+    ) {
+        self.slot.clear();
+        self.start.clear();
+        for v in [&mut self.s, &mut self.l, &mut self.sig, &mut self.nu] {
+            v.clear();
+        }
+        self.start.push(0);
+        if ng > 0 {
+            for (k, node) in gd.chunks_exact(ng).enumerate() {
+                for (r, d) in node.iter().enumerate() {
+                    if d.is_finite() {
+                        let i = k * ng + r;
+                        self.slot.push(i);
+                        self.s.push(s[i]);
+                        self.l.push(l[i]);
+                        self.sig.push(sig[i]);
+                        self.nu.push(nu[i]);
+                    }
+                }
+                self.start.push(self.slot.len());
+            }
+        }
+        // no rows (`ng = 0`): every node's range is empty
+        self.start.resize(self.nodes + 1, self.slot.len());
+        let m = self.slot.len();
+        for v in [
+            &mut self.rp,
+            &mut self.rsig,
+            &mut self.ds,
+            &mut self.dl,
+            &mut self.dsig,
+            &mut self.dnu,
+            &mut self.inv_s,
+            &mut self.inv_sig,
+            &mut self.b,
+            &mut self.e,
+            &mut self.inv_be,
+            &mut self.curv,
+            &mut self.rc_s,
+            &mut self.rc_sig,
+            &mut self.a,
+            &mut self.f,
+            &mut self.gamma,
+        ] {
+            v.clear();
+            v.resize(m, 0.0);
+        }
+    }
+
+    /// The barrier terms of the current iterate (once per factorization; three divisions a
+    /// row, which the Newton solves then multiply by).
+    pub(super) fn barrier(&mut self) {
+        for c in 0..self.len() {
+            let (is, isg) = (1.0 / self.s[c], 1.0 / self.sig[c]);
+            let (b, e) = (self.l[c] * is, self.nu[c] * isg);
+            let ibe = 1.0 / (b + e);
+            self.inv_s[c] = is;
+            self.inv_sig[c] = isg;
+            self.b[c] = b;
+            self.e[c] = e;
+            self.inv_be[c] = ibe;
+            self.curv[c] = b * e * ibe;
+        }
+    }
+
+    /// The Newton right-hand side's terms for the complementarity target `sigma_mu` (less
+    /// the predictor's `ds dl`, `dsig dnu` when `corrector`), module docs of `riccati`:
+    /// `a = (rc_s + l r_p)/s`, `f = rc_sig/sig - r_sig`, `gamma = (a e - b f)/(b + e)`.
+    pub(super) fn newton_terms(&mut self, sigma_mu: f64, corrector: bool) {
+        for c in 0..self.len() {
+            let mut rc_s = sigma_mu - self.s[c] * self.l[c];
+            let mut rc_sig = sigma_mu - self.sig[c] * self.nu[c];
+            if corrector {
+                rc_s -= self.ds[c] * self.dl[c];
+                rc_sig -= self.dsig[c] * self.dnu[c];
+            }
+            let a = (rc_s + self.l[c] * self.rp[c]) * self.inv_s[c];
+            let f = rc_sig * self.inv_sig[c] - self.rsig[c];
+            self.rc_s[c] = rc_s;
+            self.rc_sig[c] = rc_sig;
+            self.a[c] = a;
+            self.f[c] = f;
+            self.gamma[c] = (a * self.e[c] - self.b[c] * f) * self.inv_be[c];
+        }
+    }
+
+    /// Row `c`'s slack and multiplier steps from `G dw` (of the Newton step).
+    #[inline(always)]
+    pub(super) fn steps(&mut self, c: usize, gdw: f64) {
+        let dsig = (self.a[c] + self.b[c] * gdw + self.f[c]) * self.inv_be[c];
+        let ds = -self.rp[c] - gdw + dsig;
+        self.dsig[c] = dsig;
+        self.ds[c] = ds;
+        self.dl[c] = (self.rc_s[c] - self.l[c] * ds) * self.inv_s[c];
+        self.dnu[c] = (self.rc_sig[c] - self.nu[c] * dsig) * self.inv_sig[c];
+    }
+
+    /// Writes the iterate back to the slots.
+    pub(super) fn scatter(&self, (s, l, sig, nu): (&mut [f64], &mut [f64], &mut [f64], &mut [f64])) {
+        for (c, &i) in self.slot.iter().enumerate() {
+            s[i] = self.s[c];
+            l[i] = self.l[c];
+            sig[i] = self.sig[c];
+            nu[i] = self.nu[c];
+        }
+    }
+}
+
+/// `h += sum_i sg_i g_i'` on the 4 x 4 block of columns `CB..CB + 4` and rows `RB..RB + 4`
+/// (within `dim`, the lower triangle only): summed over the rows in four vector registers, one
+/// per column (the offsets fixed at compile time, so that each column is one fused
+/// multiply-add of a broadcast and a loaded row block per row).
+#[inline(always)]
+fn block<const CB: usize, const RB: usize>(
+    h: &mut [[f64; NZ]],
+    sg: &[[f64; NZP]],
+    g: &[[f64; NZP]],
+    dim: usize,
+) {
+    if CB >= dim || RB >= dim {
+        return;
+    }
+    // two rows at a time into two sets of registers: the sums' latency halved
+    let (mut acc, mut acc1) = ([[0.0; 4]; 4], [[0.0; 4]; 4]);
+    let mut pairs = sg.chunks_exact(2).zip(g.chunks_exact(2));
+    for (w, x) in pairs.by_ref() {
+        for (acc, w, x) in [(&mut acc, &w[0], &x[0]), (&mut acc1, &w[1], &x[1])] {
+            let xr = [x[RB], x[RB + 1], x[RB + 2], x[RB + 3]];
+            for (a, col) in acc.iter_mut().enumerate() {
+                let wc = w[CB + a];
+                for (v, &xv) in col.iter_mut().zip(&xr) {
+                    *v = fma(wc, xv, *v);
+                }
+            }
+        }
+    }
+    if sg.len() % 2 == 1 {
+        let (w, x) = (&sg[sg.len() - 1], &g[g.len() - 1]);
+        let xr = [x[RB], x[RB + 1], x[RB + 2], x[RB + 3]];
+        for (a, col) in acc.iter_mut().enumerate() {
+            let wc = w[CB + a];
+            for (v, &xv) in col.iter_mut().zip(&xr) {
+                *v = fma(wc, xv, *v);
+            }
+        }
+    }
+    for (col, col1) in acc.iter_mut().zip(&acc1) {
+        for (v, v1) in col.iter_mut().zip(col1) {
+            *v += v1;
+        }
+    }
+    for (a, col) in acc.iter().enumerate() {
+        let c = CB + a;
+        if c >= dim {
+            break;
+        }
+        for (b, v) in col.iter().enumerate() {
+            let r = RB + b;
+            if r >= c && r < dim {
+                h[c][r] += v;
+            }
+        }
+    }
+}
+
+/// `h += sum_i sg_i g_i'` on the lower triangle (column `c`, rows from `c` on) of the leading
+/// `dim x dim` block of the column-major `h` (`dim <= NZP`); the entries above the diagonal are
+/// left to the caller's mirror. `sg` and `g` are zero beyond `dim`.
+pub(super) fn syrk_lower(h: &mut [[f64; NZ]], sg: &[[f64; NZP]], g: &[[f64; NZP]], dim: usize) {
+    if sg.is_empty() {
+        return;
+    }
+    macro_rules! column_blocks {
+        ($cb:literal: $($rb:literal)*) => {
+            $(block::<$cb, $rb>(h, sg, g, dim);)*
+        };
+    }
+    column_blocks!(0: 0 4 8 12 16 20 24);
+    column_blocks!(4: 4 8 12 16 20 24);
+    column_blocks!(8: 8 12 16 20 24);
+    column_blocks!(12: 12 16 20 24);
+    column_blocks!(16: 16 20 24);
+    column_blocks!(20: 20 24);
+    column_blocks!(24: 24);
+}
+
+// the blocks of `syrk_lower` cover NZP
+const _: () = assert!(NZP == 28);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_blocked_product_is_the_sum_of_the_rank_one_updates() {
+        for (dim, m) in [(NZ, 7), (NZ, 1), (20, 5), (NZ, 0)] {
+            let row = |i: usize| -> [f64; NZP] {
+                std::array::from_fn(|j| {
+                    if j < dim {
+                        ((i * 31 + j * 7) % 13) as f64 / 13.0 - 0.4
+                    } else {
+                        0.0
+                    }
+                })
+            };
+            let g: Vec<[f64; NZP]> = (0..m).map(row).collect();
+            let w: Vec<f64> = (0..m).map(|i| 0.5 + i as f64).collect();
+            let sg: Vec<[f64; NZP]> = g
+                .iter()
+                .zip(&w)
+                .map(|(r, s)| std::array::from_fn(|j| s * r[j]))
+                .collect();
+            let mut h = vec![[0.25; NZ]; NZ];
+            syrk_lower(&mut h, &sg, &g, dim);
+            for c in 0..NZ {
+                for r in 0..NZ {
+                    let want = if c < dim && r < dim && r >= c {
+                        0.25 + (0..m).map(|i| w[i] * g[i][c] * g[i][r]).sum::<f64>()
+                    } else {
+                        0.25
+                    };
+                    assert!((h[c][r] - want).abs() < 1e-12, "dim {dim} m {m} ({r}, {c})");
+                }
+            }
+        }
+    }
+}

@@ -4,7 +4,7 @@
 
 use super::super::OcpQp;
 use super::super::kernels::{gemm_acc, gemv_acc, gemv_from_acc, gemv2_acc};
-use super::rows::syrk_lower;
+use super::rows::{NZP, syrk_lower};
 use super::workspace::{SparseColumn, Work};
 use super::{Vu, Vx};
 use crate::model::{NU, NX};
@@ -304,7 +304,7 @@ impl Work {
     /// [`super::rows::Rows::barrier`].
     pub(super) fn stage_hessian(&mut self, qp: &OcpQp, k: usize, h: &mut [[f64; NZ]; NZ]) {
         *h = qp.h[k].data.0;
-        self.add_row_curvature(qp, k, NZ, h);
+        self.add_row_curvature(k, NZ, h);
     }
 
     /// `H_N + G_N' S G_N` (the x part of node N's rows).
@@ -314,7 +314,7 @@ impl Work {
         for (d, s) in t.iter_mut().zip(qp.h_n.data.0.iter()) {
             d[..NX].copy_from_slice(s);
         }
-        self.add_row_curvature(qp, self.n, NX, &mut t);
+        self.add_row_curvature(self.n, NX, &mut t);
         let mut out = qp.h_n;
         for (d, s) in out.data.0.iter_mut().zip(t.iter()) {
             d.copy_from_slice(&s[..NX]);
@@ -327,7 +327,7 @@ impl Work {
     /// The rows whose curvature counts are copied, padded, as they are (`g`) and scaled
     /// (`S g`), and their sum of rank-1 updates `sum S g g'` formed by blocks ([`syrk_lower`])
     /// on the lower triangle, mirrored.
-    fn add_row_curvature(&mut self, qp: &OcpQp, k: usize, dim: usize, h: &mut [[f64; NZ]]) {
+    fn add_row_curvature(&mut self, k: usize, dim: usize, h: &mut [[f64; NZ]]) {
         let mut m = 0;
         let rw = &mut self.rows;
         for c in rw.start[k]..rw.start[k + 1] {
@@ -337,18 +337,26 @@ impl Work {
             if !(sv > ROW_CURVATURE_FLOOR) {
                 continue;
             }
-            let row = qp.gc[rw.slot[c]].as_slice();
-            let g = &mut rw.g[m];
-            g[..NZ].copy_from_slice(row);
-            g[NZ..].fill(0.0);
-            if dim < NZ {
-                g[dim..].fill(0.0);
+            let g = &rw.gc[c];
+            let nz = &rw.nz[c];
+            if nz.len > 0 {
+                // entry by entry, on the lower triangle (column a, row b >= a)
+                for (t, &a) in nz.idx[..nz.len].iter().enumerate() {
+                    let a = a as usize;
+                    let wa = sv * g[a];
+                    for &b in &nz.idx[t..nz.len] {
+                        let b = b as usize;
+                        h[a][b] += wa * g[b];
+                    }
+                }
+                continue;
             }
+            rw.g[m] = *g;
             rw.sg[m] = g.map(|v| sv * v);
             m += 1;
         }
-        if m > 0 {
-            syrk_lower(h, &rw.sg[..m], &rw.g[..m], dim);
+        syrk_lower(h, &rw.sg[..m], &rw.g[..m], dim);
+        if rw.start[k + 1] > rw.start[k] {
             for c in 0..dim {
                 for rr in c + 1..dim {
                     h[rr][c] = h[c][rr];
@@ -415,16 +423,14 @@ impl Work {
         }
         self.rows.newton_terms(sigma_mu, corrector);
         for k in 0..=n {
-            for c in self.rows.of_node(k) {
-                let gamma = self.rows.gamma[c];
-                let row = &qp.gc[self.rows.slot[c]];
-                for j in 0..NX {
-                    self.q_x[k][j] += row[j] * gamma;
-                }
-                if k < n {
-                    for j in 0..NU {
-                        self.q_u[k][j] += row[NX + j] * gamma;
-                    }
+            let mut acc = [0.0; NZP];
+            self.rows.combine(k, &self.rows.gamma, &mut acc);
+            for j in 0..NX {
+                self.q_x[k][j] += acc[j];
+            }
+            if k < n {
+                for j in 0..NU {
+                    self.q_u[k][j] += acc[NX + j];
                 }
             }
         }
@@ -489,26 +495,19 @@ impl Work {
                 b.dl_hi[k][j] = (rc_hi - b.l_hi[k][j] * b.ds_hi[k][j]) / b.s_hi[k][j];
             }
         }
-        // the rows' slack and multiplier steps from G dw
+        // the rows' slack and multiplier steps from G dw (of the step alone)
+        let mut gdw = std::mem::take(&mut self.rows.tmp);
         for k in 0..=n {
-            for c in self.rows.of_node(k) {
-                let rw = &self.rows;
-                // G dw, from the step alone
-                let gdw = {
-                    let row = &qp.gc[rw.slot[c]];
-                    let mut v = 0.0;
-                    for j in 0..NX {
-                        v += row[j] * self.stp_x[k][j];
-                    }
-                    if k < n {
-                        for j in 0..NU {
-                            v += row[NX + j] * self.stp_u[k][j];
-                        }
-                    }
-                    v
-                };
-                self.rows.steps(c, gdw);
+            let mut w = [0.0; NZP];
+            w[..NX].copy_from_slice(self.stp_x[k].as_slice());
+            if k < n {
+                w[NX..NZ].copy_from_slice(self.stp_u[k].as_slice());
             }
+            self.rows.values(k, &w, &mut gdw);
         }
+        for (c, &v) in gdw.iter().enumerate() {
+            self.rows.steps(c, v);
+        }
+        self.rows.tmp = gdw;
     }
 }

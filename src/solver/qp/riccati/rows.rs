@@ -12,15 +12,31 @@
 //! in registers, where a rank-1 update per row would load and store the triangle once per row.
 
 use super::super::kernels::fma;
+use crate::model::NX;
 use crate::ocp::NZ;
 
 /// `NZ` padded to whole blocks of 4.
 pub(super) const NZP: usize = NZ.div_ceil(4) * 4;
 
+/// A row with at most this many nonzeros adds its curvature entry by entry (the tilt and
+/// rate rows: one or two; a node's clearance rows: 7-10), the others by [`syrk_lower`].
+const SPARSE_MAX: usize = 10;
+
+/// A sparse row's nonzeros.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct Nonzeros {
+    pub(super) len: usize,
+    pub(super) idx: [u8; SPARSE_MAX],
+}
+
 /// The rows that are on, node-major, and their iterate.
 pub(super) struct Rows {
     /// Each row's slot in `OcpQp::gc` and `OcpQp::gd`.
     pub(super) slot: Vec<usize>,
+    /// The rows themselves, padded with zeros (node N's: its x part only).
+    pub(super) gc: Vec<[f64; NZP]>,
+    /// Their nonzeros where they are few (`len = 0`: dense).
+    pub(super) nz: Vec<Nonzeros>,
     /// Node `k`'s rows are `start[k]..start[k + 1]`.
     pub(super) start: Vec<usize>,
     /// Number of nodes, `N + 1`.
@@ -56,6 +72,8 @@ pub(super) struct Rows {
     /// One stage's rows scaled by their curvature (`S g`) and as they are, padded.
     pub(super) sg: Vec<[f64; NZP]>,
     pub(super) g: Vec<[f64; NZP]>,
+    /// Scratch of one pass: a value per row (`G w`).
+    pub(super) tmp: Vec<f64>,
 }
 
 impl Rows {
@@ -66,6 +84,8 @@ impl Rows {
         let v = || Vec::with_capacity(m);
         Self {
             slot: Vec::with_capacity(m),
+            gc: Vec::with_capacity(m),
+            nz: Vec::with_capacity(m),
             start: Vec::with_capacity(n + 2),
             nodes: n + 1,
             s: v(),
@@ -89,6 +109,7 @@ impl Rows {
             a: v(),
             f: v(),
             gamma: v(),
+            tmp: v(),
             sg: vec![[0.0; NZP]; ng],
             g: vec![[0.0; NZP]; ng],
         }
@@ -104,14 +125,18 @@ impl Rows {
         self.start[k]..self.start[k + 1]
     }
 
-    /// Compacts the rows that are on in `gd` (`ng` per node) with their slots' iterate.
+    /// Compacts the rows that are on in `gd` (`ng` per node; their rows in `gc`) with their
+    /// slots' iterate.
     pub(super) fn gather(
         &mut self,
         gd: &[f64],
+        gc: &[nalgebra::SVector<f64, NZ>],
         ng: usize,
         (s, l, sig, nu): (&[f64], &[f64], &[f64], &[f64]),
     ) {
         self.slot.clear();
+        self.gc.clear();
+        self.nz.clear();
         self.start.clear();
         for v in [&mut self.s, &mut self.l, &mut self.sig, &mut self.nu] {
             v.clear();
@@ -122,6 +147,22 @@ impl Rows {
                 for (r, d) in node.iter().enumerate() {
                     if d.is_finite() {
                         let i = k * ng + r;
+                        let dim = if k + 1 < self.nodes { NZ } else { NX };
+                        let mut g = [0.0; NZP];
+                        g[..dim].copy_from_slice(&gc[i].as_slice()[..dim]);
+                        let mut nz = Nonzeros::default();
+                        for (j, &v) in g[..dim].iter().enumerate() {
+                            if v != 0.0 {
+                                if nz.len == SPARSE_MAX {
+                                    nz.len = 0;
+                                    break;
+                                }
+                                nz.idx[nz.len] = j as u8;
+                                nz.len += 1;
+                            }
+                        }
+                        self.gc.push(g);
+                        self.nz.push(nz);
                         self.slot.push(i);
                         self.s.push(s[i]);
                         self.l.push(l[i]);
@@ -153,9 +194,36 @@ impl Rows {
             &mut self.a,
             &mut self.f,
             &mut self.gamma,
+            &mut self.tmp,
         ] {
             v.clear();
             v.resize(m, 0.0);
+        }
+    }
+
+    /// `out[c] = g_c' w` for node `k`'s rows.
+    #[inline(always)]
+    pub(super) fn values(&self, k: usize, w: &[f64; NZP], out: &mut [f64]) {
+        for c in self.of_node(k) {
+            let g = &self.gc[c];
+            let mut v = [0.0; 4];
+            for (gb, wb) in g.chunks_exact(4).zip(w.chunks_exact(4)) {
+                for i in 0..4 {
+                    v[i] = fma(gb[i], wb[i], v[i]);
+                }
+            }
+            out[c] = (v[0] + v[1]) + (v[2] + v[3]);
+        }
+    }
+
+    /// `acc += sum_c coef[c] g_c` over node `k`'s rows.
+    #[inline(always)]
+    pub(super) fn combine(&self, k: usize, coef: &[f64], acc: &mut [f64; NZP]) {
+        for c in self.of_node(k) {
+            let (g, a) = (&self.gc[c], coef[c]);
+            for (y, &v) in acc.iter_mut().zip(g) {
+                *y = fma(v, a, *y);
+            }
         }
     }
 

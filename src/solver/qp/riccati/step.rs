@@ -6,6 +6,7 @@ use super::super::{OcpQp, QpStatus};
 use super::workspace::Work;
 use super::{Vu, Vx};
 use crate::model::{NU, NX};
+use super::rows::NZP;
 use crate::ocp::NZ;
 use nalgebra::SVector;
 
@@ -123,44 +124,36 @@ impl Work {
         (rs, re, if m > 0 { sum / m as f64 } else { 0.0 })
     }
 
-    /// `G_k [dx; du]` of the row in slot `i` (node `k`) at the current iterate.
-    pub(super) fn row_value(&self, qp: &OcpQp, k: usize, i: usize) -> f64 {
-        let row = &qp.gc[i];
-        let mut v = 0.0;
-        for j in 0..NX {
-            v += row[j] * self.dx[k][j];
-        }
-        if k < self.n {
-            for j in 0..NU {
-                v += row[NX + j] * self.du[k][j];
-            }
-        }
-        v
-    }
-
     /// The rows' part of the residuals: `G' l` into the stationarity residuals, `r_p` and
     /// `r_sig`; returns the largest `|r_p|`.
     pub(super) fn row_residuals(&mut self, qp: &OcpQp) -> f64 {
-        let mut re: f64 = 0.0;
+        let mut gw = std::mem::take(&mut self.rows.tmp);
         for k in 0..=self.n {
-            for c in self.rows.of_node(k) {
-                let i = self.rows.slot[c];
-                let (row, l) = (&qp.gc[i], self.rows.l[c]);
-                for j in 0..NX {
-                    self.rs_x[k][j] += row[j] * l;
+            let mut w = [0.0; NZP];
+            w[..NX].copy_from_slice(self.dx[k].as_slice());
+            if k < self.n {
+                w[NX..NZ].copy_from_slice(self.du[k].as_slice());
+            }
+            self.rows.values(k, &w, &mut gw);
+            let mut acc = [0.0; NZP];
+            self.rows.combine(k, &self.rows.l, &mut acc);
+            for j in 0..NX {
+                self.rs_x[k][j] += acc[j];
+            }
+            if k < self.n {
+                for j in 0..NU {
+                    self.rs_u[k][j] += acc[NX + j];
                 }
-                if k < self.n {
-                    for j in 0..NU {
-                        self.rs_u[k][j] += row[NX + j] * l;
-                    }
-                }
-                let gw = self.row_value(qp, k, i);
-                let rw = &mut self.rows;
-                rw.rp[c] = gw + rw.s[c] - rw.sig[c] - qp.gd[i];
-                rw.rsig[c] = qp.soft_l1 - l - rw.nu[c];
-                re = re.max(rw.rp[c].abs());
             }
         }
+        let rw = &mut self.rows;
+        let mut re: f64 = 0.0;
+        for c in 0..rw.len() {
+            rw.rp[c] = gw[c] + rw.s[c] - rw.sig[c] - qp.gd[rw.slot[c]];
+            rw.rsig[c] = qp.soft_l1 - rw.l[c] - rw.nu[c];
+            re = re.max(rw.rp[c].abs());
+        }
+        rw.tmp = gw;
         re
     }
 

@@ -678,6 +678,16 @@ fn row_passes_time() {
         let _ = mpc.step(s as f64 * w.spec.mpc.dt, &x0);
     }
     let qp = mpc.last_qp().clone();
+    // the same QP with every row off: what the rows cost is the difference
+    let mut bare = qp.clone();
+    bare.gd.iter_mut().for_each(|d| *d = f64::INFINITY);
+    for qp in [&qp, &bare] {
+        time_passes(qp);
+    }
+}
+
+fn time_passes(qp: &OcpQp) {
+    let qp = qp.clone();
     let mut work = Work::new(qp.horizon, qp.ng);
     work.cold_start(&qp, &RiccatiSettings::default(), true);
     work.transpose_dynamics(&qp);

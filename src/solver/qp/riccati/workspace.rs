@@ -358,6 +358,7 @@ impl Work {
     pub(super) fn gather_rows(&mut self, qp: &OcpQp) {
         self.rows.gather(
             &qp.gd,
+            &qp.gc,
             self.ng,
             (&self.g_s, &self.g_l, &self.g_sig, &self.g_nu),
         );

@@ -80,8 +80,11 @@ impl RiccatiQp {
         // rows that switched on far violated (or a plan that jumped), measured against the
         // slack kept from the last solution: the warm start would creep at step lengths near 0
         // (60 iterations on paper-fig2's steps 1-2) where a cold start takes 16-20
-        if w.started_warm && w.far_violated_rows(qp, st.cold_violation) > 0 {
-            w.started_warm = false;
+        if w.started_warm {
+            w.warm_primal(qp);
+            if w.far_violated_rows(st.cold_violation) > 0 {
+                w.started_warm = false;
+            }
         }
         if w.started_warm {
             w.warm_start(qp, st.warm_floor, st);

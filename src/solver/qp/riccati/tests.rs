@@ -208,13 +208,15 @@ fn rows_far_violated_at_the_warm_start_start_cold_at_once() {
     assert_eq!(i.status, QpStatus::Solved);
     assert!(!i.warm_started && !i.cold_restart, "{i:?}");
     assert_eq!(i.iterations, cold.iterations);
-    // no row on violated at dw = 0: warm (the stall rule, which may give up a creeping warm
-    // start later, left out: this checks the decision at the start alone)
+    // no row on violated at dw = 0, and no gaps, so that the warm start's primal point is
+    // dw = 0: warm (the stall rule, which may give up a creeping warm start later, left out:
+    // this checks the decision at the start alone)
     rq.settings.stall_iterations = 0;
     let mut held = far.clone();
     for d in held.gd.iter_mut().filter(|d| d.is_finite()) {
         *d = d.max(0.0);
     }
+    held.c.iter_mut().for_each(|c| *c = Vx::zeros());
     let near = rq.solve(&held, &mut a);
     assert!(near.warm_started && !near.cold_restart, "{near:?}");
 }
@@ -726,4 +728,52 @@ fn time_passes(qp: &OcpQp) {
         "{} rows on: factorize {fac:.4} ms (curvature {cur:.4}), newton {newton:.4}, residuals {res:.4}, step lengths {steps:.4}",
         w.rows.len()
     );
+}
+
+#[test]
+fn the_warm_start_closes_the_shooting_gaps_and_measures_the_rows_there() {
+    let n = 10;
+    let mut qp = random_constrained_qp(n, 4, 3, 100.0);
+    let mut rq = RiccatiQp::new();
+    let mut sol = QpSolution::new(n);
+    assert_eq!(rq.solve(&qp, &mut sol).status, QpStatus::Solved);
+    // a gap at the last stage, as the route's pull of the plan's new last node makes: the
+    // last node moves by it, the others not
+    let w = rq.w.as_mut().unwrap();
+    w.warm_primal(&qp);
+    let before = w.dx.clone();
+    qp.c[n - 1][2] += 0.2;
+    w.warm_primal(&qp);
+    for k in 0..n {
+        assert_eq!(w.dx[k], before[k]);
+    }
+    let moved = w.dx[n] - before[n];
+    assert!((moved - Vx::from_fn(|i, _| if i == 2 { 0.2 } else { 0.0 })).amax() < 1e-12);
+    assert_eq!(w.dx[0], Vx::zeros());
+    for k in 0..n {
+        assert_eq!(w.du[k], Vu::zeros());
+        let gap = w.dx[k + 1] - qp.a[k] * w.dx[k] - qp.b[k] * w.du[k] - qp.c[k];
+        assert!(gap.amax() < 1e-12, "stage {k}: {gap}");
+    }
+    for k in 0..=n {
+        let mut z = SVector::<f64, NZ>::zeros();
+        z.fixed_rows_mut::<NX>(0).copy_from(&w.dx[k]);
+        for r in 0..qp.ng {
+            let i = k * qp.ng + r;
+            if qp.gd[i].is_finite() {
+                assert!((w.g_d0[i] - (qp.gd[i] - qp.gc[i].dot(&z))).abs() < 1e-12);
+            } else {
+                assert!(w.g_d0[i].is_infinite());
+            }
+        }
+    }
+    // and the solve from there reaches the same point as a cold one
+    let info = rq.solve(&qp, &mut sol);
+    assert_eq!(info.status, QpStatus::Solved);
+    let mut cold = RiccatiQp::new();
+    let mut want = QpSolution::new(n);
+    assert_eq!(cold.solve(&qp, &mut want).status, QpStatus::Solved);
+    for k in 0..n {
+        assert!((sol.du[k] - want.du[k]).amax() < 1e-5, "du[{k}]");
+    }
 }

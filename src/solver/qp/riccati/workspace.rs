@@ -126,6 +126,8 @@ pub(super) struct Work {
     pub(super) g_l: Vec<f64>,
     pub(super) g_sig: Vec<f64>,
     pub(super) g_nu: Vec<f64>,
+    // each row's distance `d - G w` at the warm start's primal point
+    pub(super) g_d0: Vec<f64>,
     // the rows on in this solve, compacted: the iterations work on these
     pub(super) rows: Rows,
     // whether each row was on in the last solve (shifted with the multipliers)
@@ -148,6 +150,7 @@ impl Work {
             g_l: vec![0.0; m],
             g_sig: vec![0.0; m],
             g_nu: vec![0.0; m],
+            g_d0: vec![f64::INFINITY; m],
             rows: Rows::new(n, ng),
             g_was_on: vec![false; m],
             dx: vec![Vx::zeros(); n + 1],
@@ -182,10 +185,38 @@ impl Work {
 }
 
 impl Work {
-    /// Rows on whose bound `d` is violated by more than `tol` beyond the slack kept from the
-    /// last solution (rows that switched on, or a plan that jumped).
-    pub(super) fn far_violated_rows(&self, qp: &OcpQp, tol: f64) -> usize {
-        qp.gd
+    /// The warm start's primal point: `du = 0` and `dx` carried through the linearized
+    /// dynamics from `dx_0 = 0`, so that it has no shooting gaps. The plan has one where the
+    /// route pulls its new last node onto the route after the shift (0.1-0.3 m on
+    /// two-tunnels); from `dx = 0` the first steps would have to close it through the rows of
+    /// the horizon's end, and the warm start crept (step lengths 0.04-0.3) into a cold
+    /// restart. Then each row's distance `d - G w` at that point, by slot (`g_d0`).
+    pub(super) fn warm_primal(&mut self, qp: &OcpQp) {
+        let n = self.n;
+        self.dx[0] = nalgebra::zero();
+        for k in 0..n {
+            self.du[k] = nalgebra::zero();
+            self.dx[k + 1] = qp.a[k] * self.dx[k] + qp.c[k];
+        }
+        for k in 0..=n {
+            let dx = &self.dx[k];
+            let ng = self.ng;
+            for (i, d0) in self.g_d0[k * ng..(k + 1) * ng].iter_mut().enumerate() {
+                let i = k * ng + i;
+                *d0 = if qp.gd[i].is_finite() {
+                    qp.gd[i] - qp.gc[i].fixed_rows::<NX>(0).dot(dx)
+                } else {
+                    f64::INFINITY
+                };
+            }
+        }
+    }
+
+    /// Rows on whose distance at the warm primal ([`Work::warm_primal`]) is violated by more
+    /// than `tol` beyond the slack kept from the last solution (rows that switched on, or a
+    /// plan that jumped).
+    pub(super) fn far_violated_rows(&self, tol: f64) -> usize {
+        self.g_d0
             .iter()
             .zip(&self.g_sig)
             .filter(|(d, sig)| d.is_finite() && **d + **sig < -tol)
@@ -245,17 +276,20 @@ impl Work {
         }
     }
 
-    /// Warm start: zero primal step (the plan already holds the last step), the stored equality
-    /// multipliers, slacks at the bounds' distances and stored bound multipliers, both floored.
+    /// Warm start: the primal point of [`Work::warm_primal`] (the plan already holds the last
+    /// step), the stored equality multipliers, slacks at the bounds' and rows' distances there
+    /// and the stored multipliers, both floored.
     pub(super) fn warm_start(&mut self, qp: &OcpQp, floor: f64, st: &super::RiccatiSettings) {
         let n = self.n;
         let rho = qp.soft_l1;
         for i in 0..self.g_s.len() {
-            if qp.gd[i].is_finite() {
-                let viol = -(qp.gd[i] + self.g_sig[i]);
+            // the row's distance at the warm primal
+            let d = self.g_d0[i];
+            if d.is_finite() {
+                let viol = -(d + self.g_sig[i]);
                 if st.warm_center > 0.0 && (!self.g_was_on[i] || viol > 0.0) {
                     let mu = st.warm_center * rho * viol.max(st.mu0_violation);
-                    self.center_row(i, qp.gd[i], rho, mu);
+                    self.center_row(i, d, rho, mu);
                     continue;
                 }
                 // multipliers kept within (0, rho); slacks at the row's distance at dw = 0.
@@ -266,20 +300,14 @@ impl Work {
                 self.g_l[i] = self.g_l[i].clamp(lf, (rho - lf).max(0.5 * rho));
                 self.g_nu[i] = (rho - self.g_l[i]).max(lf);
                 self.g_sig[i] = self.g_sig[i].max(floor * ROW_FLOOR / rho.max(1.0));
-                self.g_s[i] = (qp.gd[i] + self.g_sig[i]).max(floor);
-            }
-        }
-        for k in 0..=n {
-            self.dx[k] = nalgebra::zero();
-            if k < n {
-                self.du[k] = nalgebra::zero();
+                self.g_s[i] = (d + self.g_sig[i]).max(floor);
             }
         }
         for k in 1..=n {
             for &i in &qp.x_bounded {
-                let b = &mut self.xb;
-                b.s_lo[k][i] = (-qp.x_lo[k][i]).max(floor);
-                b.s_hi[k][i] = qp.x_hi[k][i].max(floor);
+                let (b, v) = (&mut self.xb, self.dx[k][i]);
+                b.s_lo[k][i] = (v - qp.x_lo[k][i]).max(floor);
+                b.s_hi[k][i] = (qp.x_hi[k][i] - v).max(floor);
                 b.l_lo[k][i] = b.l_lo[k][i].max(floor);
                 b.l_hi[k][i] = b.l_hi[k][i].max(floor);
             }

@@ -581,7 +581,7 @@ impl Collision {
     /// `tube` (robust margins) holds the deviation ellipsoids of nodes `k` and `k + 1` and the
     /// settings: each clearance row is tightened by its back-off. `was_on` says which of the
     /// slots were on at this node's time in the last linearization (empty: none), for the
-    /// hysteresis ([`HYSTERESIS_M`]). Returns the largest back-off.
+    /// hysteresis (`HYSTERESIS_M`, 0.1 m). Returns the largest back-off.
     ///
     /// A sample's ball row is left out where both its nodes keep the ball beyond the same face
     /// (the corridor rows): the ball's support `n' x_L - r` is linear in the state, the sample is

@@ -300,8 +300,8 @@ impl Work {
         true
     }
 
-    /// `H_k + G_k' S G_k` of stage `k < N` into `h`, with the barrier terms of
-    /// [`super::rows::Rows::barrier`].
+    /// `H_k + G_k' S G_k` of stage `k < N` into `h`, with the curvatures `S` that
+    /// [`super::rows::Rows::barrier`] last formed.
     pub(super) fn stage_hessian(&mut self, qp: &OcpQp, k: usize, h: &mut [[f64; NZ]; NZ]) {
         *h = qp.h[k].data.0;
         self.add_row_curvature(k, NZ, h);
@@ -324,9 +324,9 @@ impl Work {
 
     /// `h += G_k' S G_k` on the leading `dim x dim` block, symmetric.
     ///
-    /// The rows whose curvature counts are copied, padded, as they are (`g`) and scaled
-    /// (`S g`), and their sum of rank-1 updates `sum S g g'` formed by blocks ([`syrk_lower`])
-    /// on the lower triangle, mirrored.
+    /// Of the rows whose curvature counts, those with few nonzeros add `S g g'` entry by entry;
+    /// the others are copied as they are (`g`) and scaled (`S g`), and their sum of rank-1
+    /// updates is formed by blocks ([`syrk_lower`]); both on the lower triangle, mirrored.
     fn add_row_curvature(&mut self, k: usize, dim: usize, h: &mut [[f64; NZ]]) {
         let mut m = 0;
         let rw = &mut self.rows;

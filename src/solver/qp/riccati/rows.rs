@@ -7,9 +7,10 @@
 //! rows run over the rows that are on only, without a test per slot. The slots keep what the
 //! next solve's warm start reads (shifted with the plan).
 //!
-//! The rows' curvature of a stage, `sum_i S_i g_i g_i'`, is one blocked product
-//! ([`syrk_lower`]): the 4 x 4 blocks of its lower triangle, each summed over the stage's rows
-//! in registers, where a rank-1 update per row would load and store the triangle once per row.
+//! The rows' curvature of a stage, `sum_i S_i g_i g_i'`, is one blocked product over its dense
+//! rows ([`syrk_lower`]): the 4 x 4 blocks of its lower triangle, each summed over the rows in
+//! registers, where a rank-1 update per row would load and store the triangle once per row. The
+//! rows with few nonzeros ([`Nonzeros`]) add theirs entry by entry.
 
 use super::super::kernels::fma;
 use crate::model::NX;

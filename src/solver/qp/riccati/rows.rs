@@ -277,7 +277,10 @@ impl Rows {
     }
 
     /// Writes the iterate back to the slots.
-    pub(super) fn scatter(&self, (s, l, sig, nu): (&mut [f64], &mut [f64], &mut [f64], &mut [f64])) {
+    pub(super) fn scatter(
+        &self,
+        (s, l, sig, nu): (&mut [f64], &mut [f64], &mut [f64], &mut [f64]),
+    ) {
         for (c, &i) in self.slot.iter().enumerate() {
             s[i] = self.s[c];
             l[i] = self.l[c];

@@ -3,10 +3,10 @@
 
 use super::super::kernels::gemv_acc;
 use super::super::{OcpQp, QpStatus};
+use super::rows::NZP;
 use super::workspace::Work;
 use super::{Vu, Vx};
 use crate::model::{NU, NX};
-use super::rows::NZP;
 use crate::ocp::NZ;
 use nalgebra::SVector;
 

@@ -560,7 +560,12 @@ fn factorization_matches_the_full_products_and_nalgebra() {
         // and the Riccati recursion by nalgebra's dense products and Cholesky, on the stage
         // Hessians with each row's curvature `S g g'` added one by one, `S = b e/(b + e)` with
         // `b = l/s`, `e = nu/sig` from the slots (the cold start's)
-        let (gs, gl, gsig, gnu) = (w.g_s.clone(), w.g_l.clone(), w.g_sig.clone(), w.g_nu.clone());
+        let (gs, gl, gsig, gnu) = (
+            w.g_s.clone(),
+            w.g_l.clone(),
+            w.g_sig.clone(),
+            w.g_nu.clone(),
+        );
         let row_hessian = |k: usize, mut h: SMatrix<f64, NZ, NZ>, dim: usize| {
             for r in 0..qp.ng {
                 let i = k * qp.ng + r;
@@ -579,7 +584,9 @@ fn factorization_matches_the_full_products_and_nalgebra() {
         if qp.ng > 0 {
             let mut want = SMatrix::<f64, NZ, NZ>::zeros();
             want.fixed_view_mut::<NX, NX>(0, 0).copy_from(&qp.h_n);
-            let want = row_hessian(n, want, NX).fixed_view::<NX, NX>(0, 0).into_owned();
+            let want = row_hessian(n, want, NX)
+                .fixed_view::<NX, NX>(0, 0)
+                .into_owned();
             let scale = 1.0 + want.amax();
             assert!((w.terminal_hessian(&qp) - want).amax() < 1e-12 * scale);
         }

@@ -4,7 +4,7 @@
 
 use super::super::OcpQp;
 use super::super::kernels::{gemm_acc, gemv_acc, gemv_from_acc, gemv2_acc};
-use super::rows::{NZP, syrk_lower};
+use super::rows::syrk_lower;
 use super::workspace::{SparseColumn, Work};
 use super::{Vu, Vx};
 use crate::model::{NU, NX};
@@ -423,16 +423,8 @@ impl Work {
         }
         self.rows.newton_terms(sigma_mu, corrector);
         for k in 0..=n {
-            let mut acc = [0.0; NZP];
-            self.rows.combine(k, &self.rows.gamma, &mut acc);
-            for j in 0..NX {
-                self.q_x[k][j] += acc[j];
-            }
-            if k < n {
-                for j in 0..NU {
-                    self.q_u[k][j] += acc[NX + j];
-                }
-            }
+            self.rows
+                .combine(k, &self.rows.gamma, &mut self.q_x[k], self.q_u.get_mut(k));
         }
         // backward vector pass; c~ = -r_dyn
         self.pv[n] = self.q_x[n];
@@ -498,12 +490,8 @@ impl Work {
         // the rows' slack and multiplier steps from G dw (of the step alone)
         let mut gdw = std::mem::take(&mut self.rows.tmp);
         for k in 0..=n {
-            let mut w = [0.0; NZP];
-            w[..NX].copy_from_slice(self.stp_x[k].as_slice());
-            if k < n {
-                w[NX..NZ].copy_from_slice(self.stp_u[k].as_slice());
-            }
-            self.rows.values(k, &w, &mut gdw);
+            self.rows
+                .values(k, &self.stp_x[k], self.stp_u.get(k), &mut gdw);
         }
         for (c, &v) in gdw.iter().enumerate() {
             self.rows.steps(c, v);

@@ -13,6 +13,7 @@
 //! rows with few nonzeros ([`Nonzeros`]) add theirs entry by entry.
 
 use super::super::kernels::fma;
+use super::{Vu, Vx};
 use crate::model::NX;
 use crate::ocp::NZ;
 
@@ -202,9 +203,14 @@ impl Rows {
         }
     }
 
-    /// `out[c] = g_c' w` for node `k`'s rows.
+    /// `out[c] = g_c' [x; u]` for node `k`'s rows (`u`: none at node N).
     #[inline(always)]
-    pub(super) fn values(&self, k: usize, w: &[f64; NZP], out: &mut [f64]) {
+    pub(super) fn values(&self, k: usize, x: &Vx, u: Option<&Vu>, out: &mut [f64]) {
+        let mut w = [0.0; NZP];
+        w[..NX].copy_from_slice(x.as_slice());
+        if let Some(u) = u {
+            w[NX..NZ].copy_from_slice(u.as_slice());
+        }
         for c in self.of_node(k) {
             let g = &self.gc[c];
             let mut v = [0.0; 4];
@@ -217,13 +223,22 @@ impl Rows {
         }
     }
 
-    /// `acc += sum_c coef[c] g_c` over node `k`'s rows.
+    /// `[x; u] += sum_c coef[c] g_c` over node `k`'s rows (`u`: none at node N).
     #[inline(always)]
-    pub(super) fn combine(&self, k: usize, coef: &[f64], acc: &mut [f64; NZP]) {
+    pub(super) fn combine(&self, k: usize, coef: &[f64], x: &mut Vx, u: Option<&mut Vu>) {
+        let mut acc = [0.0; NZP];
         for c in self.of_node(k) {
             let (g, a) = (&self.gc[c], coef[c]);
             for (y, &v) in acc.iter_mut().zip(g) {
                 *y = fma(v, a, *y);
+            }
+        }
+        for (y, v) in x.iter_mut().zip(&acc[..NX]) {
+            *y += v;
+        }
+        if let Some(u) = u {
+            for (y, v) in u.iter_mut().zip(&acc[NX..NZ]) {
+                *y += v;
             }
         }
     }

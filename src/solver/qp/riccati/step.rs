@@ -3,10 +3,9 @@
 
 use super::super::kernels::gemv_acc;
 use super::super::{OcpQp, QpStatus};
-use super::rows::NZP;
 use super::workspace::Work;
 use super::{Vu, Vx};
-use crate::model::{NU, NX};
+use crate::model::NX;
 use crate::ocp::NZ;
 use nalgebra::SVector;
 
@@ -129,22 +128,9 @@ impl Work {
     pub(super) fn row_residuals(&mut self, qp: &OcpQp) -> f64 {
         let mut gw = std::mem::take(&mut self.rows.tmp);
         for k in 0..=self.n {
-            let mut w = [0.0; NZP];
-            w[..NX].copy_from_slice(self.dx[k].as_slice());
-            if k < self.n {
-                w[NX..NZ].copy_from_slice(self.du[k].as_slice());
-            }
-            self.rows.values(k, &w, &mut gw);
-            let mut acc = [0.0; NZP];
-            self.rows.combine(k, &self.rows.l, &mut acc);
-            for j in 0..NX {
-                self.rs_x[k][j] += acc[j];
-            }
-            if k < self.n {
-                for j in 0..NU {
-                    self.rs_u[k][j] += acc[NX + j];
-                }
-            }
+            self.rows.values(k, &self.dx[k], self.du.get(k), &mut gw);
+            self.rows
+                .combine(k, &self.rows.l, &mut self.rs_x[k], self.rs_u.get_mut(k));
         }
         let rw = &mut self.rows;
         let mut re: f64 = 0.0;

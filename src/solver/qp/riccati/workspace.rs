@@ -1,6 +1,7 @@
 //! The workspace: the iterate, its residuals, steps and factorization buffers, allocated
 //! once per horizon, and its starting points (cold, warm after a shift).
 
+use super::super::kernels::gemv_acc;
 use super::super::{OcpQp, QpSolution};
 use super::rows::Rows;
 use super::{Mx, Vu, Vx};
@@ -196,7 +197,9 @@ impl Work {
         self.dx[0] = nalgebra::zero();
         for k in 0..n {
             self.du[k] = nalgebra::zero();
-            self.dx[k + 1] = qp.a[k] * self.dx[k] + qp.c[k];
+            let mut x = qp.c[k].data.0[0];
+            gemv_acc(&mut x, &qp.a[k].data.0, &self.dx[k].data.0[0]);
+            self.dx[k + 1] = Vx::from(x);
         }
         for k in 0..=n {
             let dx = &self.dx[k];

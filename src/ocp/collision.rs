@@ -396,6 +396,20 @@ impl Collision {
         }
     }
 
+    /// The class of a corridor row whose row vector depends only on the point it holds and
+    /// its face's normal, not on the plate: the load's point (the ball's row and the cable's
+    /// load end, `body` 0 and 1), the cable's top end (2) or the box's corner (3), times the
+    /// axis and sign of the normal (`g[0..3] = -n`). `None` for a normal off the axes.
+    fn dominating_key(body: usize, g: &SVector<f64, NX>) -> Option<usize> {
+        let point = [0, 0, 1, 2][body];
+        let axis = (0..3).find(|&a| g[a] != 0.0)?;
+        if (0..3).any(|a| a != axis && g[a] != 0.0) || g[axis].abs() != 1.0 {
+            return None;
+        }
+        let side = usize::from(g[axis] > 0.0);
+        Some(point * 6 + axis * 2 + side)
+    }
+
     /// Whether plate `pi`'s position at the sample `t = t_k + s dt` is the interpolation of its
     /// positions at the two nodes (a plate at rest or at a constant velocity), so that the
     /// sample's faces are too.
@@ -652,6 +666,11 @@ impl Collision {
             }
             let t = t_k + dtn.map_or(0.0, |(.., dt)| s * dt);
             let ps = Pose3::of(&xs, &self.offset);
+            // the corridor rows this sample keeps, by the point they hold and the face's
+            // normal ([`Self::dominating_key`]): the slot and bound of each
+            let mut kept: [Option<(usize, f64)>; 18] = [None; 18];
+            let lean_faces = self.lean && route.is_some();
+            let plate_slots = ROWS_PER_PLATE * self.plates.len();
             let mut put = |slot: usize, lin: Lin| {
                 // the deviation's support along the distance's gradient, interpolated between
                 // the nodes' ellipsoids for a sample
@@ -683,6 +702,24 @@ impl Collision {
                         (r, lin.d - self.margin - back - s * lin.g.dot(c))
                     }
                 };
+                // two plates whose faces lie on parallel planes with one normal make the same
+                // row for the same point, bounds apart: the tighter implies the other (tunnel
+                // floors flush with a wall's edge: a fifth of low-tunnel-30cm's rows)
+                let key = (lean_faces && slot - base < plate_slots)
+                    .then(|| Self::dominating_key((slot - base) % ROWS_PER_PLATE, &lin.g))
+                    .flatten();
+                if let Some(key) = key {
+                    match kept[key] {
+                        Some((old, b)) if rows[old] == row => {
+                            if bound >= b {
+                                return;
+                            }
+                            d[old] = f64::INFINITY;
+                        }
+                        _ => {}
+                    }
+                    kept[key] = Some((slot, bound));
+                }
                 rows[slot] = row;
                 d[slot] = bound;
             };
@@ -964,9 +1001,24 @@ mod tests {
             "paper-fig2",
         )
         .unwrap();
-        let ocp = crate::ocp::Ocp::from_world(&w);
-        let r = ocp.route.as_ref().expect("paper-fig2 has a route");
-        let (t, dt) = (4.0, ocp.dt);
+        nodes_at(&w, 4.0)
+    }
+
+    /// Two consecutive nodes of `w`'s route from `t`, a little off it, with made-up dynamics.
+    fn nodes_at(
+        w: &World,
+        t: f64,
+    ) -> (
+        crate::ocp::Ocp,
+        State,
+        State,
+        SMatrix<f64, NX, NX>,
+        SMatrix<f64, NX, NU>,
+        SVector<f64, NX>,
+    ) {
+        let ocp = crate::ocp::Ocp::from_world(w);
+        let r = ocp.route.as_ref().expect("the world has a route");
+        let dt = ocp.dt;
         let mut x0 = r.state_at(t);
         let mut x1 = r.state_at(t + dt);
         x0[2] += 0.03;
@@ -984,15 +1036,32 @@ mod tests {
         (ocp, x0, x1, a, b, c)
     }
 
-    #[test]
-    fn every_row_the_lean_rows_leave_out_is_implied_by_rows_they_keep() {
-        let (ocp, x0, x1, a, b, c) = tunnel_nodes();
+    /// Whether a row kept among `slots` is `row` with a bound no larger than `bound`: it
+    /// implies `row' w <= bound`.
+    fn implied_by_kept(
+        rows: &[SVector<f64, NZ>],
+        d: &[f64],
+        slots: std::ops::Range<usize>,
+        row: &SVector<f64, NZ>,
+        bound: f64,
+    ) -> bool {
+        slots
+            .into_iter()
+            .any(|q| d[q].is_finite() && rows[q] == *row && d[q] <= bound)
+    }
+
+    /// Every row the lean set leaves out of the full one is implied by rows it keeps: the
+    /// cable's load end by the ball's row, a sample's ball row by its nodes' (through the
+    /// dynamics), and a plate's row by another plate's identical row with a tighter bound
+    /// (`kinds` of each found: `[sample ball, cable end, other plate]`).
+    fn lean_rows_implied(w: &World, t: f64) -> [usize; 3] {
+        let (ocp, x0, x1, a, b, c) = nodes_at(w, t);
         let lean = ocp.collision.clone().unwrap();
         assert!(lean.lean);
         let mut full = lean.clone();
         full.lean = false;
         let route = ocp.route.as_ref();
-        let (t, dt) = (4.0, ocp.dt);
+        let dt = ocp.dt;
         let per = lean.rows_per_node();
         let rows_of = |col: &Collision, k: usize, x: &State, next: bool, t: f64| {
             let mut rows = vec![SVector::<f64, NZ>::zeros(); per];
@@ -1008,7 +1077,7 @@ mod tests {
         let (lnr, lnd) = rows_of(&lean, 6, &x1, false, t + dt);
         let sample = lean.rows_per_sample();
         let plates = lean.plates.len();
-        let mut left_out = [0; 2];
+        let mut left_out = [0; 3];
         for slot in 0..per {
             if ld[slot].is_finite() {
                 // what is kept is the row as it was
@@ -1025,6 +1094,19 @@ mod tests {
                 q < ROWS_PER_PLATE * plates,
                 "only plate rows are left out here: slot {slot}"
             );
+            if q % ROWS_PER_PLATE == 1 {
+                // the cable's load end: the ball's row of the same sample, with room to spare
+                let ball = slot - 1;
+                if fd[ball].is_finite() && fr[slot] == fr[ball] && fd[slot] >= fd[ball] {
+                    left_out[1] += 1;
+                    continue;
+                }
+            }
+            let block = j * sample..j * sample + ROWS_PER_PLATE * plates;
+            if implied_by_kept(&lr, &ld, block, &fr[slot], fd[slot]) {
+                left_out[2] += 1;
+                continue;
+            }
             match q % ROWS_PER_PLATE {
                 0 => {
                     // a sample's ball row: (1 - s) node k's + s node k + 1's through the dynamics
@@ -1036,9 +1118,10 @@ mod tests {
                         dk.is_finite() && dn.is_finite(),
                         "both nodes keep the ball's row"
                     );
-                    // both nodes' rows are kept by the lean set too
-                    assert!(ld[q].is_finite() && lnd[q].is_finite());
-                    assert_eq!(lnr[q], gn);
+                    // both nodes' rows are kept by the lean set too, or implied by one it keeps
+                    let node = 0..ROWS_PER_PLATE * plates;
+                    assert!(implied_by_kept(&lr, &ld, node.clone(), &gk, dk));
+                    assert!(implied_by_kept(&lnr, &lnd, node, &gn, dn));
                     let gnx = gn.fixed_rows::<NX>(0).into_owned();
                     let mut want = (1.0 - s) * gk;
                     let ga = a.tr_mul(&gnx);
@@ -1064,18 +1147,42 @@ mod tests {
                     );
                     left_out[0] += 1;
                 }
-                1 => {
-                    // the cable's load end: the ball's row of the same sample, with room to spare
-                    let ball = slot - 1;
-                    assert!(fd[ball].is_finite());
-                    assert_eq!(fr[slot], fr[ball]);
-                    assert!(fd[slot] >= fd[ball]);
-                    left_out[1] += 1;
-                }
                 other => panic!("slot {slot} (body row {other}) left out"),
             }
         }
-        assert!(left_out[0] > 0 && left_out[1] > 0, "{left_out:?}");
+        left_out
+    }
+
+    #[test]
+    fn every_row_the_lean_rows_leave_out_is_implied_by_rows_they_keep() {
+        let w = World::from_str(
+            &crate::world::DEFAULT_WORLD
+                .replace("[mpc]\n", "[mpc]\nobstacle_method = \"constraints\"\n"),
+            "paper-fig2",
+        )
+        .unwrap();
+        let fig2 = lean_rows_implied(&w, 4.0);
+        assert!(fig2[0] > 0 && fig2[1] > 0, "{fig2:?}");
+        // a tunnel whose floor and ceiling are flush with the edges of the wall it pierces:
+        // each face is two plates', and one of each pair of rows is left out
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/worlds/low-tunnel-30cm.toml"
+        ))
+        .unwrap()
+        .replace(
+            "[mpc.bounds]",
+            "[mpc]\nobstacle_method = \"constraints\"\n[mpc.bounds]",
+        );
+        let w = World::from_str(&text, "low-tunnel-30cm").unwrap();
+        // inside the tunnel, at the wall
+        let r = crate::ocp::Ocp::from_world(&w).route.unwrap();
+        let t = (0..400)
+            .map(|i| i as f64 * 0.02)
+            .find(|&t| r.state_at(t)[0] >= 3.0)
+            .expect("the route reaches the wall");
+        let low = lean_rows_implied(&w, t);
+        assert!(low[2] > 0, "{low:?}");
     }
 
     #[test]

@@ -678,13 +678,16 @@ fn factorization_time() {
 #[test]
 #[ignore]
 fn row_passes_time() {
-    let text = std::fs::read_to_string("worlds/two-tunnels.toml").expect("run from the crate");
+    let wf = std::env::var("QP_TIME_WORLD").unwrap_or("worlds/two-tunnels.toml".into());
+    let text = std::fs::read_to_string(&wf).expect("run from the crate");
     let mut w = crate::world::World::from_str(&text, "two-tunnels.toml").expect("a world");
     w.spec.mpc.obstacle_method = crate::world::ObstacleMethod::Constraints;
     let mut mpc = crate::solver::Mpc::of_world(&w);
-    let x0 = w.spec.initial.state();
-    for s in 0..10 {
-        let _ = mpc.step(s as f64 * w.spec.mpc.dt, &x0);
+    let mut x = w.spec.initial.state();
+    let steps: usize = std::env::var("QP_TIME_STEPS").map_or(10, |s| s.parse().unwrap());
+    for s in 0..steps {
+        let u = mpc.step(s as f64 * w.spec.mpc.dt, &x).0;
+        x = crate::model::rk4(&w.params(), &x, &u, w.spec.mpc.dt).expect("a state");
     }
     let qp = mpc.last_qp().clone();
     // the same QP with every row off: what the rows cost is the difference

@@ -421,10 +421,14 @@ impl Work {
                 }
             }
         }
-        self.rows.newton_terms(sigma_mu, corrector);
         for k in 0..=n {
-            self.rows
-                .combine(k, &self.rows.gamma, &mut self.q_x[k], self.q_u.get_mut(k));
+            self.rows.newton_terms(
+                k,
+                sigma_mu,
+                corrector,
+                &mut self.q_x[k],
+                self.q_u.get_mut(k),
+            );
         }
         // backward vector pass; c~ = -r_dyn
         self.pv[n] = self.q_x[n];
@@ -488,14 +492,8 @@ impl Work {
             }
         }
         // the rows' slack and multiplier steps from G dw (of the step alone)
-        let mut gdw = std::mem::take(&mut self.rows.tmp);
         for k in 0..=n {
-            self.rows
-                .values(k, &self.stp_x[k], self.stp_u.get(k), &mut gdw);
+            self.rows.steps(k, &self.stp_x[k], self.stp_u.get(k));
         }
-        for (c, &v) in gdw.iter().enumerate() {
-            self.rows.steps(c, v);
-        }
-        self.rows.tmp = gdw;
     }
 }

@@ -65,17 +65,20 @@ pub(super) struct Rows {
     pub(super) inv_be: Vec<f64>,
     pub(super) curv: Vec<f64>,
     /// One Newton solve's terms ([`Rows::newton_terms`]): the complementarity targets
-    /// `rc_s`, `rc_sig`, `a`, `f` and the gradient term `gamma`.
+    /// `rc_s`, `rc_sig`, `a` and `f`.
     pub(super) rc_s: Vec<f64>,
     pub(super) rc_sig: Vec<f64>,
     pub(super) a: Vec<f64>,
     pub(super) f: Vec<f64>,
-    pub(super) gamma: Vec<f64>,
     /// One stage's rows scaled by their curvature (`S g`) and as they are, padded.
     pub(super) sg: Vec<[f64; NZP]>,
     pub(super) g: Vec<[f64; NZP]>,
-    /// Scratch of one pass: a value per row (`G w`).
-    pub(super) tmp: Vec<f64>,
+    /// `G dw` of the last Newton solve (the corrector's is the step taken).
+    pub(super) gdw: Vec<f64>,
+    /// `G w` at the iterate, kept by [`Rows::advance`] from the step's `G dw` once
+    /// `gw_valid` (a full product per iteration otherwise: a third of the rows' residual work).
+    pub(super) gw: Vec<f64>,
+    pub(super) gw_valid: bool,
 }
 
 impl Rows {
@@ -110,8 +113,9 @@ impl Rows {
             rc_sig: v(),
             a: v(),
             f: v(),
-            gamma: v(),
-            tmp: v(),
+            gdw: v(),
+            gw: v(),
+            gw_valid: false,
             sg: vec![[0.0; NZP]; ng],
             g: vec![[0.0; NZP]; ng],
         }
@@ -195,12 +199,13 @@ impl Rows {
             &mut self.rc_sig,
             &mut self.a,
             &mut self.f,
-            &mut self.gamma,
-            &mut self.tmp,
+            &mut self.gdw,
+            &mut self.gw,
         ] {
             v.clear();
             v.resize(m, 0.0);
         }
+        self.gw_valid = false;
     }
 
     /// `out[c] = g_c' [x; u]` for node `k`'s rows (`u`: none at node N).
@@ -212,14 +217,7 @@ impl Rows {
             w[NX..NZ].copy_from_slice(u.as_slice());
         }
         for c in self.of_node(k) {
-            let g = &self.gc[c];
-            let mut v = [0.0; 4];
-            for (gb, wb) in g.chunks_exact(4).zip(w.chunks_exact(4)) {
-                for i in 0..4 {
-                    v[i] = fma(gb[i], wb[i], v[i]);
-                }
-            }
-            out[c] = (v[0] + v[1]) + (v[2] + v[3]);
+            out[c] = dot_padded(&self.gc[c], &w);
         }
     }
 
@@ -259,11 +257,21 @@ impl Rows {
         }
     }
 
-    /// The Newton right-hand side's terms for the complementarity target `sigma_mu` (less
-    /// the predictor's `ds dl`, `dsig dnu` when `corrector`), module docs of `riccati`:
-    /// `a = (rc_s + l r_p)/s`, `f = rc_sig/sig - r_sig`, `gamma = (a e - b f)/(b + e)`.
-    pub(super) fn newton_terms(&mut self, sigma_mu: f64, corrector: bool) {
-        for c in 0..self.len() {
+    /// The Newton right-hand side's terms of node `k`'s rows for the complementarity target
+    /// `sigma_mu` (less the predictor's `ds dl`, `dsig dnu` when `corrector`), module docs of
+    /// `riccati`: `a = (rc_s + l r_p)/s`, `f = rc_sig/sig - r_sig`, `gamma = (a e - b f)/(b +
+    /// e)`, and their gradient term `G' gamma` added to `[x; u]` in the same pass.
+    #[inline(always)]
+    pub(super) fn newton_terms(
+        &mut self,
+        k: usize,
+        sigma_mu: f64,
+        corrector: bool,
+        x: &mut Vx,
+        u: Option<&mut Vu>,
+    ) {
+        let mut acc = [0.0; NZP];
+        for c in self.of_node(k) {
             let mut rc_s = sigma_mu - self.s[c] * self.l[c];
             let mut rc_sig = sigma_mu - self.sig[c] * self.nu[c];
             if corrector {
@@ -276,19 +284,55 @@ impl Rows {
             self.rc_sig[c] = rc_sig;
             self.a[c] = a;
             self.f[c] = f;
-            self.gamma[c] = (a * self.e[c] - self.b[c] * f) * self.inv_be[c];
+            let gamma = (a * self.e[c] - self.b[c] * f) * self.inv_be[c];
+            for (y, &v) in acc.iter_mut().zip(&self.gc[c]) {
+                *y = fma(v, gamma, *y);
+            }
+        }
+        for (y, v) in x.iter_mut().zip(&acc[..NX]) {
+            *y += v;
+        }
+        if let Some(u) = u {
+            for (y, v) in u.iter_mut().zip(&acc[NX..NZ]) {
+                *y += v;
+            }
         }
     }
 
-    /// Row `c`'s slack and multiplier steps from `G dw` (of the Newton step).
+    /// Node `k`'s rows' slack and multiplier steps from `G dw` of the Newton step `dw = [x;
+    /// u]` (kept in `gdw`), in one pass.
     #[inline(always)]
-    pub(super) fn steps(&mut self, c: usize, gdw: f64) {
-        let dsig = (self.a[c] + self.b[c] * gdw + self.f[c]) * self.inv_be[c];
-        let ds = -self.rp[c] - gdw + dsig;
-        self.dsig[c] = dsig;
-        self.ds[c] = ds;
-        self.dl[c] = (self.rc_s[c] - self.l[c] * ds) * self.inv_s[c];
-        self.dnu[c] = (self.rc_sig[c] - self.nu[c] * dsig) * self.inv_sig[c];
+    pub(super) fn steps(&mut self, k: usize, x: &Vx, u: Option<&Vu>) {
+        let mut w = [0.0; NZP];
+        w[..NX].copy_from_slice(x.as_slice());
+        if let Some(u) = u {
+            w[NX..NZ].copy_from_slice(u.as_slice());
+        }
+        for c in self.of_node(k) {
+            let gdw = dot_padded(&self.gc[c], &w);
+            self.gdw[c] = gdw;
+            let dsig = (self.a[c] + self.b[c] * gdw + self.f[c]) * self.inv_be[c];
+            let ds = -self.rp[c] - gdw + dsig;
+            self.dsig[c] = dsig;
+            self.ds[c] = ds;
+            self.dl[c] = (self.rc_s[c] - self.l[c] * ds) * self.inv_s[c];
+            self.dnu[c] = (self.rc_sig[c] - self.nu[c] * dsig) * self.inv_sig[c];
+        }
+    }
+
+    /// The rows' part of a step `a` (primal), `ad` (dual): slacks, multipliers and `G w`.
+    pub(super) fn advance(&mut self, a: f64, ad: f64) {
+        for c in 0..self.len() {
+            self.s[c] += a * self.ds[c];
+            self.l[c] += ad * self.dl[c];
+            self.sig[c] += a * self.dsig[c];
+            self.nu[c] += ad * self.dnu[c];
+        }
+        if self.gw_valid {
+            for (g, d) in self.gw.iter_mut().zip(&self.gdw) {
+                *g = fma(a, *d, *g);
+            }
+        }
     }
 
     /// Writes the iterate back to the slots.
@@ -305,18 +349,30 @@ impl Rows {
     }
 }
 
-/// `h += sum_i sg_i g_i'` on the 4 x 4 block of columns `CB..CB + 4` and rows `RB..RB + 4`
-/// (within `dim`, the lower triangle only): summed over the rows in four vector registers, one
-/// per column (the offsets fixed at compile time, so that each column is one fused
-/// multiply-add of a broadcast and a loaded row block per row).
+/// `g' w` of two padded vectors, in four partial sums.
 #[inline(always)]
-fn block<const CB: usize, const RB: usize>(
+fn dot_padded(g: &[f64; NZP], w: &[f64; NZP]) -> f64 {
+    let mut v = [0.0; 4];
+    for (gb, wb) in g.chunks_exact(4).zip(w.chunks_exact(4)) {
+        for i in 0..4 {
+            v[i] = fma(gb[i], wb[i], v[i]);
+        }
+    }
+    (v[0] + v[1]) + (v[2] + v[3])
+}
+
+/// `h += sum_i sg_i g_i'` on the 4 x 4 block of columns `CB..CB + 4` and rows `RB..RB + 4`
+/// (within `D`, the lower triangle only): summed over the rows in four vector registers, one
+/// per column (the offsets and the dimension fixed at compile time, so that each column is one
+/// fused multiply-add of a broadcast and a loaded row block per row, and the block's write-back
+/// has no tests left).
+#[inline(always)]
+fn block<const CB: usize, const RB: usize, const D: usize>(
     h: &mut [[f64; NZ]],
     sg: &[[f64; NZP]],
     g: &[[f64; NZP]],
-    dim: usize,
 ) {
-    if CB >= dim || RB >= dim {
+    if CB >= D || RB >= D {
         return;
     }
     // two rows at a time into two sets of registers: the sums' latency halved
@@ -350,28 +406,45 @@ fn block<const CB: usize, const RB: usize>(
     }
     for (a, col) in acc.iter().enumerate() {
         let c = CB + a;
-        if c >= dim {
+        if c >= D {
             break;
         }
-        for (b, v) in col.iter().enumerate() {
-            let r = RB + b;
-            if r >= c && r < dim {
-                h[c][r] += v;
+        if RB >= CB + 4 && RB + 4 <= D {
+            // below the diagonal and inside: the whole column block
+            let hc = &mut h[c][RB..RB + 4];
+            for (y, v) in hc.iter_mut().zip(col) {
+                *y += v;
+            }
+        } else {
+            for (b, v) in col.iter().enumerate() {
+                let r = RB + b;
+                if r >= c && r < D {
+                    h[c][r] += v;
+                }
             }
         }
     }
 }
 
 /// `h += sum_i sg_i g_i'` on the lower triangle (column `c`, rows from `c` on) of the leading
-/// `dim x dim` block of the column-major `h` (`dim <= NZP`); the entries above the diagonal are
-/// left to the caller's mirror. `sg` and `g` are zero beyond `dim`.
+/// `dim x dim` block of the column-major `h` (`dim` is `NZ` or `NX`); the entries above the
+/// diagonal are left to the caller's mirror. `sg` and `g` are zero beyond `dim`.
 pub(super) fn syrk_lower(h: &mut [[f64; NZ]], sg: &[[f64; NZP]], g: &[[f64; NZP]], dim: usize) {
     if sg.is_empty() {
         return;
     }
+    match dim {
+        NZ => syrk_lower_of::<NZ>(h, sg, g),
+        NX => syrk_lower_of::<NX>(h, sg, g),
+        _ => unreachable!("a stage's or the last node's rows"),
+    }
+}
+
+/// [`syrk_lower`] at a dimension `D` fixed at compile time.
+fn syrk_lower_of<const D: usize>(h: &mut [[f64; NZ]], sg: &[[f64; NZP]], g: &[[f64; NZP]]) {
     macro_rules! column_blocks {
         ($cb:literal: $($rb:literal)*) => {
-            $(block::<$cb, $rb>(h, sg, g, dim);)*
+            $(block::<$cb, $rb, D>(h, sg, g);)*
         };
     }
     column_blocks!(0: 0 4 8 12 16 20 24);
@@ -421,6 +494,48 @@ mod tests {
                     assert!((h[c][r] - want).abs() < 1e-12, "dim {dim} m {m} ({r}, {c})");
                 }
             }
+        }
+    }
+
+    /// The blocked product's time per stage for 8-32 dense rows (a timing loop run by hand:
+    /// `cargo test --release --lib syrk_time -- --ignored --nocapture`; it asserts nothing).
+    #[test]
+    #[ignore]
+    fn syrk_time() {
+        for m in [8usize, 16, 24, 32] {
+            let g: Vec<[f64; NZP]> = (0..m)
+                .map(|i| {
+                    std::array::from_fn(|j| {
+                        if j < NZ {
+                            ((i * 31 + j * 7) % 13) as f64 / 13.0 - 0.4
+                        } else {
+                            0.0
+                        }
+                    })
+                })
+                .collect();
+            let sg = g.clone();
+            let mut h = vec![[0.0; NZ]; NZ];
+            let reps = 200_000 / m;
+            let mut best = f64::INFINITY;
+            for _ in 0..5 {
+                let t = std::time::Instant::now();
+                for _ in 0..reps {
+                    syrk_lower(
+                        std::hint::black_box(&mut h),
+                        std::hint::black_box(&sg),
+                        &g,
+                        NZ,
+                    );
+                }
+                best = best.min(t.elapsed().as_secs_f64() / reps as f64);
+            }
+            let fma = (m * NZ * (NZ + 1) / 2) as f64;
+            println!(
+                "{m} rows: {:.3} us per stage, {:.2} G fused multiply-adds/s",
+                best * 1e6,
+                fma / best / 1e9
+            );
         }
     }
 }

@@ -126,9 +126,12 @@ impl Work {
     /// The rows' part of the residuals: `G' l` into the stationarity residuals, `r_p` and
     /// `r_sig`; returns the largest `|r_p|`.
     pub(super) fn row_residuals(&mut self, qp: &OcpQp) -> f64 {
-        let mut gw = std::mem::take(&mut self.rows.tmp);
+        let mut gw = std::mem::take(&mut self.rows.gw);
+        let full = !self.rows.gw_valid;
         for k in 0..=self.n {
-            self.rows.values(k, &self.dx[k], self.du.get(k), &mut gw);
+            if full {
+                self.rows.values(k, &self.dx[k], self.du.get(k), &mut gw);
+            }
             self.rows
                 .combine(k, &self.rows.l, &mut self.rs_x[k], self.rs_u.get_mut(k));
         }
@@ -139,7 +142,8 @@ impl Work {
             rw.rsig[c] = qp.soft_l1 - rw.l[c] - rw.nu[c];
             re = re.max(rw.rp[c].abs());
         }
-        rw.tmp = gw;
+        rw.gw = gw;
+        rw.gw_valid = true;
         re
     }
 
@@ -205,13 +209,7 @@ impl Work {
 
     pub(super) fn take_step(&mut self, qp: &OcpQp, a: f64, ad: f64) {
         let n = self.n;
-        let rw = &mut self.rows;
-        for c in 0..rw.len() {
-            rw.s[c] += a * rw.ds[c];
-            rw.l[c] += ad * rw.dl[c];
-            rw.sig[c] += a * rw.dsig[c];
-            rw.nu[c] += ad * rw.dnu[c];
-        }
+        self.rows.advance(a, ad);
         for k in 0..=n {
             self.dx[k] += self.stp_x[k] * a;
             self.lam[k] += self.stp_lam[k] * ad;

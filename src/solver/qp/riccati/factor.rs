@@ -11,8 +11,13 @@ use crate::model::{NU, NX};
 use crate::ocp::NZ;
 use nalgebra::SMatrix;
 
-/// A row whose barrier curvature `S` is below this adds nothing to the Newton matrix.
-const ROW_CURVATURE_FLOOR: f64 = 1e-10;
+/// A row whose curvature `S |g|^2` is below this fraction of the largest diagonal entry of
+/// its stage's Hessian (or 1, if larger) adds nothing to the Newton matrix: its residuals stay
+/// exact, only the Newton direction moves, by that fraction. Late in a solve most rows are far
+/// from active: at 1e-6 (1e-4 for the default weights, whose largest is 100) a fifth to a half
+/// of low-tunnel-30cm's rows drop out of its last iterations' curvature, and every shipped world
+/// takes the same QP iterations in every step as with the old absolute floor of 1e-10 on `S`.
+const ROW_CURVATURE_FLOOR: f64 = 1e-6;
 
 /// In-place Cholesky of a small SPD matrix (lower factor); `false` if not positive definite.
 pub(super) fn cholesky<const D: usize>(a: &mut SMatrix<f64, D, D>) -> bool {
@@ -330,11 +335,13 @@ impl Work {
     fn add_row_curvature(&mut self, k: usize, dim: usize, h: &mut [[f64; NZ]]) {
         let mut m = 0;
         let rw = &mut self.rows;
+        let scale = (0..dim).map(|i| h[i][i]).fold(1.0, f64::max);
+        let floor = ROW_CURVATURE_FLOOR * scale;
         for c in rw.start[k]..rw.start[k + 1] {
             let sv = rw.curv[c];
             // a row far from active adds nothing the iteration can see (its residuals stay
             // exact: only the Newton direction is approximate)
-            if !(sv > ROW_CURVATURE_FLOOR) {
+            if !(sv * rw.norm2[c] > floor) {
                 continue;
             }
             let g = &rw.gc[c];

@@ -39,6 +39,8 @@ pub(super) struct Rows {
     pub(super) gc: Vec<[f64; NZP]>,
     /// Their nonzeros where they are few (`len = 0`: dense).
     pub(super) nz: Vec<Nonzeros>,
+    /// Their squared norms `|g|^2`.
+    pub(super) norm2: Vec<f64>,
     /// Node `k`'s rows are `start[k]..start[k + 1]`.
     pub(super) start: Vec<usize>,
     /// Number of nodes, `N + 1`.
@@ -91,6 +93,7 @@ impl Rows {
             slot: Vec::with_capacity(m),
             gc: Vec::with_capacity(m),
             nz: Vec::with_capacity(m),
+            norm2: Vec::with_capacity(m),
             start: Vec::with_capacity(n + 2),
             nodes: n + 1,
             s: v(),
@@ -143,6 +146,7 @@ impl Rows {
         self.slot.clear();
         self.gc.clear();
         self.nz.clear();
+        self.norm2.clear();
         self.start.clear();
         for v in [&mut self.s, &mut self.l, &mut self.sig, &mut self.nu] {
             v.clear();
@@ -167,6 +171,7 @@ impl Rows {
                                 nz.len += 1;
                             }
                         }
+                        self.norm2.push(g.iter().map(|v| v * v).sum());
                         self.gc.push(g);
                         self.nz.push(nz);
                         self.slot.push(i);

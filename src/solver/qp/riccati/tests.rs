@@ -787,3 +787,45 @@ fn the_warm_start_closes_the_shooting_gaps_and_measures_the_rows_there() {
         assert!((sol.du[k] - want.du[k]).amax() < 1e-5, "du[{k}]");
     }
 }
+
+/// A row far from active (its curvature `S |g|^2` below 1e-6 of its stage Hessian's largest
+/// diagonal entry) is left out of the Newton matrix, the others are in it exactly: the stage
+/// Hessians against sums of `S g g'` over the rows, and the full sum within the floor.
+#[test]
+fn rows_far_from_active_leave_the_curvature_and_the_others_stay_exact() {
+    let n = 9;
+    let qp = qp_with_sparse_columns(n, 5, 4);
+    let mut w = Work::new(n, qp.ng);
+    w.cold_start(&qp, &RiccatiSettings::default(), true);
+    // every other row far from active: a long slack and a tiny multiplier, S about 1e-9
+    for c in (0..w.rows.len()).step_by(2) {
+        w.rows.s[c] = 1e3;
+        w.rows.l[c] = 1e-6;
+    }
+    w.rows.barrier();
+    let mut left_out = 0;
+    for k in 0..n {
+        let scale = (0..NZ).map(|i| qp.h[k][(i, i)]).fold(1.0, f64::max);
+        let (mut kept, mut all) = (qp.h[k], qp.h[k]);
+        for c in w.rows.of_node(k) {
+            let (b, e) = (w.rows.l[c] / w.rows.s[c], w.rows.nu[c] / w.rows.sig[c]);
+            let s = b * e / (b + e);
+            let g = nalgebra::SVector::<f64, NZ>::from_column_slice(&w.rows.gc[c][..NZ]);
+            let sgg = s * g * g.transpose();
+            all += sgg;
+            if s * g.norm_squared() > 1e-6 * scale {
+                kept += sgg;
+            } else {
+                left_out += 1;
+            }
+        }
+        let mut h = [[0.0; NZ]; NZ];
+        w.stage_hessian(&qp, k, &mut h);
+        let h = nalgebra::SMatrix::<f64, NZ, NZ>::from_data(nalgebra::ArrayStorage(h));
+        let tol = 1e-12 * (1.0 + kept.amax());
+        assert!((h - kept).amax() < tol, "stage {k}");
+        let rows = w.rows.of_node(k).len() as f64;
+        assert!((h - all).amax() <= rows * 1e-6 * scale + tol, "stage {k}");
+    }
+    assert!(left_out > 0, "some rows far from active");
+}

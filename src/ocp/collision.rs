@@ -987,35 +987,32 @@ mod tests {
 
     /// paper-fig2 under constraints: its route and rows, and two consecutive nodes on the route
     /// inside the tunnel, a little off it, with made-up dynamics (the implication holds for any).
-    fn tunnel_nodes() -> (
-        crate::ocp::Ocp,
-        State,
-        State,
-        SMatrix<f64, NX, NX>,
-        SMatrix<f64, NX, NU>,
-        SVector<f64, NX>,
-    ) {
-        let w = World::from_str(
+    fn tunnel_nodes() -> Nodes {
+        nodes_at(&fig2_constrained(), 4.0)
+    }
+
+    /// The default world (paper-fig2) under constraints.
+    fn fig2_constrained() -> World {
+        World::from_str(
             &crate::world::DEFAULT_WORLD
                 .replace("[mpc]\n", "[mpc]\nobstacle_method = \"constraints\"\n"),
             "paper-fig2",
         )
-        .unwrap();
-        nodes_at(&w, 4.0)
+        .unwrap()
     }
 
-    /// Two consecutive nodes of `w`'s route from `t`, a little off it, with made-up dynamics.
-    fn nodes_at(
-        w: &World,
-        t: f64,
-    ) -> (
+    /// An OCP, two consecutive states and the dynamics `A`, `B`, `c` between them.
+    type Nodes = (
         crate::ocp::Ocp,
         State,
         State,
         SMatrix<f64, NX, NX>,
         SMatrix<f64, NX, NU>,
         SVector<f64, NX>,
-    ) {
+    );
+
+    /// Two consecutive nodes of `w`'s route from `t`, a little off it, with made-up dynamics.
+    fn nodes_at(w: &World, t: f64) -> Nodes {
         let ocp = crate::ocp::Ocp::from_world(w);
         let r = ocp.route.as_ref().expect("the world has a route");
         let dt = ocp.dt;
@@ -1155,13 +1152,7 @@ mod tests {
 
     #[test]
     fn every_row_the_lean_rows_leave_out_is_implied_by_rows_they_keep() {
-        let w = World::from_str(
-            &crate::world::DEFAULT_WORLD
-                .replace("[mpc]\n", "[mpc]\nobstacle_method = \"constraints\"\n"),
-            "paper-fig2",
-        )
-        .unwrap();
-        let fig2 = lean_rows_implied(&w, 4.0);
+        let fig2 = lean_rows_implied(&fig2_constrained(), 4.0);
         assert!(fig2[0] > 0 && fig2[1] > 0, "{fig2:?}");
         // a tunnel whose floor and ceiling are flush with the edges of the wall it pierces:
         // each face is two plates', and one of each pair of rows is left out

@@ -8,9 +8,9 @@
 //! next solve's warm start reads (shifted with the plan).
 //!
 //! The rows' curvature of a stage, `sum_i S_i g_i g_i'`, is one blocked product over its dense
-//! rows ([`syrk_lower`]): the 4 x 4 blocks of its lower triangle, each summed over the rows in
-//! registers, where a rank-1 update per row would load and store the triangle once per row. The
-//! rows with few nonzeros ([`Nonzeros`]) add theirs entry by entry.
+//! rows ([`syrk_lower`]): the 8 x 4 and 4 x 4 blocks of its lower triangle, each summed over
+//! the rows in registers, where a rank-1 update per row would load and store the triangle once
+//! per row. The rows with few nonzeros ([`Nonzeros`]) add theirs entry by entry.
 
 use super::super::kernels::fma;
 use super::{Vu, Vx};
@@ -445,20 +445,69 @@ pub(super) fn syrk_lower(h: &mut [[f64; NZ]], sg: &[[f64; NZP]], g: &[[f64; NZP]
     }
 }
 
-/// [`syrk_lower`] at a dimension `D` fixed at compile time.
+/// [`block`] over 8 rows `RB..RB + 8` (`RB + 8 <= NZP`): eight independent sums per row, so
+/// that one row at a time hides the fused multiply-add's latency, and two row loads per four
+/// broadcasts instead of one.
+#[inline(always)]
+fn block8<const CB: usize, const RB: usize, const D: usize>(
+    h: &mut [[f64; NZ]],
+    sg: &[[f64; NZP]],
+    g: &[[f64; NZP]],
+) {
+    if CB >= D || RB >= D {
+        return;
+    }
+    let mut acc = [[0.0; 8]; 4];
+    for (w, x) in sg.iter().zip(g) {
+        let xr: [f64; 8] = std::array::from_fn(|b| x[RB + b]);
+        for (a, col) in acc.iter_mut().enumerate() {
+            let wc = w[CB + a];
+            for (v, &xv) in col.iter_mut().zip(&xr) {
+                *v = fma(wc, xv, *v);
+            }
+        }
+    }
+    for (a, col) in acc.iter().enumerate() {
+        let c = CB + a;
+        if c >= D {
+            break;
+        }
+        if RB >= CB + 4 && RB + 8 <= D {
+            let hc = &mut h[c][RB..RB + 8];
+            for (y, v) in hc.iter_mut().zip(col) {
+                *y += v;
+            }
+        } else {
+            for (b, v) in col.iter().enumerate() {
+                let r = RB + b;
+                if r >= c && r < D {
+                    h[c][r] += v;
+                }
+            }
+        }
+    }
+}
+
+/// [`syrk_lower`] at a dimension `D` fixed at compile time: the lower triangle by column
+/// blocks of 4, each by row blocks of 8 from its diagonal, and of 4 where 8 would pass `NZP`.
 fn syrk_lower_of<const D: usize>(h: &mut [[f64; NZ]], sg: &[[f64; NZP]], g: &[[f64; NZP]]) {
-    macro_rules! column_blocks {
-        ($cb:literal: $($rb:literal)*) => {
-            $(block::<$cb, $rb, D>(h, sg, g);)*
+    macro_rules! blocks {
+        ($($cb:literal: $($rb:literal)* ; $($rb4:literal)*),* $(,)?) => {
+            $(
+                $(block8::<$cb, $rb, D>(h, sg, g);)*
+                $(block::<$cb, $rb4, D>(h, sg, g);)*
+            )*
         };
     }
-    column_blocks!(0: 0 4 8 12 16 20 24);
-    column_blocks!(4: 4 8 12 16 20 24);
-    column_blocks!(8: 8 12 16 20 24);
-    column_blocks!(12: 12 16 20 24);
-    column_blocks!(16: 16 20 24);
-    column_blocks!(20: 20 24);
-    column_blocks!(24: 24);
+    blocks!(
+        0: 0 8 16; 24,
+        4: 4 12 20;,
+        8: 8 16; 24,
+        12: 12 20;,
+        16: 16; 24,
+        20: 20;,
+        24: ; 24,
+    );
 }
 
 // the blocks of `syrk_lower` cover NZP

@@ -134,6 +134,9 @@ impl Pose3 {
 /// Rows per plate and sample: the ball, the cable's two ends, the box.
 const ROWS_PER_PLATE: usize = 4;
 
+/// The classes of [`Collision::dominating_key`]: three points times six axis normals.
+const DOMINATING_KEYS: usize = 3 * 6;
+
 /// `|n' R e_i|` below which the box's body axis `i` lies in a face of normal `n` (a kink of
 /// the box's extent along `n`; about 3 degrees).
 const ALIGNED: f64 = 0.05;
@@ -668,7 +671,7 @@ impl Collision {
             let ps = Pose3::of(&xs, &self.offset);
             // the corridor rows this sample keeps, by the point they hold and the face's
             // normal ([`Self::dominating_key`]): the slot and bound of each
-            let mut kept: [Option<(usize, f64)>; 18] = [None; 18];
+            let mut kept = [None::<(usize, f64)>; DOMINATING_KEYS];
             let lean_faces = self.lean && route.is_some();
             let plate_slots = ROWS_PER_PLATE * self.plates.len();
             let mut put = |slot: usize, lin: Lin| {

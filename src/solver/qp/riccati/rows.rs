@@ -366,13 +366,14 @@ fn dot_padded(g: &[f64; NZP], w: &[f64; NZP]) -> f64 {
     (v[0] + v[1]) + (v[2] + v[3])
 }
 
-/// `h += sum_i sg_i g_i'` on the 4 x 4 block of columns `CB..CB + 4` and rows `RB..RB + 4`
-/// (within `D`, the lower triangle only): summed over the rows in four vector registers, one
-/// per column (the offsets and the dimension fixed at compile time, so that each column is one
-/// fused multiply-add of a broadcast and a loaded row block per row, and the block's write-back
-/// has no tests left).
+/// `h += sum_i sg_i g_i'` on the block of columns `CB..CB + 4` and rows `RB..RB + R` (`R` 8,
+/// or 4 where 8 would pass `NZP`; within `D`, the lower triangle only), summed over the rows
+/// in registers: per row, `R / 4` loaded row vectors, four broadcasts and `R` fused
+/// multiply-adds into independent sums (eight hide the multiply-add's latency one row at a
+/// time). The offsets and the dimension are fixed at compile time, so the write-back has no
+/// run-time tests.
 #[inline(always)]
-fn block<const CB: usize, const RB: usize, const D: usize>(
+fn block<const CB: usize, const RB: usize, const R: usize, const D: usize>(
     h: &mut [[f64; NZ]],
     sg: &[[f64; NZP]],
     g: &[[f64; NZP]],
@@ -380,23 +381,9 @@ fn block<const CB: usize, const RB: usize, const D: usize>(
     if CB >= D || RB >= D {
         return;
     }
-    // two rows at a time into two sets of registers: the sums' latency halved
-    let (mut acc, mut acc1) = ([[0.0; 4]; 4], [[0.0; 4]; 4]);
-    let mut pairs = sg.chunks_exact(2).zip(g.chunks_exact(2));
-    for (w, x) in pairs.by_ref() {
-        for (acc, w, x) in [(&mut acc, &w[0], &x[0]), (&mut acc1, &w[1], &x[1])] {
-            let xr = [x[RB], x[RB + 1], x[RB + 2], x[RB + 3]];
-            for (a, col) in acc.iter_mut().enumerate() {
-                let wc = w[CB + a];
-                for (v, &xv) in col.iter_mut().zip(&xr) {
-                    *v = fma(wc, xv, *v);
-                }
-            }
-        }
-    }
-    if sg.len() % 2 == 1 {
-        let (w, x) = (&sg[sg.len() - 1], &g[g.len() - 1]);
-        let xr = [x[RB], x[RB + 1], x[RB + 2], x[RB + 3]];
+    let mut acc = [[0.0; R]; 4];
+    for (w, x) in sg.iter().zip(g) {
+        let xr: [f64; R] = std::array::from_fn(|b| x[RB + b]);
         for (a, col) in acc.iter_mut().enumerate() {
             let wc = w[CB + a];
             for (v, &xv) in col.iter_mut().zip(&xr) {
@@ -404,19 +391,14 @@ fn block<const CB: usize, const RB: usize, const D: usize>(
             }
         }
     }
-    for (col, col1) in acc.iter_mut().zip(&acc1) {
-        for (v, v1) in col.iter_mut().zip(col1) {
-            *v += v1;
-        }
-    }
     for (a, col) in acc.iter().enumerate() {
         let c = CB + a;
         if c >= D {
             break;
         }
-        if RB >= CB + 4 && RB + 4 <= D {
+        if RB >= CB + 4 && RB + R <= D {
             // below the diagonal and inside: the whole column block
-            let hc = &mut h[c][RB..RB + 4];
+            let hc = &mut h[c][RB..RB + R];
             for (y, v) in hc.iter_mut().zip(col) {
                 *y += v;
             }
@@ -445,57 +427,14 @@ pub(super) fn syrk_lower(h: &mut [[f64; NZ]], sg: &[[f64; NZP]], g: &[[f64; NZP]
     }
 }
 
-/// [`block`] over 8 rows `RB..RB + 8` (`RB + 8 <= NZP`): eight independent sums per row, so
-/// that one row at a time hides the fused multiply-add's latency, and two row loads per four
-/// broadcasts instead of one.
-#[inline(always)]
-fn block8<const CB: usize, const RB: usize, const D: usize>(
-    h: &mut [[f64; NZ]],
-    sg: &[[f64; NZP]],
-    g: &[[f64; NZP]],
-) {
-    if CB >= D || RB >= D {
-        return;
-    }
-    let mut acc = [[0.0; 8]; 4];
-    for (w, x) in sg.iter().zip(g) {
-        let xr: [f64; 8] = std::array::from_fn(|b| x[RB + b]);
-        for (a, col) in acc.iter_mut().enumerate() {
-            let wc = w[CB + a];
-            for (v, &xv) in col.iter_mut().zip(&xr) {
-                *v = fma(wc, xv, *v);
-            }
-        }
-    }
-    for (a, col) in acc.iter().enumerate() {
-        let c = CB + a;
-        if c >= D {
-            break;
-        }
-        if RB >= CB + 4 && RB + 8 <= D {
-            let hc = &mut h[c][RB..RB + 8];
-            for (y, v) in hc.iter_mut().zip(col) {
-                *y += v;
-            }
-        } else {
-            for (b, v) in col.iter().enumerate() {
-                let r = RB + b;
-                if r >= c && r < D {
-                    h[c][r] += v;
-                }
-            }
-        }
-    }
-}
-
 /// [`syrk_lower`] at a dimension `D` fixed at compile time: the lower triangle by column
 /// blocks of 4, each by row blocks of 8 from its diagonal, and of 4 where 8 would pass `NZP`.
 fn syrk_lower_of<const D: usize>(h: &mut [[f64; NZ]], sg: &[[f64; NZP]], g: &[[f64; NZP]]) {
     macro_rules! blocks {
         ($($cb:literal: $($rb:literal)* ; $($rb4:literal)*),* $(,)?) => {
             $(
-                $(block8::<$cb, $rb, D>(h, sg, g);)*
-                $(block::<$cb, $rb4, D>(h, sg, g);)*
+                $(block::<$cb, $rb, 8, D>(h, sg, g);)*
+                $(block::<$cb, $rb4, 4, D>(h, sg, g);)*
             )*
         };
     }

@@ -134,7 +134,11 @@ impl QpSolver for RiccatiQp {
         if !out.status.is_usable() && warm_started {
             // a warm start can sit in a bad corner (a row switched on far from its old value):
             // the same QP once more from a cold start
-            w.cold_start(qp, &st, true);
+            if st.restart_gap_free {
+                w.cold_restart(qp, &st);
+            } else {
+                w.cold_start(qp, &st, true);
+            }
             w.started_warm = false;
             cold_restart = true;
             let iterations = out.iterations;

@@ -6,10 +6,13 @@ pub struct RiccatiSettings {
     /// Iteration cap.
     pub max_iter: u32,
     /// Tolerance on the stationarity residual (scaled by `1 + |g|_inf`). The defaults
-    /// (1e-5 / 1e-7 / 1e-7) suit the RTI, whose QP is one Newton step of the NLP: against
-    /// 1e-7 / 1e-9 / 1e-9 they take 2.4 instead of 3.4 iterations per step, and move the applied
-    /// inputs by less than 1 % of the RTI's own distance from converged SQP (the cross-check in
-    /// `tests/backends.rs` asserts it).
+    /// (1e-4 / 1e-6 / 1e-6) suit the RTI, whose QP is one Newton step of the NLP. On the
+    /// paper's problem they take 2.3 iterations per step (1e-5 / 1e-7 / 1e-7: 2.4; 1e-7 /
+    /// 1e-9 / 1e-9: 3.4), and move the applied inputs by less than 1 % of the RTI's own
+    /// distance from converged SQP (the cross-check in `tests/backends.rs` asserts it). Under
+    /// constraints they took 18,076 QP iterations over the shipped worlds where 1e-5 / 1e-7 /
+    /// 1e-7 took 20,951 (-14 %; each of the three alone: -2 to -4 %), at most 4.2e-3 of a QP's
+    /// own input step from its exact solution (`tests/constraints.rs`; 5.6e-4 before).
     pub tol_stat: f64,
     /// Tolerance on the equality residual.
     pub tol_eq: f64,
@@ -42,6 +45,17 @@ pub struct RiccatiSettings {
     pub probe_iterations: u32,
     /// See `probe_iterations`.
     pub probe_decrease: f64,
+    /// The cold start after a warm start given up begins at the warm start's gap-free point
+    /// ([`super::workspace::Work::warm_primal`]) with the barrier of the rows' violation there
+    /// and the measurement's jump, not at `dw = 0`, where the route's pull of the plan's new
+    /// last node leaves a shooting gap (up to 0.7 m in the cable's length at
+    /// low-tunnel-30cm) that sets `mu0` near 100 (`mu0_gap`), 9 decades above the tolerance.
+    /// Measured with the tolerances above (`quadpulley run W --plant model --set
+    /// mpc.obstacle_method=constraints` over the shipped worlds): 18,076 -> 17,746 QP
+    /// iterations in all, the largest step of low-tunnel-30cm 20 -> 16 and of slalom 16 -> 13,
+    /// the largest of any world 20 -> 19; some worlds' largest rose (actuator-limits 14 -> 19,
+    /// fig4c 15 -> 18).
+    pub restart_gap_free: bool,
     /// Separate step lengths for the primal variables and slacks, and for the multipliers
     /// (as Ipopt's `alpha_pr`, `alpha_du`), in QPs with general rows: a soft row whose
     /// multiplier swings between its two barriers then no longer holds back the primal step
@@ -77,9 +91,9 @@ impl Default for RiccatiSettings {
     fn default() -> Self {
         Self {
             max_iter: 60,
-            tol_stat: 1e-5,
-            tol_eq: 1e-7,
-            tol_comp: 1e-7,
+            tol_stat: 1e-4,
+            tol_eq: 1e-6,
+            tol_comp: 1e-6,
             step_fraction: 0.995,
             warm_start: WARM_START_DEFAULT,
             warm_floor: 1e-2,
@@ -88,6 +102,7 @@ impl Default for RiccatiSettings {
             stall_step: 0.2,
             probe_iterations: 3,
             probe_decrease: 0.5,
+            restart_gap_free: true,
             split_steps: true,
             mu0_scale: 0.1,
             mu0_violation: 0.01,

@@ -740,6 +740,58 @@ fn time_passes(qp: &OcpQp) {
     );
 }
 
+/// The cold restart after a warm start given up begins at the gap-free point: the primal of
+/// `warm_primal`, each row centred at its distance there with the barrier of the largest
+/// violation there (not of the shooting gaps, which that point has closed), and it solves to
+/// the point a cold start from `dw = 0` reaches.
+#[test]
+fn the_cold_restart_starts_at_the_gap_free_point_with_the_barrier_of_its_rows() {
+    let n = 10;
+    let mut qp = random_constrained_qp(n, 4, 3, 100.0);
+    // a gap of 0.5 at the last stage (the route's pull): from dw = 0 it would set the barrier
+    qp.c[n - 1][2] += 0.5;
+    let st = RiccatiSettings::default();
+    let mut w = Work::new(n, qp.ng);
+    w.warm_primal(&qp);
+    let (dx, d0) = (w.dx.clone(), w.g_d0.clone());
+    w.cold_restart(&qp, &st);
+    assert_eq!(w.dx, dx);
+    assert!(w.du.iter().all(|u| *u == Vu::zeros()));
+    let on: Vec<usize> = (0..qp.gd.len()).filter(|&i| qp.gd[i].is_finite()).collect();
+    let v = on.iter().fold(0.0f64, |a, &i| a.max(-d0[i]));
+    let v = v.max(st.mu0_gap * qp.x0.amax()).max(st.mu0_violation);
+    let mu0 = st.mu0_scale * qp.soft_l1 * v;
+    // not the barrier of dw = 0, its rows' violation there and the gap
+    let gap = qp.c.iter().map(|c| c.amax()).fold(qp.x0.amax(), f64::max);
+    let v_zero = on.iter().fold(0.0f64, |a, &i| a.max(-qp.gd[i]));
+    let v_zero = v_zero.max(st.mu0_gap * gap).max(st.mu0_violation);
+    assert!(
+        (v - v_zero).abs() > 1e-3 * v_zero,
+        "{v} vs {v_zero} at dw = 0"
+    );
+    let mut slots = w.rows.slot.iter();
+    for &i in &on {
+        // s - sig is the row's distance at the gap-free point, each product the barrier
+        assert!((w.g_s[i] - w.g_sig[i] - d0[i]).abs() < 1e-9 * (1.0 + d0[i].abs()));
+        assert!((w.g_s[i] * w.g_l[i] - mu0).abs() < 1e-8 * mu0);
+        assert!((w.g_sig[i] * w.g_nu[i] - mu0).abs() < 1e-8 * mu0);
+        assert_eq!(slots.next(), Some(&i), "gathered");
+    }
+    // and the solve from there reaches the point a cold start from dw = 0 reaches
+    w.transpose_dynamics(&qp);
+    let out = w.iterate(&qp, &st, false);
+    assert_eq!(out.status, QpStatus::Solved);
+    w.scatter_rows();
+    let mut sol = QpSolution::new(n);
+    w.export(&qp, &mut sol);
+    let mut cold = RiccatiQp::new();
+    let mut want = QpSolution::new(n);
+    assert_eq!(cold.solve(&qp, &mut want).status, QpStatus::Solved);
+    for k in 0..n {
+        assert!((sol.du[k] - want.du[k]).amax() < 1e-3, "du[{k}]");
+    }
+}
+
 #[test]
 fn the_warm_start_closes_the_shooting_gaps_and_measures_the_rows_there() {
     let n = 10;

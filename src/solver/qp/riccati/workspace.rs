@@ -331,34 +331,64 @@ impl Work {
     /// `read_x0`: the barrier may depend on `x0` (not in the start that `prepare` makes,
     /// before the measurement).
     pub(super) fn cold_start(&mut self, qp: &OcpQp, st: &super::RiccatiSettings, read_x0: bool) {
+        for k in 0..=self.n {
+            self.dx[k] = nalgebra::zero();
+        }
+        self.cold_from(qp, st, read_x0, false);
+    }
+
+    /// The cold start after a warm start given up ([`super::RiccatiSettings::restart_gap_free`]):
+    /// from the gap-free point of [`Work::warm_primal`], with the barrier of the rows'
+    /// violation there and the measurement's jump, and everything else as [`Work::cold_start`].
+    pub(super) fn cold_restart(&mut self, qp: &OcpQp, st: &super::RiccatiSettings) {
+        self.warm_primal(qp);
+        self.cold_from(qp, st, true, true);
+    }
+
+    /// The cold start's duals, slacks and `du = 0` at the primal `dx` already set: at `dx = 0`
+    /// (`gap_free` false) or at [`Work::warm_primal`]'s point, whose rows' distances are in
+    /// `g_d0` and whose only equality residual is `x0`'s.
+    fn cold_from(
+        &mut self,
+        qp: &OcpQp,
+        st: &super::RiccatiSettings,
+        read_x0: bool,
+        gap_free: bool,
+    ) {
         let n = self.n;
         let rho = qp.soft_l1;
-        let vmax = qp
-            .gd
+        let dist = if gap_free { &self.g_d0 } else { &qp.gd };
+        let vmax = dist
             .iter()
-            .filter(|d| d.is_finite())
-            .fold(0.0f64, |a, d| a.max(-d));
-        // the equality residual at dw = 0 (the shooting gaps, and the measurement's jump from
-        // the plan where `x0` may be read): a step that long crosses rows that hold at dw = 0
+            .zip(&qp.gd)
+            .filter(|(_, d)| d.is_finite())
+            .fold(0.0f64, |a, (v, _)| a.max(-v));
+        // the equality residual at the start (the shooting gaps at dw = 0, and the
+        // measurement's jump from the plan where `x0` may be read): a step that long crosses
+        // rows that hold there
         let x0 = if read_x0 { qp.x0.amax() } else { 0.0 };
-        let gap = qp.c.iter().map(|c| c.amax()).fold(x0, f64::max);
+        let gap = if gap_free {
+            x0
+        } else {
+            qp.c.iter().map(|c| c.amax()).fold(x0, f64::max)
+        };
         let v = vmax.max(st.mu0_gap * gap).max(st.mu0_violation);
         let mu0 = st.mu0_scale * rho * v;
         let centered = st.mu0_scale > 0.0 && qp.ng > 0;
         for i in 0..self.g_s.len() {
             if qp.gd[i].is_finite() {
+                let d = if gap_free { self.g_d0[i] } else { qp.gd[i] };
                 if centered {
-                    self.center_row(i, qp.gd[i], rho, mu0);
+                    self.center_row(i, d, rho, mu0);
                     continue;
                 }
                 self.g_sig[i] = 1.0;
-                self.g_s[i] = (qp.gd[i] + 1.0).max(1.0);
+                self.g_s[i] = (d + 1.0).max(1.0);
                 self.g_l[i] = 0.5 * qp.soft_l1;
                 self.g_nu[i] = 0.5 * qp.soft_l1;
             }
         }
         for k in 0..=n {
-            self.dx[k] = nalgebra::zero();
             self.lam[k] = nalgebra::zero();
             if k < n {
                 self.du[k] = nalgebra::zero();
@@ -366,9 +396,9 @@ impl Work {
         }
         for k in 1..=n {
             for &i in &qp.x_bounded {
-                let b = &mut self.xb;
-                b.s_lo[k][i] = (-qp.x_lo[k][i]).max(1.0);
-                b.s_hi[k][i] = qp.x_hi[k][i].max(1.0);
+                let (b, v) = (&mut self.xb, self.dx[k][i]);
+                b.s_lo[k][i] = (v - qp.x_lo[k][i]).max(1.0);
+                b.s_hi[k][i] = (qp.x_hi[k][i] - v).max(1.0);
                 b.l_lo[k][i] = 1.0;
                 b.l_hi[k][i] = 1.0;
             }

@@ -50,12 +50,20 @@ pub struct RiccatiSettings {
     /// and the measurement's jump, not at `dw = 0`, where the route's pull of the plan's new
     /// last node leaves a shooting gap (up to 0.7 m in the cable's length at
     /// low-tunnel-30cm) that sets `mu0` near 100 (`mu0_gap`), 9 decades above the tolerance.
-    /// Measured with the tolerances above (`quadpulley run W --plant model --set
+    /// Measured with the tolerances above and `restart_mu0_factor` 1 (`quadpulley run W --plant model --set
     /// mpc.obstacle_method=constraints` over the shipped worlds): 18,076 -> 17,746 QP
     /// iterations in all, the largest step of low-tunnel-30cm 20 -> 16 and of slalom 16 -> 13,
     /// the largest of any world 20 -> 19; some worlds' largest rose (actuator-limits 14 -> 19,
     /// fig4c 15 -> 18).
     pub restart_gap_free: bool,
+    /// The gap-free restart's barrier is this times the cold start's rule (`mu0_scale`): the
+    /// QP whose warm start failed is the harder kind, and a barrier a little farther from the
+    /// boundaries keeps its steps long. Over the shipped worlds (QP iterations in all, the sum
+    /// of each world's largest step, the steps of 16 or more, the largest), model plant / rapier
+    /// plant: 1: 17,746, 322, 4, 19 / 19,782, 352, 4, 23 (moving-tunnel); 3: 17,783, 309, 3, 21
+    /// / 19,669, 329, 4, 16; 10: 17,791, 299, 8, 19 / 19,982, 336, 8, 19; 30: 17,978, 314, 19,
+    /// 26 / 20,244, 347, 20, 20.
+    pub restart_mu0_factor: f64,
     /// Separate step lengths for the primal variables and slacks, and for the multipliers
     /// (as Ipopt's `alpha_pr`, `alpha_du`), in QPs with general rows: a soft row whose
     /// multiplier swings between its two barriers then no longer holds back the primal step
@@ -103,6 +111,7 @@ impl Default for RiccatiSettings {
             probe_iterations: 3,
             probe_decrease: 0.5,
             restart_gap_free: true,
+            restart_mu0_factor: 3.0,
             split_steps: true,
             mu0_scale: 0.1,
             mu0_violation: 0.01,

@@ -760,7 +760,7 @@ fn the_cold_restart_starts_at_the_gap_free_point_with_the_barrier_of_its_rows() 
     let on: Vec<usize> = (0..qp.gd.len()).filter(|&i| qp.gd[i].is_finite()).collect();
     let v = on.iter().fold(0.0f64, |a, &i| a.max(-d0[i]));
     let v = v.max(st.mu0_gap * qp.x0.amax()).max(st.mu0_violation);
-    let mu0 = st.mu0_scale * qp.soft_l1 * v;
+    let mu0 = st.mu0_scale * qp.soft_l1 * v * st.restart_mu0_factor;
     // not the barrier of dw = 0, its rows' violation there and the gap
     let gap = qp.c.iter().map(|c| c.amax()).fold(qp.x0.amax(), f64::max);
     let v_zero = on.iter().fold(0.0f64, |a, &i| a.max(-qp.gd[i]));

@@ -339,7 +339,8 @@ impl Work {
 
     /// The cold start after a warm start given up ([`super::RiccatiSettings::restart_gap_free`]):
     /// from the gap-free point of [`Work::warm_primal`], with the barrier of the rows'
-    /// violation there and the measurement's jump, and everything else as [`Work::cold_start`].
+    /// violation there and the measurement's jump (times `restart_mu0_factor`), and everything
+    /// else as [`Work::cold_start`].
     pub(super) fn cold_restart(&mut self, qp: &OcpQp, st: &super::RiccatiSettings) {
         self.warm_primal(qp);
         self.cold_from(qp, st, true, true);
@@ -373,7 +374,8 @@ impl Work {
             qp.c.iter().map(|c| c.amax()).fold(x0, f64::max)
         };
         let v = vmax.max(st.mu0_gap * gap).max(st.mu0_violation);
-        let mu0 = st.mu0_scale * rho * v;
+        let restart = if gap_free { st.restart_mu0_factor } else { 1.0 };
+        let mu0 = st.mu0_scale * rho * v * restart;
         let centered = st.mu0_scale > 0.0 && qp.ng > 0;
         for i in 0..self.g_s.len() {
             if qp.gd[i].is_finite() {

@@ -299,3 +299,25 @@ fn the_paper_s_planner_flies_the_default_world_as_in_the_last_release() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A warm start that cycles near the solution is given up (`progress_iterations`): in the
+/// paper-figures sweep's world with the ceiling at 1.9 m, the tunnel to x = 5 and a load 50 %
+/// heavier than planned, one warm start ran all 60 iterations, its stationarity cycling between
+/// 1e-3 and 3e-2, and the step took 72 QP iterations with the cold restart; now at most 25.
+#[test]
+fn a_warm_start_that_cycles_is_given_up_and_no_step_takes_more_than_25_qp_iterations() {
+    let (code, rep) = run(
+        &worlds("paper-fig2.toml"),
+        &[
+            "mpc.obstacle_method=constraints",
+            "obstacles.plates[1].at=1.9",
+            "obstacles.plates[0].x[1]=5.0",
+            "obstacles.plates[1].x[1]=5.0",
+            "plant_vehicle.mass_load=0.15",
+        ],
+        "cycling-warm-start",
+    );
+    assert_eq!(code, 0, "{}", rep["verdict"]);
+    let most = rep["solver"]["qp_iterations"]["max"].as_f64().unwrap();
+    assert!(most <= 25.0, "a step took {most} QP iterations");
+}

@@ -196,6 +196,8 @@ impl Work {
         let split = st.split_steps && qp.ng > 0;
         let mut short = 0;
         let mut merit0 = f64::NAN;
+        // the best merit so far and the iteration that reached it
+        let (mut best_merit, mut best_it) = (f64::INFINITY, 0u32);
         for it in 0..=st.max_iter {
             let (rs, re, mu) = w.residuals(qp);
             (out.stationarity, out.equality, out.mu) = (rs, re, mu);
@@ -207,6 +209,15 @@ impl Work {
             } else if stall > 0
                 && it == st.probe_iterations
                 && !(merit <= st.probe_decrease * merit0)
+            {
+                break;
+            }
+            // and one that has stopped making progress (a cycle near the solution)
+            if it == 0 || merit < st.probe_decrease * best_merit {
+                (best_merit, best_it) = (merit, it);
+            } else if stall > 0
+                && st.progress_iterations > 0
+                && it - best_it >= st.progress_iterations
             {
                 break;
             }

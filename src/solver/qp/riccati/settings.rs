@@ -45,6 +45,16 @@ pub struct RiccatiSettings {
     pub probe_iterations: u32,
     /// See `probe_iterations`.
     pub probe_decrease: f64,
+    /// A warm start (of a QP with rows) is also given up when its merit (the largest of its
+    /// scaled residuals and `mu`) has not fallen below `probe_decrease` times its best in this
+    /// many iterations (0: never): a cycle near the solution, whose steps are long and whose
+    /// first iterations made progress, so that neither the stall rule nor the probe sees it.
+    /// Found in the paper-figures sweep under constraints (ceiling at 1.9 m, tunnel to x = 5,
+    /// a 0.15 kg load): one warm start ran all 60 iterations with its stationarity residual
+    /// cycling between 1e-3 and 3e-2, 72 QP iterations with the cold restart; 6 takes that step
+    /// to 25 and leaves every step of the shipped worlds as it was on both plants (5 changes
+    /// some; 8: 27).
+    pub progress_iterations: u32,
     /// The cold start after a warm start given up begins at the warm start's gap-free point
     /// ([`super::workspace::Work::warm_primal`]) with the barrier of the rows' violation there
     /// and the measurement's jump, not at `dw = 0`, where the route's pull of the plan's new
@@ -110,6 +120,7 @@ impl Default for RiccatiSettings {
             stall_step: 0.2,
             probe_iterations: 3,
             probe_decrease: 0.5,
+            progress_iterations: 6,
             restart_gap_free: true,
             restart_mu0_factor: 3.0,
             split_steps: true,

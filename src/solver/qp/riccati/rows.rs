@@ -276,21 +276,77 @@ impl Rows {
         u: Option<&mut Vu>,
     ) {
         let mut acc = [0.0; NZP];
-        for c in self.of_node(k) {
-            let mut rc_s = sigma_mu - self.s[c] * self.l[c];
-            let mut rc_sig = sigma_mu - self.sig[c] * self.nu[c];
+        // the node's rows as slices of one length, so that the loop indexes without bounds
+        // checks (a row's scalar work, not its multiply-adds, was the pass's cost)
+        let r = self.of_node(k);
+        let m = r.len();
+        let (s, l, sig, nu) = (
+            &self.s[r.clone()],
+            &self.l[r.clone()],
+            &self.sig[r.clone()],
+            &self.nu[r.clone()],
+        );
+        let (ds, dl, dsig, dnu) = (
+            &self.ds[r.clone()],
+            &self.dl[r.clone()],
+            &self.dsig[r.clone()],
+            &self.dnu[r.clone()],
+        );
+        let (rp, rsig, inv_s, inv_sig) = (
+            &self.rp[r.clone()],
+            &self.rsig[r.clone()],
+            &self.inv_s[r.clone()],
+            &self.inv_sig[r.clone()],
+        );
+        let (b, e, inv_be, gc) = (
+            &self.b[r.clone()],
+            &self.e[r.clone()],
+            &self.inv_be[r.clone()],
+            &self.gc[r.clone()],
+        );
+        let (rc_s_out, rc_sig_out) = (&mut self.rc_s[r.clone()], &mut self.rc_sig[r.clone()]);
+        let (a_out, f_out) = (&mut self.a[r.clone()], &mut self.f[r]);
+        let (s, l, sig, nu, ds, dl, dsig, dnu) = (
+            &s[..m],
+            &l[..m],
+            &sig[..m],
+            &nu[..m],
+            &ds[..m],
+            &dl[..m],
+            &dsig[..m],
+            &dnu[..m],
+        );
+        let (rp, rsig, inv_s, inv_sig, b, e, inv_be, gc) = (
+            &rp[..m],
+            &rsig[..m],
+            &inv_s[..m],
+            &inv_sig[..m],
+            &b[..m],
+            &e[..m],
+            &inv_be[..m],
+            &gc[..m],
+        );
+        let (rc_s_out, rc_sig_out, a_out, f_out) = (
+            &mut rc_s_out[..m],
+            &mut rc_sig_out[..m],
+            &mut a_out[..m],
+            &mut f_out[..m],
+        );
+        for c in 0..m {
+            let mut rc_s = sigma_mu - s[c] * l[c];
+            let mut rc_sig = sigma_mu - sig[c] * nu[c];
             if corrector {
-                rc_s -= self.ds[c] * self.dl[c];
-                rc_sig -= self.dsig[c] * self.dnu[c];
+                rc_s -= ds[c] * dl[c];
+                rc_sig -= dsig[c] * dnu[c];
             }
-            let a = (rc_s + self.l[c] * self.rp[c]) * self.inv_s[c];
-            let f = rc_sig * self.inv_sig[c] - self.rsig[c];
-            self.rc_s[c] = rc_s;
-            self.rc_sig[c] = rc_sig;
-            self.a[c] = a;
-            self.f[c] = f;
-            let gamma = (a * self.e[c] - self.b[c] * f) * self.inv_be[c];
-            for (y, &v) in acc.iter_mut().zip(&self.gc[c]) {
+            let a = (rc_s + l[c] * rp[c]) * inv_s[c];
+            let f = rc_sig * inv_sig[c] - rsig[c];
+            rc_s_out[c] = rc_s;
+            rc_sig_out[c] = rc_sig;
+            a_out[c] = a;
+            f_out[c] = f;
+            let gamma = (a * e[c] - b[c] * f) * inv_be[c];
+            for (y, &v) in acc.iter_mut().zip(&gc[c]) {
                 *y = fma(v, gamma, *y);
             }
         }
@@ -313,15 +369,56 @@ impl Rows {
         if let Some(u) = u {
             w[NX..NZ].copy_from_slice(u.as_slice());
         }
-        for c in self.of_node(k) {
-            let gdw = dot_padded(&self.gc[c], &w);
-            self.gdw[c] = gdw;
-            let dsig = (self.a[c] + self.b[c] * gdw + self.f[c]) * self.inv_be[c];
-            let ds = -self.rp[c] - gdw + dsig;
-            self.dsig[c] = dsig;
-            self.ds[c] = ds;
-            self.dl[c] = (self.rc_s[c] - self.l[c] * ds) * self.inv_s[c];
-            self.dnu[c] = (self.rc_sig[c] - self.nu[c] * dsig) * self.inv_sig[c];
+        let r = self.of_node(k);
+        let m = r.len();
+        let (gc, a, b, f, inv_be) = (
+            &self.gc[r.clone()],
+            &self.a[r.clone()],
+            &self.b[r.clone()],
+            &self.f[r.clone()],
+            &self.inv_be[r.clone()],
+        );
+        let (rp, rc_s, rc_sig, l, nu) = (
+            &self.rp[r.clone()],
+            &self.rc_s[r.clone()],
+            &self.rc_sig[r.clone()],
+            &self.l[r.clone()],
+            &self.nu[r.clone()],
+        );
+        let (inv_s, inv_sig) = (&self.inv_s[r.clone()], &self.inv_sig[r.clone()]);
+        let (gdw_out, dsig_out, ds_out) = (
+            &mut self.gdw[r.clone()],
+            &mut self.dsig[r.clone()],
+            &mut self.ds[r.clone()],
+        );
+        let (dl_out, dnu_out) = (&mut self.dl[r.clone()], &mut self.dnu[r]);
+        let (gc, a, b, f, inv_be, rp, rc_s, rc_sig) = (
+            &gc[..m],
+            &a[..m],
+            &b[..m],
+            &f[..m],
+            &inv_be[..m],
+            &rp[..m],
+            &rc_s[..m],
+            &rc_sig[..m],
+        );
+        let (l, nu, inv_s, inv_sig) = (&l[..m], &nu[..m], &inv_s[..m], &inv_sig[..m]);
+        let (gdw_out, dsig_out, ds_out, dl_out, dnu_out) = (
+            &mut gdw_out[..m],
+            &mut dsig_out[..m],
+            &mut ds_out[..m],
+            &mut dl_out[..m],
+            &mut dnu_out[..m],
+        );
+        for c in 0..m {
+            let gdw = dot_padded(&gc[c], &w);
+            gdw_out[c] = gdw;
+            let dsig = (a[c] + b[c] * gdw + f[c]) * inv_be[c];
+            let ds = -rp[c] - gdw + dsig;
+            dsig_out[c] = dsig;
+            ds_out[c] = ds;
+            dl_out[c] = (rc_s[c] - l[c] * ds) * inv_s[c];
+            dnu_out[c] = (rc_sig[c] - nu[c] * dsig) * inv_sig[c];
         }
     }
 

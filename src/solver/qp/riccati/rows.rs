@@ -249,16 +249,22 @@ impl Rows {
     /// The barrier terms of the current iterate (once per factorization; three divisions a
     /// row, which the Newton solves then multiply by).
     pub(super) fn barrier(&mut self) {
-        for c in 0..self.len() {
-            let (is, isg) = (1.0 / self.s[c], 1.0 / self.sig[c]);
-            let (b, e) = (self.l[c] * is, self.nu[c] * isg);
+        // slices of one length: the loop indexes without bounds checks
+        let m = self.len();
+        let (s, l, sig, nu) = (&self.s[..m], &self.l[..m], &self.sig[..m], &self.nu[..m]);
+        let (inv_s, inv_sig) = (&mut self.inv_s[..m], &mut self.inv_sig[..m]);
+        let (bo, eo) = (&mut self.b[..m], &mut self.e[..m]);
+        let (inv_be, curv) = (&mut self.inv_be[..m], &mut self.curv[..m]);
+        for c in 0..m {
+            let (is, isg) = (1.0 / s[c], 1.0 / sig[c]);
+            let (b, e) = (l[c] * is, nu[c] * isg);
             let ibe = 1.0 / (b + e);
-            self.inv_s[c] = is;
-            self.inv_sig[c] = isg;
-            self.b[c] = b;
-            self.e[c] = e;
-            self.inv_be[c] = ibe;
-            self.curv[c] = b * e * ibe;
+            inv_s[c] = is;
+            inv_sig[c] = isg;
+            bo[c] = b;
+            eo[c] = e;
+            inv_be[c] = ibe;
+            curv[c] = b * e * ibe;
         }
     }
 
@@ -424,11 +430,20 @@ impl Rows {
 
     /// The rows' part of a step `a` (primal), `ad` (dual): slacks, multipliers and `G w`.
     pub(super) fn advance(&mut self, a: f64, ad: f64) {
-        for c in 0..self.len() {
-            self.s[c] += a * self.ds[c];
-            self.l[c] += ad * self.dl[c];
-            self.sig[c] += a * self.dsig[c];
-            self.nu[c] += ad * self.dnu[c];
+        let m = self.len();
+        let (ds, dl, dsig, dnu) = (
+            &self.ds[..m],
+            &self.dl[..m],
+            &self.dsig[..m],
+            &self.dnu[..m],
+        );
+        let (s, l) = (&mut self.s[..m], &mut self.l[..m]);
+        let (sig, nu) = (&mut self.sig[..m], &mut self.nu[..m]);
+        for c in 0..m {
+            s[c] += a * ds[c];
+            l[c] += ad * dl[c];
+            sig[c] += a * dsig[c];
+            nu[c] += ad * dnu[c];
         }
         if self.gw_valid {
             for (g, d) in self.gw.iter_mut().zip(&self.gdw) {

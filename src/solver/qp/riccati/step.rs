@@ -137,10 +137,21 @@ impl Work {
         }
         let rw = &mut self.rows;
         let mut re: f64 = 0.0;
-        for c in 0..rw.len() {
-            rw.rp[c] = gw[c] + rw.s[c] - rw.sig[c] - qp.gd[rw.slot[c]];
-            rw.rsig[c] = qp.soft_l1 - rw.l[c] - rw.nu[c];
-            re = re.max(rw.rp[c].abs());
+        // slices of one length: the loop indexes without bounds checks
+        let m = rw.slot.len();
+        let (gwm, s, sig, l, nu, slot) = (
+            &gw[..m],
+            &rw.s[..m],
+            &rw.sig[..m],
+            &rw.l[..m],
+            &rw.nu[..m],
+            &rw.slot[..m],
+        );
+        let (rp, rsig) = (&mut rw.rp[..m], &mut rw.rsig[..m]);
+        for c in 0..m {
+            rp[c] = gwm[c] + s[c] - sig[c] - qp.gd[slot[c]];
+            rsig[c] = qp.soft_l1 - l[c] - nu[c];
+            re = re.max(rp[c].abs());
         }
         rw.gw = gw;
         rw.gw_valid = true;

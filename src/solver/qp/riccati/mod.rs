@@ -23,6 +23,7 @@
 //! does the same elimination).
 
 mod factor;
+#[macro_use]
 mod rows;
 mod settings;
 mod step;

@@ -263,12 +263,11 @@ impl Rows {
     /// The barrier terms of the current iterate (once per factorization; three divisions a
     /// row, which the Newton solves then multiply by).
     pub(super) fn barrier(&mut self) {
-        // slices of one length: the loop indexes without bounds checks
-        let m = self.len();
-        let (s, l, sig, nu) = (&self.s[..m], &self.l[..m], &self.sig[..m], &self.nu[..m]);
-        let (inv_s, inv_sig) = (&mut self.inv_s[..m], &mut self.inv_sig[..m]);
-        let (bo, eo) = (&mut self.b[..m], &mut self.e[..m]);
-        let (inv_be, curv) = (&mut self.inv_be[..m], &mut self.curv[..m]);
+        let r = 0..self.len();
+        let (s, l, sig, nu) = rows_of!(r; self.s, self.l, self.sig, self.nu);
+        let (inv_s, inv_sig, bo, eo, inv_be, curv) =
+            rows_of!(mut r; self.inv_s, self.inv_sig, self.b, self.e, self.inv_be, self.curv);
+        let m = r.len();
         for c in 0..m {
             let (is, isg) = (1.0 / s[c], 1.0 / sig[c]);
             let (b, e) = (l[c] * is, nu[c] * isg);
@@ -362,15 +361,10 @@ impl Rows {
 
     /// The rows' part of a step `a` (primal), `ad` (dual): slacks, multipliers and `G w`.
     pub(super) fn advance(&mut self, a: f64, ad: f64) {
-        let m = self.len();
-        let (ds, dl, dsig, dnu) = (
-            &self.ds[..m],
-            &self.dl[..m],
-            &self.dsig[..m],
-            &self.dnu[..m],
-        );
-        let (s, l) = (&mut self.s[..m], &mut self.l[..m]);
-        let (sig, nu) = (&mut self.sig[..m], &mut self.nu[..m]);
+        let r = 0..self.len();
+        let (ds, dl, dsig, dnu) = rows_of!(r; self.ds, self.dl, self.dsig, self.dnu);
+        let (s, l, sig, nu) = rows_of!(mut r; self.s, self.l, self.sig, self.nu);
+        let m = r.len();
         for c in 0..m {
             s[c] += a * ds[c];
             l[c] += ad * dl[c];

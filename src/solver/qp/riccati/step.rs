@@ -137,17 +137,10 @@ impl Work {
         }
         let rw = &mut self.rows;
         let mut re: f64 = 0.0;
-        // slices of one length: the loop indexes without bounds checks
-        let m = rw.slot.len();
-        let (gwm, s, sig, l, nu, slot) = (
-            &gw[..m],
-            &rw.s[..m],
-            &rw.sig[..m],
-            &rw.l[..m],
-            &rw.nu[..m],
-            &rw.slot[..m],
-        );
-        let (rp, rsig) = (&mut rw.rp[..m], &mut rw.rsig[..m]);
+        let r = 0..rw.slot.len();
+        let (gwm, s, sig, l, nu, slot) = rows_of!(r; gw, rw.s, rw.sig, rw.l, rw.nu, rw.slot);
+        let (rp, rsig) = rows_of!(mut r; rw.rp, rw.rsig);
+        let m = r.len();
         for c in 0..m {
             rp[c] = gwm[c] + s[c] - sig[c] - qp.gd[slot[c]];
             rsig[c] = qp.soft_l1 - l[c] - nu[c];

@@ -113,3 +113,28 @@ fn low_tunnel_30cm_under_constraints_takes_at_most_25_qp_iterations_per_step() {
         );
     }
 }
+
+/// The RTI's QP of the paper's problem, warm-started after the shift: one interior-point
+/// iteration in most steps (the full step where an inactive bound's multiplier lies just
+/// beyond it, and the bounds' warm barrier at `warm_bound_mu`; two in 180 of 200 steps
+/// before), and the transient from the hover guess without a long step (the barrier of the
+/// measurement's jump, `warm_jump`; 17 QP iterations at the second step before, 8 now).
+#[test]
+fn the_paper_problems_rti_solves_its_qp_in_one_iteration_in_most_steps() {
+    let w = world("paper-fig2.toml", &[]);
+    let r = sim::simulate(&w);
+    assert_eq!(r.samples.len(), 200);
+    let its: Vec<u32> = r.samples.iter().map(|s| s.info.qp_iterations).collect();
+    assert!(
+        r.samples
+            .iter()
+            .all(|s| s.info.qp_status == QpStatus::Solved)
+    );
+    let one = its.iter().filter(|&&i| i == 1).count();
+    assert!(
+        one >= 150,
+        "{one} of 200 steps in one QP iteration: {its:?}"
+    );
+    let most = its.iter().max().unwrap();
+    assert!(*most <= 12, "a step took {most} QP iterations: {its:?}");
+}

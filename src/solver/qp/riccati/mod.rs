@@ -130,6 +130,16 @@ impl QpSolver for RiccatiQp {
         };
         w.prepared = false;
         let warm_started = w.started_warm;
+        // a measurement far from the plan (the transient from a hover guess): the bounds'
+        // barrier from its jump, as far from the boundaries as the step must travel (the
+        // preparation's factorization, made before the measurement, is then redone)
+        let jump = qp.x0.amax();
+        let prepared = if warm_started && qp.ng == 0 && jump > st.warm_jump {
+            w.raise_bound_multipliers(qp, st.warm_jump_mu * jump);
+            false
+        } else {
+            prepared
+        };
         let mut out = w.iterate(qp, &st, prepared);
         let mut cold_restart = false;
         if !out.status.is_usable() && warm_started {
@@ -172,6 +182,21 @@ fn step_pair((ap, ad): (f64, f64), split: bool) -> (f64, f64) {
         (ap, ad)
     } else {
         (ap.min(ad), ap.min(ad))
+    }
+}
+
+/// The steps taken from the longest ones `(ap, ad)` that keep every slack and multiplier
+/// positive (not capped at 1): `min(1, tau a)` with `tau = max(step_fraction, 1 - mu)`
+/// (Ipopt's rule, which tends to 1 near the solution: the full step where the boundary lies
+/// just beyond it). With split steps only where both reach the full step, otherwise
+/// `step_fraction` of each: a full primal step with a short dual one can undo the
+/// stationarity it gains.
+fn step_taken((ap, ad): (f64, f64), split: bool, step_fraction: f64, mu: f64) -> (f64, f64) {
+    if !split || (ap >= 1.0 && ad >= 1.0) {
+        let tau = step_fraction.max(1.0 - mu);
+        ((tau * ap).min(1.0), (tau * ad).min(1.0))
+    } else {
+        (step_fraction * ap.min(1.0), step_fraction * ad.min(1.0))
     }
 }
 
@@ -241,7 +266,7 @@ impl Work {
             // predictor
             w.newton(qp, 0.0, false);
             let (ap, ad) = step_pair(w.step_lengths(qp), split);
-            let mu_aff = w.mu_after(qp, ap, ad);
+            let mu_aff = w.mu_after(qp, ap.min(1.0), ad.min(1.0));
             let sigma = if mu > 0.0 {
                 (mu_aff / mu).powi(3).min(1.0)
             } else {
@@ -250,10 +275,7 @@ impl Work {
             // corrector (uses the predictor's ds, dl stored in the boxes)
             w.newton(qp, sigma * mu, true);
             let (ap, ad) = step_pair(w.step_lengths(qp), split);
-            let (a, ad) = (
-                (st.step_fraction * ap).min(1.0),
-                (st.step_fraction * ad).min(1.0),
-            );
+            let (a, ad) = step_taken((ap, ad), split, st.step_fraction, mu);
             w.take_step(qp, a, ad);
             short = if a < st.stall_step { short + 1 } else { 0 };
             if stall > 0 && short >= stall {

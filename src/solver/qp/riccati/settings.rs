@@ -18,13 +18,49 @@ pub struct RiccatiSettings {
     pub tol_eq: f64,
     /// Tolerance on the mean complementarity `mu`.
     pub tol_comp: f64,
-    /// Fraction of the step to the boundary.
+    /// Least fraction of the step to the boundary: a step is `min(1, tau a_max)` with
+    /// `tau = max(step_fraction, 1 - mu)` (Ipopt's rule) and `a_max` the longest step that keeps
+    /// every slack and multiplier positive, not capped at 1. Near the solution the full step is
+    /// then taken where the boundary lies just beyond it (an inactive bound's multiplier, which
+    /// the Newton step sends to about 0), instead of 0.995 of it, which left 1/200 of every
+    /// residual for a second iteration. See `warm_bound_mu` for the measurement.
     pub step_fraction: f64,
     /// Start from the last solution's multipliers (shifted by one stage after the controller's
     /// shift), with slacks and bound multipliers floored at `warm_floor`.
     pub warm_start: bool,
-    /// Floor of warm-started slacks and bound multipliers.
+    /// Floor of warm-started slacks (and of the rows' multipliers' products).
     pub warm_floor: f64,
+    /// A warm-started bound multiplier is raised to at least `warm_bound_mu / s` (`s` its
+    /// slack): the bound on its own central path at this `mu`, where it was floored at
+    /// `warm_floor` (1e-2), which put an inactive bound's pair at `s * 1e-2` and the warm
+    /// start's `mu` near 3e-3, three decades above `tol_comp`. With the fraction-to-the-boundary
+    /// rule of `step_fraction`, the RTI's QP of the paper's problem is solved in one iteration
+    /// in 171 of 200 steps (none before; two in 180). Measured with `quadpulley run W --plant
+    /// model --set mpc.obstacle_method=M` over the shipped worlds, QP iterations in all / the
+    /// largest step of any world / the steps of 12 or more, the old floors and step against
+    /// these two: potential 12,209 / 24 / 26 -> 8,053 / 28 / 26 (the largest steps are the
+    /// second after the hover guess, whose warm start is poor either way: see `warm_jump`);
+    /// constraints 17,783 / 21 / 66 -> 17,030 / 21 / 70 (rapier plant: 19,669 / 16 / 86 ->
+    /// 18,854 / 16 / 81). 1e-5 and 1e-6: about the same totals, the largest steps 3-9
+    /// iterations more.
+    pub warm_bound_mu: f64,
+    /// In a QP without rows whose measurement lies farther than this from the plan's first
+    /// node (`|x0|_inf`, the warm start's equality residual), the bound multipliers are
+    /// raised to `warm_jump_mu |x0|_inf / s`: a barrier as far from the boundaries as the
+    /// step must travel, where `warm_bound_mu` takes short steps. It is the transient from a
+    /// hover guess, whose first ten plans are far apart: the paper's problem (rapier plant)
+    /// took 20 QP iterations at its second step with `warm_bound_mu` alone, 17 with the old
+    /// floors, 8 with this. Over the shipped worlds under the potential (QP iterations in all
+    /// / the largest step of any world / the steps of 12 or more, model plant): 8,053 / 28 /
+    /// 26 without it, 7,668 / 22 / 3 with it. With the threshold at `warm_bound_mu /
+    /// warm_jump_mu` instead: factor 10: 7,665 / 20 / 10; 30: 7,607 / 18 / 5; 100: 7,608 / 17
+    /// / 4, but on the rapier plant, whose measurement lies 1e-6 to 1e-4 from the plan, the
+    /// steps solved in one iteration went 171 -> 112 of 200. Not in QPs with rows, which
+    /// center their rows on the jump already: there it took the rapier plant's shipped
+    /// worlds from 18,854 to 19,009 QP iterations, the largest step from 16 to 19.
+    pub warm_jump: f64,
+    /// See `warm_jump`.
+    pub warm_jump_mu: f64,
     /// Start cold instead when a row on is violated by more than this at `dw = 0` beyond the
     /// slack kept from the last solution (m, or the row's unit). Measured on the constrained
     /// worlds: 0.05 keeps paper-fig2 and paper-fig4c at 20 iterations or fewer per step (78-80
@@ -115,6 +151,9 @@ impl Default for RiccatiSettings {
             step_fraction: 0.995,
             warm_start: WARM_START_DEFAULT,
             warm_floor: 1e-2,
+            warm_bound_mu: 1e-4,
+            warm_jump: 1e-3,
+            warm_jump_mu: 100.0,
             cold_violation: 0.05,
             stall_iterations: 2,
             stall_step: 0.2,

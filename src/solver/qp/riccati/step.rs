@@ -154,7 +154,7 @@ impl Work {
     /// Largest steps in (0, 1] to the boundary: of the slacks (primal) and of the multipliers
     /// (dual).
     pub(super) fn step_lengths(&self, qp: &OcpQp) -> (f64, f64) {
-        let (mut ap, mut ad): (f64, f64) = (1.0, 1.0);
+        let (mut ap, mut ad) = (f64::INFINITY, f64::INFINITY);
         let xs = &qp.x_bounded[..];
         let us = &qp.u_bounded[..];
         max_step(&self.xb.s_lo[1..], &self.xb.ds_lo[1..], xs, &mut ap);

@@ -881,3 +881,62 @@ fn rows_far_from_active_leave_the_curvature_and_the_others_stay_exact() {
     }
     assert!(left_out > 0, "some rows far from active");
 }
+
+#[test]
+fn the_full_step_is_taken_where_the_boundary_lies_just_beyond_it() {
+    use super::step_taken;
+    // near the solution (mu 1e-6) a boundary 1e-4 beyond the full step: the full step
+    assert_eq!(step_taken((1.0001, 1.0001), false, 0.995, 1e-6), (1.0, 1.0));
+    // far from it (mu 0.1): 0.995 of the longest step
+    let (a, ad) = step_taken((1.0001, 1.0001), false, 0.995, 0.1);
+    assert!((a - 0.995 * 1.0001).abs() < 1e-15 && a == ad);
+    // a boundary before the full step: tau of it, tau = 1 - mu
+    let (a, _) = step_taken((0.5, 0.5), false, 0.995, 1e-3);
+    assert!((a - 0.999 * 0.5).abs() < 1e-15);
+    // split steps with a short dual one: 0.995 of each, capped at 1, never past it
+    assert_eq!(
+        step_taken((3.0, 0.5), true, 0.995, 1e-6),
+        (0.995, 0.995 * 0.5)
+    );
+    // both long: as without the split
+    assert_eq!(step_taken((3.0, 1.2), true, 0.995, 1e-6), (1.0, 1.0));
+}
+
+#[test]
+fn raising_the_bounds_barrier_puts_every_pair_at_or_above_it_and_leaves_larger_multipliers() {
+    let n = 15;
+    let qp = random_qp(n, 11);
+    let mut rq = RiccatiQp::new();
+    let mut a = QpSolution::new(n);
+    assert_eq!(rq.solve(&qp, &mut a).status, QpStatus::Solved);
+    let w = rq.w.as_mut().unwrap();
+    let before = (w.ub.l_lo.clone(), w.xb.l_hi.clone());
+    // the median of the input bounds' products: some above it, some below
+    let mut products: Vec<f64> = (0..n)
+        .flat_map(|k| [0, 4].map(|j| w.ub.s_lo[k][j] * w.ub.l_lo[k][j]))
+        .collect();
+    products.sort_by(f64::total_cmp);
+    let pair = products[products.len() / 2];
+    w.raise_bound_multipliers(&qp, pair);
+    let (mut raised, mut kept) = (0, 0);
+    for k in 0..n {
+        for j in [0, 4] {
+            let (s, l, l0) = (w.ub.s_lo[k][j], w.ub.l_lo[k][j], before.0[k][j]);
+            assert!(s * l >= pair * (1.0 - 1e-12), "u[{k}][{j}]: {s} * {l}");
+            assert_eq!(l, l0.max(pair / s));
+            if l0 >= pair / s {
+                kept += 1
+            } else {
+                raised += 1
+            }
+            assert!(w.ub.s_hi[k][j] * w.ub.l_hi[k][j] >= pair * (1.0 - 1e-12));
+        }
+    }
+    for k in 1..=n {
+        let (s, l, l0) = (w.xb.s_hi[k][18], w.xb.l_hi[k][18], before.1[k][18]);
+        assert_eq!(l, l0.max(pair / s), "x[{k}]");
+        assert!(w.xb.s_lo[k][18] * w.xb.l_lo[k][18] >= pair * (1.0 - 1e-12));
+    }
+    // the solution has active bounds (kept) and inactive ones (raised)
+    assert!(raised > 0 && kept > 0, "{raised} raised, {kept} kept");
+}

@@ -12,6 +12,13 @@ use nalgebra::{SMatrix, SVector};
 /// Floor of the warm-started general-row multipliers.
 const ROW_FLOOR: f64 = 1e-4;
 
+/// A warm-started bound multiplier: the stored one, raised so that its product with the
+/// slack `s` is at least `pair` (the bound's own central path at `mu = pair`), and kept
+/// positive where `s` is infinite.
+fn warm_multiplier(l: f64, s: f64, pair: f64) -> f64 {
+    l.max(pair / s).max(1e-12)
+}
+
 /// Slacks, multipliers and their steps for the bounds of one kind (states or inputs).
 #[derive(Clone, Debug)]
 pub(super) struct Boxes<const D: usize> {
@@ -281,7 +288,7 @@ impl Work {
 
     /// Warm start: the primal point of [`Work::warm_primal`] (the plan already holds the last
     /// step), the stored equality multipliers, slacks at the bounds' and rows' distances there
-    /// and the stored multipliers, both floored.
+    /// (floored) and the stored multipliers (a bound's raised to `warm_bound_mu / s`).
     pub(super) fn warm_start(&mut self, qp: &OcpQp, floor: f64, st: &super::RiccatiSettings) {
         let n = self.n;
         let rho = qp.soft_l1;
@@ -311,8 +318,6 @@ impl Work {
                 let (b, v) = (&mut self.xb, self.dx[k][i]);
                 b.s_lo[k][i] = (v - qp.x_lo[k][i]).max(floor);
                 b.s_hi[k][i] = (qp.x_hi[k][i] - v).max(floor);
-                b.l_lo[k][i] = b.l_lo[k][i].max(floor);
-                b.l_hi[k][i] = b.l_hi[k][i].max(floor);
             }
         }
         for k in 0..n {
@@ -320,11 +325,28 @@ impl Work {
                 let b = &mut self.ub;
                 b.s_lo[k][j] = (-qp.u_lo[k][j]).max(floor);
                 b.s_hi[k][j] = qp.u_hi[k][j].max(floor);
-                b.l_lo[k][j] = b.l_lo[k][j].max(floor);
-                b.l_hi[k][j] = b.l_hi[k][j].max(floor);
             }
         }
+        self.raise_bound_multipliers(qp, st.warm_bound_mu);
         self.gather_rows(qp);
+    }
+
+    /// Raises every bound multiplier to at least `pair / s` (see [`warm_multiplier`]).
+    pub(super) fn raise_bound_multipliers(&mut self, qp: &OcpQp, pair: f64) {
+        for k in 1..=self.n {
+            for &i in &qp.x_bounded {
+                let b = &mut self.xb;
+                b.l_lo[k][i] = warm_multiplier(b.l_lo[k][i], b.s_lo[k][i], pair);
+                b.l_hi[k][i] = warm_multiplier(b.l_hi[k][i], b.s_hi[k][i], pair);
+            }
+        }
+        for k in 0..self.n {
+            for &j in &qp.u_bounded {
+                let b = &mut self.ub;
+                b.l_lo[k][j] = warm_multiplier(b.l_lo[k][j], b.s_lo[k][j], pair);
+                b.l_hi[k][j] = warm_multiplier(b.l_hi[k][j], b.s_hi[k][j], pair);
+            }
+        }
     }
 
     /// Cold start: zero primal and equality multipliers, unit-scale slacks and multipliers.

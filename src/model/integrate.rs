@@ -240,4 +240,25 @@ mod tests {
         let yn: f64 = (0..3).map(|i| y[idx::P + i].powi(2)).sum::<f64>().sqrt();
         assert!((yn - 1.0).abs() > (pn - 1.0).abs());
     }
+
+    /// A timing loop of one stage's sensitivities (the paper's parameters), run by hand:
+    /// `cargo test --release --lib sensitivities_time -- --ignored --nocapture`.
+    #[test]
+    #[ignore = "a timing loop, run by hand"]
+    fn sensitivities_time() {
+        let prm = Params::paper();
+        let x = test_state();
+        let u = [21.0, 0.01, -0.02, 0.005, -0.03];
+        let mut s = Sensitivities::default();
+        let mut best = f64::INFINITY;
+        for _ in 0..15 {
+            let t = std::time::Instant::now();
+            for _ in 0..2000 {
+                rk4_sensitivities(&prm, std::hint::black_box(&x), &u, 0.04, &mut s).unwrap();
+                std::hint::black_box(&s);
+            }
+            best = best.min(t.elapsed().as_secs_f64() / 2000.0 * 1e6);
+        }
+        eprintln!("one stage's sensitivities: {best:.3} us (fastest of 15 rounds of 2000)");
+    }
 }

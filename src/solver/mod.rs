@@ -221,6 +221,9 @@ impl Mpc {
         } else {
             OcpQp::new(n, x_bounded, u_bounded)
         };
+        let mut backend = backend;
+        // the QP workspace now, not in the first control step's time
+        backend.reserve(&qp);
         let mut ws = Workspace {
             x: vec![*x_init; n + 1],
             u: vec![*u_init; n],

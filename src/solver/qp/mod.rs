@@ -270,6 +270,10 @@ pub trait QpSolver {
     /// (same data but `x0`) continues from it, with the same result as without it.
     /// Default: nothing.
     fn prepare(&mut self, _qp: &OcpQp) {}
+    /// Allocates what solving QPs of `qp`'s dimensions needs, ahead of the first
+    /// [`QpSolver::solve`] (the controller's setup, before the control loop's clock runs).
+    /// Default: nothing.
+    fn reserve(&mut self, _qp: &OcpQp) {}
 }
 
 /// Residuals of the KKT conditions of a QP solution (infinity norms).

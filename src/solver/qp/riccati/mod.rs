@@ -65,9 +65,8 @@ impl RiccatiQp {
         }
     }
 
-    /// The workspace for `qp`'s horizon, at the starting point (warm or cold), with the
-    /// transposes of [`Work::transpose_dynamics`].
-    fn start(&mut self, qp: &OcpQp) -> &mut Work {
+    /// A workspace for `qp`'s horizon and rows, unless the one kept fits.
+    fn allocate(&mut self, qp: &OcpQp) {
         if self
             .w
             .as_ref()
@@ -75,6 +74,12 @@ impl RiccatiQp {
         {
             self.w = Some(Work::new(qp.horizon, qp.ng));
         }
+    }
+
+    /// The workspace for `qp`'s horizon, at the starting point (warm or cold), with the
+    /// transposes of [`Work::transpose_dynamics`].
+    fn start(&mut self, qp: &OcpQp) -> &mut Work {
+        self.allocate(qp);
         let st = &self.settings;
         let w = self.w.as_mut().expect("allocated above");
         w.started_warm = st.warm_start && w.warm;
@@ -108,6 +113,10 @@ impl QpSolver for RiccatiQp {
             w.shift();
             w.prepared = false;
         }
+    }
+
+    fn reserve(&mut self, qp: &OcpQp) {
+        self.allocate(qp);
     }
 
     /// The starting point and the first factorization need everything but `x0`.

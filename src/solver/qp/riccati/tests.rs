@@ -940,3 +940,21 @@ fn raising_the_bounds_barrier_puts_every_pair_at_or_above_it_and_leaves_larger_m
     // the solution has active bounds (kept) and inactive ones (raised)
     assert!(raised > 0 && kept > 0, "{raised} raised, {kept} kept");
 }
+
+#[test]
+fn reserve_allocates_ahead_and_changes_no_solution() {
+    let n = 15;
+    let qp = random_qp(n, 5);
+    let mut reserved = RiccatiQp::new();
+    assert!(reserved.w.is_none());
+    reserved.reserve(&qp);
+    let w = reserved.w.as_ref().expect("allocated by reserve");
+    assert_eq!((w.n, w.ng), (n, qp.ng));
+    let (mut a, mut b) = (QpSolution::new(n), QpSolution::new(n));
+    let ia = reserved.solve(&qp, &mut a);
+    let ib = RiccatiQp::new().solve(&qp, &mut b);
+    assert_eq!((ia.status, ia.iterations), (ib.status, ib.iterations));
+    for k in 0..n {
+        assert_eq!(a.du[k], b.du[k], "du[{k}]");
+    }
+}

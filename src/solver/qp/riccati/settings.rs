@@ -57,7 +57,10 @@ pub struct RiccatiSettings {
     /// / 4, but on the rapier plant, whose measurement lies 1e-6 to 1e-4 from the plan, the
     /// steps solved in one iteration went 171 -> 112 of 200. Not in QPs with rows, which
     /// center their rows on the jump already: there it took the rapier plant's shipped
-    /// worlds from 18,854 to 19,009 QP iterations, the largest step from 16 to 19.
+    /// worlds from 18,854 to 19,009 QP iterations, the largest step from 16 to 19. The factor,
+    /// with this threshold (model plant; rapier plant without realistic-fig2): 10: 7,772 / 73
+    /// / 11 (one step of 73); 30: 7,662 / 22 / 4 (7,966 / 22 / 3); 100: 7,668 / 22 / 3 (8,062
+    /// / 22 / 3); 300: 7,704 / 22 / 3 (8,233 / 22 / 3).
     pub warm_jump: f64,
     /// See `warm_jump`.
     pub warm_jump_mu: f64,

@@ -151,8 +151,8 @@ impl Work {
         re
     }
 
-    /// Largest steps in (0, 1] to the boundary: of the slacks (primal) and of the multipliers
-    /// (dual).
+    /// Largest steps to the boundary, not capped at 1 (infinite where nothing bounds them): of
+    /// the slacks (primal) and of the multipliers (dual).
     pub(super) fn step_lengths(&self, qp: &OcpQp) -> (f64, f64) {
         let (mut ap, mut ad) = (f64::INFINITY, f64::INFINITY);
         let xs = &qp.x_bounded[..];

@@ -116,7 +116,7 @@ fn low_tunnel_30cm_under_constraints_takes_at_most_25_qp_iterations_per_step() {
 
 /// The RTI's QP of the paper's problem, warm-started after the shift: one interior-point
 /// iteration in most steps (the full step where an inactive bound's multiplier lies just
-/// beyond it, and the bounds' warm barrier at `warm_bound_mu`; two in 180 of 200 steps
+/// beyond it, and the bounds' warm barrier at `warm_bound_mu`; two in 184 of 200 steps
 /// before), and the transient from the hover guess without a long step (the barrier of the
 /// measurement's jump, `warm_jump`; 17 QP iterations at the second step before, 8 now).
 #[test]

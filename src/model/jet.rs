@@ -135,11 +135,9 @@ impl<const N: usize> Div<f64> for Jet<N> {
     type Output = Self;
     #[inline(always)]
     fn div(mut self, o: f64) -> Self {
-        // the derivatives by one reciprocal: a division costs several multiplications here
-        let inv = 1.0 / o;
         self.re /= o;
         for v in &mut self.eps {
-            *v *= inv;
+            *v /= o;
         }
         self
     }

@@ -93,7 +93,7 @@ impl RiccatiQp {
             }
         }
         if w.started_warm {
-            w.warm_start(qp, st.warm_floor, st);
+            w.warm_start(qp, st);
         }
         if !w.started_warm {
             w.cold_start(qp, st, false);

@@ -28,7 +28,8 @@ pub struct RiccatiSettings {
     /// Start from the last solution's multipliers (shifted by one stage after the controller's
     /// shift), with slacks and bound multipliers floored at `warm_floor`.
     pub warm_start: bool,
-    /// Floor of warm-started slacks (and of the rows' multipliers' products).
+    /// Floor of warm-started slacks, of the bounds and the rows (a row's l1 slack: this times
+    /// `1e-4 / max(rho, 1)`).
     pub warm_floor: f64,
     /// A warm-started bound multiplier is raised to at least `warm_bound_mu / s` (`s` its
     /// slack): the bound on its own central path at this `mu`, where it was floored at

@@ -289,8 +289,8 @@ impl Work {
     /// Warm start: the primal point of [`Work::warm_primal`] (the plan already holds the last
     /// step), the stored equality multipliers, slacks at the bounds' and rows' distances there
     /// (floored) and the stored multipliers (a bound's raised to `warm_bound_mu / s`).
-    pub(super) fn warm_start(&mut self, qp: &OcpQp, floor: f64, st: &super::RiccatiSettings) {
-        let n = self.n;
+    pub(super) fn warm_start(&mut self, qp: &OcpQp, st: &super::RiccatiSettings) {
+        let (n, floor) = (self.n, st.warm_floor);
         let rho = qp.soft_l1;
         for i in 0..self.g_s.len() {
             // the row's distance at the warm primal

@@ -23,7 +23,8 @@
 //!
 //! A pair whose bounding spheres are farther apart than `activation_distance` (beyond the
 //! margin) gets no row (it is off), which keeps the parry queries to the pairs that matter.
-//! Optional soft rows bound the tilt (`cos roll cos pitch >= cos tilt_max`) and the body rates.
+//! Optional soft rows bound the tilt (`cos roll cos pitch >= cos tilt_max`) and the body rates,
+//! at the nodes whose tilt or rate has come within half of its bound ([`STAGE_ROW_ON`]).
 
 use crate::model::{NU, NX, State, idx, rotation};
 use crate::world::{Body, Plate, World};
@@ -164,6 +165,14 @@ impl Face {
 /// than `activation_distance` (m): rows do not switch on and off from step to step at the
 /// activation distance.
 const HYSTERESIS_M: f64 = 0.1;
+
+/// A tilt or rate row is on where the plan's tilt or rate at its node has reached this
+/// fraction of the bound, and stays on down to `STAGE_ROW_OFF` of it (lean rows only): far from
+/// their bounds they are inactive rows that every interior-point iteration pays for (420 of
+/// paper-fig2's 60 nodes, its only rows once past the tunnel).
+const STAGE_ROW_ON: f64 = 0.5;
+/// See [`STAGE_ROW_ON`].
+const STAGE_ROW_OFF: f64 = 0.4;
 
 /// One linearized distance: the value `d` and the row `g = -dd/dx` (so that `g' dx <= d - m`
 /// keeps `d + dd/dx dx >= m`).
@@ -597,8 +606,9 @@ impl Collision {
     /// samples between node `k` and `k + 1` need: `x_{k+1}`, `A_k`, `B_k`, `c_k`, `dt`.
     /// `tube` (robust margins) holds the deviation ellipsoids of nodes `k` and `k + 1` and the
     /// settings: each clearance row is tightened by its back-off. `was_on` says which of the
-    /// slots were on at this node's time in the last linearization (empty: none), for the
-    /// hysteresis (`HYSTERESIS_M`, 0.1 m). Returns the largest back-off.
+    /// slots were on at this node's time in the last linearization, for the hysteresis
+    /// (`HYSTERESIS_M`, 0.1 m; [`STAGE_ROW_ON`]); empty at the first linearization, which then
+    /// puts every tilt and rate row on. Returns the largest back-off.
     ///
     /// A sample's ball row is left out where both its nodes keep the ball beyond the same face
     /// (the corridor rows): the ball's support `n' x_L - r` is linear in the state, the sample is
@@ -781,25 +791,42 @@ impl Collision {
         if k == 0 {
             return widest;
         }
+        // the tilt and rate rows near their bounds only, as the pairs within the activation
+        // distance; all of them at the first linearization, which has no rows to go by
+        let near = |slot: usize, value: f64, bound: f64| {
+            !self.lean
+                || was_on.is_empty()
+                || value
+                    >= bound
+                        * if was(slot) {
+                            STAGE_ROW_OFF
+                        } else {
+                            STAGE_ROW_ON
+                        }
+        };
         if let Some(ct) = self.tilt_cos {
             // cos r cos p + d(cos r cos p) >= cos tilt_max
             let (sr, cr) = x_k[idx::PHI].sin_cos();
             let (sp, cp) = x_k[idx::PHI + 1].sin_cos();
-            let mut r = SVector::<f64, NZ>::zeros();
-            r[idx::PHI] = sr * cp;
-            r[idx::PHI + 1] = cr * sp;
-            rows[at] = r;
-            d[at] = cr * cp - ct;
+            if near(at, (cr * cp).clamp(-1.0, 1.0).acos(), ct.acos()) {
+                let mut r = SVector::<f64, NZ>::zeros();
+                r[idx::PHI] = sr * cp;
+                r[idx::PHI + 1] = cr * sp;
+                rows[at] = r;
+                d[at] = cr * cp - ct;
+            }
             at += 1;
         }
         if let Some(max) = self.rate {
             for i in 0..3 {
                 let w = x_k[idx::BODY_RATES + i];
                 for (sign, slot) in [(1.0, at + 2 * i), (-1.0, at + 2 * i + 1)] {
-                    let mut r = SVector::<f64, NZ>::zeros();
-                    r[idx::BODY_RATES + i] = sign;
-                    rows[slot] = r;
-                    d[slot] = max - sign * w;
+                    if near(slot, sign * w, max) {
+                        let mut r = SVector::<f64, NZ>::zeros();
+                        r[idx::BODY_RATES + i] = sign;
+                        rows[slot] = r;
+                        d[slot] = max - sign * w;
+                    }
                 }
             }
         }
@@ -1179,6 +1206,78 @@ mod tests {
         assert!(low[2] > 0, "{low:?}");
     }
 
+    /// The tilt and rate rows of node 3 (`[tilt, +wx, -wx, +wy, -wy, +wz, -wz]`, finite where
+    /// on) at a state, with the slots that were on.
+    fn stage_rows(c: &Collision, x: &State, was_on: Option<bool>) -> Vec<bool> {
+        let per = c.rows_per_node();
+        let mut rows = vec![SVector::<f64, NZ>::zeros(); per];
+        let mut d = vec![0.0; per];
+        let was = was_on.map_or(Vec::new(), |on| vec![on; per]);
+        c.node_rows(None, 0.0, 3, &was, x, None, &mut rows, &mut d, None);
+        d[per - 7..].iter().map(|v| v.is_finite()).collect()
+    }
+
+    #[test]
+    fn the_tilt_and_rate_rows_are_on_near_their_bounds_only() {
+        let c = Collision::from_world(&world("constraints")).unwrap();
+        let (tilt, rate) = (c.tilt_cos.unwrap().acos(), c.rate.unwrap());
+        let level = |roll: f64, w: [f64; 3]| {
+            let mut x = state();
+            x[idx::PHI] = roll;
+            x[idx::PHI + 1] = 0.0;
+            x[idx::BODY_RATES..idx::BODY_RATES + 3].copy_from_slice(&w);
+            x
+        };
+        // far from both bounds: off, unless this is the first linearization or all are kept
+        let calm = level(0.1 * tilt, [0.1 * rate, -0.2 * rate, 0.0]);
+        assert_eq!(stage_rows(&c, &calm, Some(false)), [false; 7]);
+        assert_eq!(stage_rows(&c, &calm, Some(true)), [false; 7]);
+        assert_eq!(stage_rows(&c, &calm, None), [true; 7]);
+        let mut full = c.clone();
+        full.lean = false;
+        assert_eq!(stage_rows(&full, &calm, Some(false)), [true; 7]);
+        // past STAGE_ROW_ON of the bound: on, on the side the rate is on only
+        let near = level(0.6 * tilt, [0.6 * rate, -0.7 * rate, 0.2 * rate]);
+        let want = [true, true, false, false, true, false, false];
+        assert_eq!(stage_rows(&c, &near, Some(false)), want);
+        // between STAGE_ROW_OFF and STAGE_ROW_ON: on only if it was on (the hysteresis)
+        let band = level(0.45 * tilt, [0.45 * rate, -0.45 * rate, 0.35 * rate]);
+        assert_eq!(stage_rows(&c, &band, Some(false)), [false; 7]);
+        let want = [true, true, false, false, true, false, false];
+        assert_eq!(stage_rows(&c, &band, Some(true)), want);
+        // and the rows that are on are the same rows the full set has
+        let per = c.rows_per_node();
+        let (mut r1, mut d1) = (vec![SVector::<f64, NZ>::zeros(); per], vec![0.0; per]);
+        let (mut r2, mut d2) = (r1.clone(), d1.clone());
+        c.node_rows(
+            None,
+            0.0,
+            3,
+            &vec![false; per],
+            &near,
+            None,
+            &mut r1,
+            &mut d1,
+            None,
+        );
+        full.node_rows(
+            None,
+            0.0,
+            3,
+            &vec![false; per],
+            &near,
+            None,
+            &mut r2,
+            &mut d2,
+            None,
+        );
+        for i in per - 7..per {
+            if d1[i].is_finite() {
+                assert_eq!((r1[i], d1[i]), (r2[i], d2[i]), "slot {i}");
+            }
+        }
+    }
+
     #[test]
     fn a_row_that_was_on_stays_on_a_little_beyond_the_activation_distance() {
         let (ocp, x0, x1, a, b, c) = tunnel_nodes();
@@ -1203,7 +1302,8 @@ mod tests {
             );
             d
         };
-        let cold = rows_of(&col, &[]);
+        // nothing on before (not the first linearization, which puts the tilt and rate rows on)
+        let cold = rows_of(&col, &vec![false; per]);
         let warm = rows_of(&col, &vec![true; per]);
         let mut kept = 0;
         for slot in 0..per {
@@ -1216,7 +1316,7 @@ mod tests {
         assert!(kept > 0, "some rows within the hysteresis band");
         // and nothing farther: with a band as wide again, more rows
         col.activation = 0.3 + HYSTERESIS_M;
-        let wider = rows_of(&col, &[]);
+        let wider = rows_of(&col, &vec![false; per]);
         let (n_warm, n_wider) = (
             warm.iter().filter(|v| v.is_finite()).count(),
             wider.iter().filter(|v| v.is_finite()).count(),

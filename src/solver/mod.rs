@@ -173,6 +173,8 @@ pub struct Workspace {
     /// Which row slots were on in the last linearization, at each node's time (the bounds
     /// `qp.gd` shifted with the plan): the rows' hysteresis.
     row_was_on: Vec<bool>,
+    /// Whether the plan has been linearized once (`row_was_on` holds something).
+    linearized: bool,
 }
 
 /// The model predictive controller: OCP, settings, QP backend and workspace.
@@ -239,6 +241,7 @@ impl Mpc {
             },
             max_backoff: 0.0,
             row_was_on: vec![false; ng * (n + 1)],
+            linearized: false,
         };
         // the constrained planner starts on its route through the free space
         if let Some(r) = &ocp.route {
@@ -511,6 +514,8 @@ impl Mpc {
             for (on, d) in ws.row_was_on.iter_mut().zip(&ws.qp.gd) {
                 *on = d.is_finite();
             }
+            // none at the first linearization, which has no rows to go by
+            let was = if ws.linearized { ng } else { 0 };
             for k in 0..=n {
                 let next =
                     (k < n).then(|| (&ws.x[k + 1], &ws.qp.a[k], &ws.qp.b[k], &ws.qp.c[k], ocp.dt));
@@ -526,7 +531,7 @@ impl Mpc {
                     ocp.route.as_ref(),
                     t + k as f64 * ocp.dt,
                     k,
-                    &ws.row_was_on[k * ng..(k + 1) * ng],
+                    &ws.row_was_on[k * was..(k + 1) * was],
                     &ws.x[k],
                     next,
                     rows,
@@ -536,6 +541,7 @@ impl Mpc {
                 ws.max_backoff = ws.max_backoff.max(widest);
             }
         }
+        ws.linearized = true;
         Ok(cost)
     }
 

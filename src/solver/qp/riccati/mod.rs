@@ -143,7 +143,7 @@ impl QpSolver for RiccatiQp {
         // barrier from its jump, as far from the boundaries as the step must travel (the
         // preparation's factorization, made before the measurement, is then redone)
         let jump = qp.x0.amax();
-        let prepared = if warm_started && qp.ng == 0 && jump > st.warm_jump {
+        let prepared = if warm_started && !w.has_rows() && jump > st.warm_jump {
             w.raise_bound_multipliers(qp, st.warm_jump_mu * jump);
             false
         } else {
@@ -222,13 +222,14 @@ impl Work {
             equality: f64::NAN,
             mu: f64::NAN,
         };
-        // both only where there are rows: the QPs without them keep their iterates
-        let stall = if w.started_warm && qp.ng > 0 {
+        // both only where rows are on: the QPs without them (or with all of theirs off) keep
+        // their iterates and take one step length
+        let stall = if w.started_warm && w.has_rows() {
             st.stall_iterations
         } else {
             0
         };
-        let split = st.split_steps && qp.ng > 0;
+        let split = st.split_steps && w.has_rows();
         let mut short = 0;
         let mut merit0 = f64::NAN;
         // the best merit so far and the iteration that reached it

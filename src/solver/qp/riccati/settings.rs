@@ -45,7 +45,8 @@ pub struct RiccatiSettings {
     /// 18,854 / 16 / 81). 1e-5 and 1e-6: about the same totals, the largest steps 3-9
     /// iterations more.
     pub warm_bound_mu: f64,
-    /// In a QP without rows whose measurement lies farther than this from the plan's first
+    /// In a QP without rows on (none laid out, or all of them off) whose measurement lies
+    /// farther than this from the plan's first
     /// node (`|x0|_inf`, the warm start's equality residual), the bound multipliers are
     /// raised to `warm_jump_mu |x0|_inf / s`: a barrier as far from the boundaries as the
     /// step must travel, where `warm_bound_mu` takes short steps. It is the transient from a
@@ -117,8 +118,10 @@ pub struct RiccatiSettings {
     /// Separate step lengths for the primal variables and slacks, and for the multipliers
     /// (as Ipopt's `alpha_pr`, `alpha_du`), in QPs with general rows: a soft row whose
     /// multiplier swings between its two barriers then no longer holds back the primal step
-    /// (stairs 36 -> 29 QP iterations in the worst step alone). QPs without rows take one
-    /// step length, as before.
+    /// (stairs 36 -> 29 QP iterations in the worst step alone). QPs without rows on take one
+    /// step length, as before: also those whose rows are all off (a constrained plan far
+    /// from every plate), which took two iterations where one does (paper-fig2's last 80
+    /// steps under constraints).
     pub split_steps: bool,
     /// The cold start puts each row on the central path of its own one-row problem at
     /// `dw = 0` (`s l = sig nu = mu0`, `l + nu = rho`, `s - sig = d`) with

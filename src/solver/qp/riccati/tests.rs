@@ -958,3 +958,33 @@ fn reserve_allocates_ahead_and_changes_no_solution() {
         assert_eq!(a.du[k], b.du[k], "du[{k}]");
     }
 }
+
+#[test]
+fn a_qp_whose_rows_are_all_off_is_solved_as_one_without_rows() {
+    let n = 12;
+    let qp = random_qp(n, 7);
+    let mut laid_out = qp.clone();
+    laid_out.ng = 3;
+    laid_out.gc = vec![SVector::zeros(); 3 * (n + 1)];
+    laid_out.gd = vec![f64::INFINITY; 3 * (n + 1)];
+    laid_out.soft_l1 = 1e3;
+    let (mut plain, mut rows) = (RiccatiQp::new(), RiccatiQp::new());
+    let (mut a, mut b) = (QpSolution::new(n), QpSolution::new(n));
+    // a cold start, then warm starts after shifts with a measurement that jumped (the jump
+    // rule's barrier) and one that did not
+    for (round, jump) in [0.0, 0.05, 0.0].into_iter().enumerate() {
+        let (mut p, mut r) = (qp.clone(), laid_out.clone());
+        p.x0 += SVector::repeat(jump);
+        r.x0 += SVector::repeat(jump);
+        let ia = plain.solve(&p, &mut a);
+        let ib = rows.solve(&r, &mut b);
+        assert_eq!(ia.status, QpStatus::Solved, "round {round}");
+        assert_eq!(ia.iterations, ib.iterations, "round {round}");
+        for k in 0..n {
+            assert_eq!(a.du[k], b.du[k], "round {round}, du[{k}]");
+            assert_eq!(a.dx[k], b.dx[k], "round {round}, dx[{k}]");
+        }
+        plain.shift();
+        rows.shift();
+    }
+}

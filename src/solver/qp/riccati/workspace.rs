@@ -439,6 +439,11 @@ impl Work {
         self.gather_rows(qp);
     }
 
+    /// Whether any row is on in this solve ([`Self::gather_rows`]).
+    pub(super) fn has_rows(&self) -> bool {
+        !self.rows.slot.is_empty()
+    }
+
     /// The rows on in `qp`, with their slots' iterate, into [`Rows`].
     pub(super) fn gather_rows(&mut self, qp: &OcpQp) {
         self.rows.gather(

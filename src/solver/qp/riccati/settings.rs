@@ -146,6 +146,26 @@ pub struct RiccatiSettings {
     /// from it (0: the floors). 0.1 halves the cold restarts of stairs (30 -> 19) and
     /// window-above (17 -> 5); 1 raises the median.
     pub warm_center: f64,
+    /// A row that was on in the last solve and is violated at the warm start's primal point
+    /// (the new linearization moved it) keeps its multipliers, with its slack at this and its
+    /// l1 slack at this plus the violation, where `warm_center` had put it on its own central
+    /// path (0: that rule for these rows too). Centered, a row violated by a few mm took a
+    /// multiplier near `0.8 rho` where the last solve had found tens: a stationarity residual
+    /// of about 1e3 that the warm start crept through into a cold restart, on nearly every
+    /// step of two-tunnels from 0.44 to 2.6 s. See `warm_row_mu` for the measurement.
+    pub warm_violated_slack: f64,
+    /// A warm-started row multiplier is raised to at least this over its slack (0: only the
+    /// floor 1e-4). A row the last solve left inactive (`l` at the floor) whose slack the new
+    /// linearization put at the floor `warm_floor` had a pair `s l` of 1e-6 where `mu` was
+    /// 2e-2: the first Newton step crossed its barrier by 7 cm, step length 0.1. Over the
+    /// shipped worlds under constraints (`quadpulley run W --plant P --set
+    /// mpc.obstacle_method=constraints`), QP iterations in all / the largest step / the steps
+    /// of 12 or more / the steps with a cold restart, model plant: both off 16,094 / 18 / 61 /
+    /// 224; `warm_violated_slack` 1e-3 alone 15,177 / 21 / 56; with `warm_row_mu` 1e-3:
+    /// 14,820 / 26 / 51; 3e-3: 14,696 / 24 / 51; 1e-2: 14,839 / 18 / 47 / 43; 3e-2: 15,053 / 21
+    /// / 39; 0.1: 15,722 / 19 / 44; `warm_row_mu` 1e-2 alone: 15,815 / 23 / 64. Rapier plant,
+    /// both off / both on: 18,254 / 18 / 84 -> 16,150 / 19 / 41.
+    pub warm_row_mu: f64,
 }
 
 impl Default for RiccatiSettings {
@@ -174,6 +194,8 @@ impl Default for RiccatiSettings {
             mu0_violation: 0.01,
             mu0_gap: 2.0,
             warm_center: 0.1,
+            warm_violated_slack: 1e-3,
+            warm_row_mu: 1e-2,
         }
     }
 }

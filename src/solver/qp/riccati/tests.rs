@@ -988,3 +988,73 @@ fn a_qp_whose_rows_are_all_off_is_solved_as_one_without_rows() {
         rows.shift();
     }
 }
+
+/// The warm start keeps the multiplier of a row that was on and that the new linearization
+/// violates (its slack at `warm_violated_slack`, its l1 slack covering the rest, no primal
+/// residual), raises a floored inactive row's multiplier to `warm_row_mu / s`, and the solve
+/// from there reaches the cold start's solution.
+#[test]
+fn the_warm_start_keeps_a_violated_row_s_multiplier_and_raises_a_floored_one() {
+    let n = 10;
+    let qp = random_constrained_qp(n, 5, 3, 100.0);
+    let mut rq = RiccatiQp::new();
+    let mut sol = QpSolution::new(n);
+    assert_eq!(rq.solve(&qp, &mut sol).status, QpStatus::Solved);
+    let st = rq.settings.clone();
+    let w = rq.w.as_mut().unwrap();
+    w.warm_primal(&qp);
+    let on: Vec<usize> = (0..qp.gd.len()).filter(|&i| qp.gd[i].is_finite()).collect();
+    // the most active row on whose l1 slack is not (the largest multiplier below rho / 2)
+    // and the least active row (the smallest)
+    let by_l = |a: &&usize, b: &&usize| w.g_l[**a].total_cmp(&w.g_l[**b]);
+    let active = *on
+        .iter()
+        .filter(|&&i| w.g_l[i] < 50.0)
+        .max_by(by_l)
+        .unwrap();
+    let idle = *on.iter().min_by(by_l).unwrap();
+    let l_active = w.g_l[active];
+    assert!(
+        l_active > 1e-2 && l_active < 50.0,
+        "an active row: l = {l_active}"
+    );
+    assert!(w.g_l[idle] < 1e-2, "an inactive row: l = {}", w.g_l[idle]);
+    // the new linearization: the active row violated by 3 mm at the warm primal, the idle one
+    // held by half the slack floor
+    let mut moved = qp.clone();
+    moved.gd[active] -= w.g_d0[active] + w.g_sig[active] + 3e-3;
+    moved.gd[idle] -= w.g_d0[idle] - 0.5 * st.warm_floor;
+    w.warm_primal(&moved);
+    let d = w.g_d0[active];
+    assert!((d + w.g_sig[active] + 3e-3).abs() < 1e-12);
+    w.warm_start(&moved, &st);
+    assert_eq!(w.g_l[active], l_active);
+    assert_eq!(w.g_nu[active], 100.0 - l_active);
+    assert_eq!(w.g_s[active], st.warm_violated_slack);
+    assert!((w.g_s[active] - w.g_sig[active] - d).abs() < 1e-15);
+    assert_eq!(w.g_s[idle], st.warm_floor);
+    assert!((w.g_l[idle] - st.warm_row_mu / st.warm_floor).abs() < 1e-12);
+    assert!((w.g_l[idle] + w.g_nu[idle] - 100.0).abs() < 1e-12);
+    // the solve from there and a cold one meet (to tight tolerances: the QP has rows whose l1
+    // slack is on, and at the defaults the two lie 1e-4 apart)
+    let tight = |rq: &mut RiccatiQp| {
+        rq.settings.tol_comp = 1e-10;
+        rq.settings.tol_stat = 1e-8;
+    };
+    tight(&mut rq);
+    let info = rq.solve(&moved, &mut sol);
+    assert_eq!(info.status, QpStatus::Solved);
+    assert!(info.warm_started && !info.cold_restart, "{info:?}");
+    let mut cold = RiccatiQp::new();
+    tight(&mut cold);
+    let mut want = QpSolution::new(n);
+    assert_eq!(cold.solve(&moved, &mut want).status, QpStatus::Solved);
+    for k in 0..n {
+        assert!(
+            (sol.du[k] - want.du[k]).amax() < 1e-6,
+            "du[{k}]: {} vs {}",
+            sol.du[k],
+            want.du[k]
+        );
+    }
+}

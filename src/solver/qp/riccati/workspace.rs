@@ -288,29 +288,46 @@ impl Work {
 
     /// Warm start: the primal point of [`Work::warm_primal`] (the plan already holds the last
     /// step), the stored equality multipliers, slacks at the bounds' and rows' distances there
-    /// (floored) and the stored multipliers (a bound's raised to `warm_bound_mu / s`).
+    /// (floored) and the stored multipliers (a bound's raised to `warm_bound_mu / s`, a row's
+    /// to `warm_row_mu / s`). A row that just switched on is put on its own central path
+    /// (`warm_center`); one that was on and is violated there keeps its multipliers, its slack
+    /// at `warm_violated_slack` and its l1 slack covering the rest (`s - sig = d`).
     pub(super) fn warm_start(&mut self, qp: &OcpQp, st: &super::RiccatiSettings) {
         let (n, floor) = (self.n, st.warm_floor);
         let rho = qp.soft_l1;
+        // multipliers kept within (0, rho)
+        let lf = ROW_FLOOR.min(0.5 * rho);
+        let l_max = (rho - lf).max(0.5 * rho);
         for i in 0..self.g_s.len() {
             // the row's distance at the warm primal
             let d = self.g_d0[i];
             if d.is_finite() {
                 let viol = -(d + self.g_sig[i]);
-                if st.warm_center > 0.0 && (!self.g_was_on[i] || viol > 0.0) {
+                let kept = self.g_was_on[i] && st.warm_violated_slack > 0.0;
+                if st.warm_center > 0.0 && (!self.g_was_on[i] || (viol > 0.0 && !kept)) {
                     let mu = st.warm_center * rho * viol.max(st.mu0_violation);
                     self.center_row(i, d, rho, mu);
                     continue;
                 }
-                // multipliers kept within (0, rho); slacks at the row's distance at dw = 0.
-                // The l1 slack's multiplier is about rho where the row holds, so its slack
-                // starts at a floor scaled by 1/rho: the product sig nu starts near the floor
-                // of the others, not rho times it (2-3 fewer iterations, `quadpulley bench`)
-                let lf = ROW_FLOOR.min(0.5 * rho);
-                self.g_l[i] = self.g_l[i].clamp(lf, (rho - lf).max(0.5 * rho));
+                self.g_l[i] = self.g_l[i].clamp(lf, l_max);
                 self.g_nu[i] = (rho - self.g_l[i]).max(lf);
+                if viol > 0.0 && kept {
+                    // no primal residual, and the multiplier the last solve found for it
+                    self.g_s[i] = st.warm_violated_slack;
+                    self.g_sig[i] = st.warm_violated_slack - d;
+                    continue;
+                }
+                // slacks at the row's distance at dw = 0. The l1 slack's multiplier is about
+                // rho where the row holds, so its slack starts at a floor scaled by 1/rho: the
+                // product sig nu starts near the floor of the others, not rho times it (2-3
+                // fewer iterations, `quadpulley bench`)
                 self.g_sig[i] = self.g_sig[i].max(floor * ROW_FLOOR / rho.max(1.0));
                 self.g_s[i] = (d + self.g_sig[i]).max(floor);
+                // a row the last solve left inactive whose slack is floored near 0 by the new
+                // linearization: on the central path's side of `warm_row_mu`, so that the
+                // first Newton step sees its barrier instead of crossing it
+                self.g_l[i] = self.g_l[i].max(st.warm_row_mu / self.g_s[i]).min(l_max);
+                self.g_nu[i] = (rho - self.g_l[i]).max(lf);
             }
         }
         for k in 1..=n {

@@ -321,3 +321,54 @@ fn a_warm_start_that_cycles_is_given_up_and_no_step_takes_more_than_25_qp_iterat
     let most = rep["solver"]["qp_iterations"]["max"].as_f64().unwrap();
     assert!(most <= 25.0, "a step took {most} QP iterations");
 }
+
+/// At the plan's last `STAGE_TAIL_NODES` nodes every tilt and rate row is on while the plan has
+/// rows at an earlier node, and not from that rule once it has none (past the tunnel).
+#[test]
+fn the_last_nodes_keep_every_tilt_and_rate_row_while_the_plan_has_rows() {
+    use quadpulley::ocp::collision::STAGE_TAIL_NODES;
+    let w = world("paper-fig2.toml", &["mpc.obstacle_method=constraints"]);
+    let mut mpc = sim::controller(&w);
+    let mut plant = sim::plant(&w);
+    let n = w.spec.mpc.horizon;
+    let sub = (w.spec.mpc.dt / w.spec.simulation.step).round() as usize;
+    let (mut busy, mut calm_tail_off) = (0, 0);
+    for i in 0..200 {
+        let t = i as f64 * w.spec.mpc.dt;
+        let x = plant.measure();
+        let (u, info) = mpc.step(t, &x);
+        assert!(info.qp_status.is_usable(), "step {i}: {info:?}");
+        // the QP's rows as the step left them, shifted by one node for the next step (the
+        // solved QP's node k + 1 is node k here; node 0 has none, the new last node none yet)
+        let qp = mpc.last_qp();
+        let ng = qp.ng;
+        let on = |k: usize, r: usize| qp.gd[k * ng + r].is_finite();
+        let first_tail = n - STAGE_TAIL_NODES;
+        let earlier = (0..first_tail).any(|k| (0..ng).any(|r| on(k, r)));
+        // the tilt row and the six rate rows are each node's last 7
+        let tail_all = (first_tail..n).all(|k| (ng - 7..ng).all(|r| on(k, r)));
+        if i > 0 && earlier {
+            let off: Vec<(usize, usize)> = (first_tail..n)
+                .flat_map(|k| (ng - 7..ng).map(move |r| (k, r)))
+                .filter(|&(k, r)| !on(k, r))
+                .collect();
+            assert!(
+                tail_all,
+                "step {i}: tilt or rate rows off at the plan's last nodes: {off:?} (ng {ng})"
+            );
+            busy += 1;
+        } else if i > 0 && !tail_all {
+            calm_tail_off += 1;
+        }
+        for _ in 0..sub {
+            plant
+                .advance(&u, &quadpulley::sim::ExternalForces::default())
+                .unwrap();
+        }
+    }
+    assert!(busy > 20, "{busy} steps with rows");
+    assert!(
+        calm_tail_off > 20,
+        "{calm_tail_off} steps past the tunnel with the rule off"
+    );
+}

@@ -174,6 +174,21 @@ const STAGE_ROW_ON: f64 = 0.5;
 /// See [`STAGE_ROW_ON`].
 const STAGE_ROW_OFF: f64 = 0.4;
 
+/// At the plan's last this many nodes, while the plan has rows on at an earlier node, every
+/// tilt and rate row is on (the caller says so: `all_stage` of [`Collision::node_rows`]).
+/// There the plan swings most from one RTI step to the next (the route pulls the new last node
+/// onto it): a rate row off at one linearization (the rate below half its bound) came back
+/// 2.8-7.7 rad/s past its 3 rad/s bound at the next, whose QP then started cold from a barrier
+/// of 250-450 and took 16-18 iterations (paper-fig4c every third step from 1.64 s, paper-fig2 at
+/// 2.0 s). Over the shipped worlds under constraints (`quadpulley run W --plant model --set
+/// mpc.obstacle_method=constraints`), QP iterations in all / the largest step / the steps of 12
+/// or more: without 14,839 / 18 / 47; 2 nodes 14,751 / 16 / 42; 3: 14,716 / 17 / 36; 5: 14,727
+/// / 16 / 40 (rapier plant, without / 3: 16,150 / 19 / 41 -> 15,958 / 19 / 33). With the last 3
+/// nodes' rows on whether or not the plan has others (also past the passages, whose QPs then
+/// keep rows where they had none; the rows on the rate's side only): 15,952 / 17 / 36; with
+/// other rows counted only if they are the shapes' rows: the same as with any.
+pub const STAGE_TAIL_NODES: usize = 3;
+
 /// One linearized distance: the value `d` and the row `g = -dd/dx` (so that `g' dx <= d - m`
 /// keeps `d + dd/dx dx >= m`).
 struct Lin {
@@ -608,7 +623,8 @@ impl Collision {
     /// settings: each clearance row is tightened by its back-off. `was_on` says which of the
     /// slots were on at this node's time in the last linearization, for the hysteresis
     /// (`HYSTERESIS_M`, 0.1 m; [`STAGE_ROW_ON`]); empty at the first linearization, which then
-    /// puts every tilt and rate row on. Returns the largest back-off.
+    /// puts every tilt and rate row on, as `all_stage` does ([`STAGE_TAIL_NODES`]). Returns the
+    /// largest back-off.
     ///
     /// A sample's ball row is left out where both its nodes keep the ball beyond the same face
     /// (the corridor rows): the ball's support `n' x_L - r` is linear in the state, the sample is
@@ -621,6 +637,7 @@ impl Collision {
         t_k: f64,
         k: usize,
         was_on: &[bool],
+        all_stage: bool,
         x_k: &State,
         next: Option<(
             &State,
@@ -796,6 +813,7 @@ impl Collision {
         let near = |slot: usize, value: f64, bound: f64| {
             !self.lean
                 || was_on.is_empty()
+                || all_stage
                 || value
                     >= bound
                         * if was(slot) {
@@ -1008,9 +1026,31 @@ mod tests {
         let mut rows = vec![SVector::<f64, NZ>::zeros(); c.rows_per_node()];
         let mut d = vec![0.0; c.rows_per_node()];
         // node 0 without a next node: nothing to constrain
-        c.node_rows(None, 0.0, 0, &[], &state(), None, &mut rows, &mut d, None);
+        c.node_rows(
+            None,
+            0.0,
+            0,
+            &[],
+            false,
+            &state(),
+            None,
+            &mut rows,
+            &mut d,
+            None,
+        );
         assert!(d.iter().all(|v| v.is_infinite()));
-        c.node_rows(None, 0.0, 3, &[], &state(), None, &mut rows, &mut d, None);
+        c.node_rows(
+            None,
+            0.0,
+            3,
+            &[],
+            false,
+            &state(),
+            None,
+            &mut rows,
+            &mut d,
+            None,
+        );
         // 7 rows of the shapes, and the tilt row and the six rate rows
         assert_eq!(d.iter().filter(|v| v.is_finite()).count(), 7 + 7);
     }
@@ -1094,7 +1134,7 @@ mod tests {
             let mut rows = vec![SVector::<f64, NZ>::zeros(); per];
             let mut d = vec![0.0; per];
             let nx = next.then_some((&x1, &a, &b, &c, dt));
-            col.node_rows(route, t, k, &[], x, nx, &mut rows, &mut d, None);
+            col.node_rows(route, t, k, &[], false, x, nx, &mut rows, &mut d, None);
             (rows, d)
         };
         let (lr, ld) = rows_of(&lean, 5, &x0, true, t);
@@ -1209,11 +1249,15 @@ mod tests {
     /// The tilt and rate rows of node 3 (`[tilt, +wx, -wx, +wy, -wy, +wz, -wz]`, finite where
     /// on) at a state, with the slots that were on.
     fn stage_rows(c: &Collision, x: &State, was_on: Option<bool>) -> Vec<bool> {
+        stage_rows_of(c, x, was_on, false)
+    }
+
+    fn stage_rows_of(c: &Collision, x: &State, was_on: Option<bool>, all: bool) -> Vec<bool> {
         let per = c.rows_per_node();
         let mut rows = vec![SVector::<f64, NZ>::zeros(); per];
         let mut d = vec![0.0; per];
         let was = was_on.map_or(Vec::new(), |on| vec![on; per]);
-        c.node_rows(None, 0.0, 3, &was, x, None, &mut rows, &mut d, None);
+        c.node_rows(None, 0.0, 3, &was, all, x, None, &mut rows, &mut d, None);
         d[per - 7..].iter().map(|v| v.is_finite()).collect()
     }
 
@@ -1233,6 +1277,7 @@ mod tests {
         assert_eq!(stage_rows(&c, &calm, Some(false)), [false; 7]);
         assert_eq!(stage_rows(&c, &calm, Some(true)), [false; 7]);
         assert_eq!(stage_rows(&c, &calm, None), [true; 7]);
+        assert_eq!(stage_rows_of(&c, &calm, Some(false), true), [true; 7]);
         let mut full = c.clone();
         full.lean = false;
         assert_eq!(stage_rows(&full, &calm, Some(false)), [true; 7]);
@@ -1254,6 +1299,7 @@ mod tests {
             0.0,
             3,
             &vec![false; per],
+            false,
             &near,
             None,
             &mut r1,
@@ -1265,6 +1311,7 @@ mod tests {
             0.0,
             3,
             &vec![false; per],
+            false,
             &near,
             None,
             &mut r2,
@@ -1294,6 +1341,7 @@ mod tests {
                 4.0,
                 5,
                 was_on,
+                false,
                 &x0,
                 next,
                 &mut rows,

@@ -17,6 +17,7 @@ pub mod qp;
 
 use crate::model::{self, Input, ModelError, NU, NX, Sensitivities, State, idx, rk4_sensitivities};
 use crate::ocp::Ocp;
+use crate::ocp::collision::STAGE_TAIL_NODES;
 use crate::world::SolverMode;
 use qp::{OcpQp, QpInfo, QpSolution, QpSolver, QpStatus};
 use serde::Serialize;
@@ -517,6 +518,9 @@ impl Mpc {
             // none at the first linearization, which has no rows to go by
             let was = if ws.linearized { ng } else { 0 };
             for k in 0..=n {
+                // every tilt and rate row at the plan's last nodes while it has rows elsewhere
+                let all_stage =
+                    k + STAGE_TAIL_NODES > n && ws.qp.gd[..k * ng].iter().any(|d| d.is_finite());
                 let next =
                     (k < n).then(|| (&ws.x[k + 1], &ws.qp.a[k], &ws.qp.b[k], &ws.qp.c[k], ocp.dt));
                 let (rows, d) = (
@@ -532,6 +536,7 @@ impl Mpc {
                     t + k as f64 * ocp.dt,
                     k,
                     &ws.row_was_on[k * was..(k + 1) * was],
+                    all_stage,
                     &ws.x[k],
                     next,
                     rows,

@@ -1023,34 +1023,17 @@ mod tests {
         // the shapes' rows at the node and its samples, then the default tilt row and the six
         // body-rate rows of the constrained methods
         assert_eq!(c.rows_per_node(), (1 + c.samples) * (4 * 2 + 1) + 1 + 6);
-        let mut rows = vec![SVector::<f64, NZ>::zeros(); c.rows_per_node()];
-        let mut d = vec![0.0; c.rows_per_node()];
+        // the bounds of node k's rows at the default state (infinite where off)
+        let bounds = |k: usize| {
+            let mut rows = vec![SVector::<f64, NZ>::zeros(); c.rows_per_node()];
+            let mut d = vec![0.0; c.rows_per_node()];
+            let x = state();
+            c.node_rows(None, 0.0, k, &[], false, &x, None, &mut rows, &mut d, None);
+            d
+        };
         // node 0 without a next node: nothing to constrain
-        c.node_rows(
-            None,
-            0.0,
-            0,
-            &[],
-            false,
-            &state(),
-            None,
-            &mut rows,
-            &mut d,
-            None,
-        );
-        assert!(d.iter().all(|v| v.is_infinite()));
-        c.node_rows(
-            None,
-            0.0,
-            3,
-            &[],
-            false,
-            &state(),
-            None,
-            &mut rows,
-            &mut d,
-            None,
-        );
+        assert!(bounds(0).iter().all(|v| v.is_infinite()));
+        let d = bounds(3);
         // 7 rows of the shapes, and the tilt row and the six rate rows
         assert_eq!(d.iter().filter(|v| v.is_finite()).count(), 7 + 7);
     }

@@ -1237,11 +1237,23 @@ mod tests {
 
     fn stage_rows_of(c: &Collision, x: &State, was_on: Option<bool>, all: bool) -> Vec<bool> {
         let per = c.rows_per_node();
+        let was = was_on.map_or(Vec::new(), |on| vec![on; per]);
+        let (_, d) = node3_rows(c, x, &was, all);
+        d[per - 7..].iter().map(|v| v.is_finite()).collect()
+    }
+
+    /// Node 3's rows and bounds at a state without a route, sample or tube.
+    fn node3_rows(
+        c: &Collision,
+        x: &State,
+        was: &[bool],
+        all: bool,
+    ) -> (Vec<SVector<f64, NZ>>, Vec<f64>) {
+        let per = c.rows_per_node();
         let mut rows = vec![SVector::<f64, NZ>::zeros(); per];
         let mut d = vec![0.0; per];
-        let was = was_on.map_or(Vec::new(), |on| vec![on; per]);
-        c.node_rows(None, 0.0, 3, &was, all, x, None, &mut rows, &mut d, None);
-        d[per - 7..].iter().map(|v| v.is_finite()).collect()
+        c.node_rows(None, 0.0, 3, was, all, x, None, &mut rows, &mut d, None);
+        (rows, d)
     }
 
     #[test]
@@ -1275,32 +1287,8 @@ mod tests {
         assert_eq!(stage_rows(&c, &band, Some(true)), want);
         // and the rows that are on are the same rows the full set has
         let per = c.rows_per_node();
-        let (mut r1, mut d1) = (vec![SVector::<f64, NZ>::zeros(); per], vec![0.0; per]);
-        let (mut r2, mut d2) = (r1.clone(), d1.clone());
-        c.node_rows(
-            None,
-            0.0,
-            3,
-            &vec![false; per],
-            false,
-            &near,
-            None,
-            &mut r1,
-            &mut d1,
-            None,
-        );
-        full.node_rows(
-            None,
-            0.0,
-            3,
-            &vec![false; per],
-            false,
-            &near,
-            None,
-            &mut r2,
-            &mut d2,
-            None,
-        );
+        let (r1, d1) = node3_rows(&c, &near, &vec![false; per], false);
+        let (r2, d2) = node3_rows(&full, &near, &vec![false; per], false);
         for i in per - 7..per {
             if d1[i].is_finite() {
                 assert_eq!((r1[i], d1[i]), (r2[i], d2[i]), "slot {i}");

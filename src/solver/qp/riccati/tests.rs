@@ -18,14 +18,23 @@ fn prepare_does_not_read_x0_and_changes_nothing() {
         let ia = plain.solve(&qp, &mut a);
         prepared.prepare(&other);
         let ib = prepared.solve(&qp, &mut b);
-        assert_eq!(ia.status, QpStatus::Solved, "round {round}");
-        assert_eq!(ia.iterations, ib.iterations, "round {round}");
-        for k in 0..n {
-            assert_eq!(a.du[k], b.du[k], "round {round}, du[{k}]");
-            assert_eq!(a.dx[k], b.dx[k], "round {round}, dx[{k}]");
-        }
+        assert_same_solve(round, (&ia, &a), (&ib, &b));
         plain.shift();
         prepared.shift();
+    }
+}
+
+/// Two solves of one QP took the same iterations to the same point, bit for bit.
+fn assert_same_solve(
+    round: usize,
+    (ia, a): (&QpInfo, &QpSolution),
+    (ib, b): (&QpInfo, &QpSolution),
+) {
+    assert_eq!(ia.status, QpStatus::Solved, "round {round}");
+    assert_eq!(ia.iterations, ib.iterations, "round {round}");
+    for k in 0..a.du.len() {
+        assert_eq!(a.du[k], b.du[k], "round {round}, du[{k}]");
+        assert_eq!(a.dx[k], b.dx[k], "round {round}, dx[{k}]");
     }
 }
 
@@ -978,12 +987,7 @@ fn a_qp_whose_rows_are_all_off_is_solved_as_one_without_rows() {
         r.x0 += SVector::repeat(jump);
         let ia = plain.solve(&p, &mut a);
         let ib = rows.solve(&r, &mut b);
-        assert_eq!(ia.status, QpStatus::Solved, "round {round}");
-        assert_eq!(ia.iterations, ib.iterations, "round {round}");
-        for k in 0..n {
-            assert_eq!(a.du[k], b.du[k], "round {round}, du[{k}]");
-            assert_eq!(a.dx[k], b.dx[k], "round {round}, dx[{k}]");
-        }
+        assert_same_solve(round, (&ia, &a), (&ib, &b));
         plain.shift();
         rows.shift();
     }

@@ -303,30 +303,31 @@ impl Work {
             let d = self.g_d0[i];
             if d.is_finite() {
                 let viol = -(d + self.g_sig[i]);
-                let kept = self.g_was_on[i] && st.warm_violated_slack > 0.0;
-                if st.warm_center > 0.0 && (!self.g_was_on[i] || (viol > 0.0 && !kept)) {
+                let violated = viol > 0.0;
+                let keep = self.g_was_on[i] && st.warm_violated_slack > 0.0;
+                if st.warm_center > 0.0 && (!self.g_was_on[i] || (violated && !keep)) {
                     let mu = st.warm_center * rho * viol.max(st.mu0_violation);
                     self.center_row(i, d, rho, mu);
                     continue;
                 }
-                self.g_l[i] = self.g_l[i].clamp(lf, l_max);
-                self.g_nu[i] = (rho - self.g_l[i]).max(lf);
-                if viol > 0.0 && kept {
+                let l_min = if violated && keep {
                     // no primal residual, and the multiplier the last solve found for it
                     self.g_s[i] = st.warm_violated_slack;
                     self.g_sig[i] = st.warm_violated_slack - d;
-                    continue;
-                }
-                // slacks at the row's distance at dw = 0. The l1 slack's multiplier is about
-                // rho where the row holds, so its slack starts at a floor scaled by 1/rho: the
-                // product sig nu starts near the floor of the others, not rho times it (2-3
-                // fewer iterations, `quadpulley bench`)
-                self.g_sig[i] = self.g_sig[i].max(floor * ROW_FLOOR / rho.max(1.0));
-                self.g_s[i] = (d + self.g_sig[i]).max(floor);
-                // a row the last solve left inactive whose slack is floored near 0 by the new
-                // linearization: on the central path's side of `warm_row_mu`, so that the
-                // first Newton step sees its barrier instead of crossing it
-                self.g_l[i] = self.g_l[i].max(st.warm_row_mu / self.g_s[i]).min(l_max);
+                    lf
+                } else {
+                    // slacks at the row's distance at dw = 0. The l1 slack's multiplier is
+                    // about rho where the row holds, so its slack starts at a floor scaled by
+                    // 1/rho: the product sig nu starts near the floor of the others, not rho
+                    // times it (2-3 fewer iterations, `quadpulley bench`)
+                    self.g_sig[i] = self.g_sig[i].max(floor * ROW_FLOOR / rho.max(1.0));
+                    self.g_s[i] = (d + self.g_sig[i]).max(floor);
+                    // a row the last solve left inactive whose slack the new linearization
+                    // floored near 0: on the central path's side of `warm_row_mu`, so that the
+                    // first Newton step sees its barrier instead of crossing it
+                    lf.max(st.warm_row_mu / self.g_s[i])
+                };
+                self.g_l[i] = self.g_l[i].max(l_min).min(l_max);
                 self.g_nu[i] = (rho - self.g_l[i]).max(lf);
             }
         }
